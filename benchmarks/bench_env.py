@@ -1,0 +1,64 @@
+"""Steps per second of EDTDoublePendulum-v0 against Acrobot-v1, both from gymnasium.make with defaults.
+
+The two are timed in the same process, interleaved round by round (so machine
+noise hits both alike); each round runs a fixed number of steps with random
+actions drawn beforehand, resetting on episode end.  Prints the median over
+rounds of each and the median of the per-round ratios.
+
+    python benchmarks/bench_env.py [--rounds 7] [--steps 20000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import edt_gym  # noqa: F401  (registers the environment)
+
+
+def _steps_per_second(env: gym.Env, actions: list, seed: int) -> float:
+    env.reset(seed=seed)
+    t0 = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
+    return len(actions) / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--steps", type=int, default=20_000)
+    args = parser.parse_args()
+
+    edt = gym.make("EDTDoublePendulum-v0")
+    acro = gym.make("Acrobot-v1")
+    rng = np.random.default_rng(0)
+    edt_actions = list(rng.uniform(-1, 1, (args.steps, 2)).astype(np.float32))
+    acro_actions = [int(a) for a in rng.integers(0, 3, args.steps)]
+    _steps_per_second(edt, edt_actions[:1000], 0)  # JIT warm-up (compiled code is cached on disk)
+    _steps_per_second(acro, acro_actions[:1000], 0)
+
+    rows = []
+    for r in range(args.rounds):
+        e = _steps_per_second(edt, edt_actions, r)
+        a = _steps_per_second(acro, acro_actions, r)
+        rows.append((e, a, e / a))
+        print(f"round {r}: EDTDoublePendulum-v0 {e:9.0f} steps/s  Acrobot-v1 {a:9.0f} steps/s  ratio {e / a:5.2f}")
+    med_e = statistics.median(x[0] for x in rows)
+    med_a = statistics.median(x[1] for x in rows)
+    med_r = statistics.median(x[2] for x in rows)
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    print(f"median: EDTDoublePendulum-v0 {med_e:.0f} steps/s, Acrobot-v1 {med_a:.0f} steps/s")
+    print(f"median ratio: {med_r:.2f} (target >= 2)")
+
+
+if __name__ == "__main__":
+    main()

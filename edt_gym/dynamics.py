@@ -1,0 +1,243 @@
+"""The plant and reference models as a Python API over the compiled kernel.
+
+Argument convention (fixed, as in python-control): a plant state is
+``x = [Rc, eta, theta1, theta2, dRc, deta, dtheta1, dtheta2]`` (m, rad, rad,
+rad, m/s, rad/s, rad/s, rad/s), shape ``(8,)`` or a batch ``(N, 8)``; currents
+``u = [I1, I2]`` (A), shape ``(2,)`` or ``(N, 2)``; a reference state is
+``xM = [thetaM1, thetaM2, dthetaM1, dthetaM2]`` (rad, rad/s), shape ``(4,)``
+or ``(N, 4)``.  Results have the batch shape of the input.  Conventions and
+equations: ``../shared/MODEL.md`` and :mod:`edt_gym.kernel`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from edt_gym import kernel
+from edt_gym.params import EDTParams
+
+__all__ = [
+    "REFERENCE_RADIUS",
+    "EDTModel",
+    "KeplerOrbit",
+    "orbit_state",
+    "wrap_angle",
+]
+
+#: Radius of the paper's circular reference orbit, m (MODEL.md; period 7457 s).
+REFERENCE_RADIUS = 8_250_000.0
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap an angle (rad) into (-pi, pi]."""
+    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), 2.0 * np.pi)
+    return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
+
+
+def _as_batch(value: object, width: int, name: str) -> tuple[np.ndarray, bool]:
+    """Coerce to a float64 (N, width) array; the flag says whether the input was one row."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 1 and arr.shape[0] == width:
+        return np.ascontiguousarray(arr.reshape(1, width)), True
+    if arr.ndim == 2 and arr.shape[1] == width:
+        return np.ascontiguousarray(arr), False
+    raise ValueError(f"{name} must have shape ({width},) or (N, {width}), got {arr.shape}")
+
+
+class KeplerOrbit(NamedTuple):
+    """Orbit of the centre of mass at a true anomaly: radius (m), radial rate (m/s), anomaly rate (rad/s)."""
+
+    radius: float
+    radial_rate: float
+    anomaly_rate: float
+
+
+def orbit_state(perigee_radius: float, eccentricity: float, true_anomaly: float, mu: float) -> KeplerOrbit:
+    """Keplerian (point-mass) orbit of C at ``true_anomaly`` (rad) for a perigee radius (m) and eccentricity.
+
+    r = p / (1 + e cos eta), dr = sqrt(mu / p) e sin eta, deta = sqrt(mu p) / r^2
+    with p = r_p (1 + e).  The paper's plant (MODEL.md) is r_p = 6600 km, e = 0.2 at eta = 0.
+    """
+    if not 0.0 <= eccentricity < 1.0:
+        raise ValueError(f"eccentricity must be in [0, 1), got {eccentricity!r}")
+    p = perigee_radius * (1.0 + eccentricity)
+    r = p / (1.0 + eccentricity * math.cos(true_anomaly))
+    return KeplerOrbit(r, math.sqrt(mu / p) * eccentricity * math.sin(true_anomaly), math.sqrt(mu * p) / (r * r))
+
+
+class EDTModel:
+    """Double-pendulum EDT in an elliptic orbit (MODEL.md), with its circular reference model.
+
+    Args:
+        params: physical parameters (defaults: the paper's).
+        reference_radius: radius of the reference model's circular orbit, m.
+    """
+
+    def __init__(self, params: EDTParams | None = None, reference_radius: float = REFERENCE_RADIUS) -> None:
+        if params is None:
+            params = EDTParams()
+        if not isinstance(params, EDTParams):
+            raise TypeError(f"params must be an EDTParams, got {type(params).__name__}")
+        if not (math.isfinite(reference_radius) and reference_radius > params.earth_radius):
+            raise ValueError(f"reference_radius must be finite and above the Earth's radius, got {reference_radius!r}")
+        self.params = params
+        self.reference_radius = float(reference_radius)
+        self._prm = params.as_array()
+
+    def __repr__(self) -> str:
+        return f"EDTModel(params={self.params!r}, reference_radius={self.reference_radius!r})"
+
+    @property
+    def packed_params(self) -> np.ndarray:
+        """The kernel's parameter vector (a copy)."""
+        return self._prm.copy()
+
+    @property
+    def reference_rate(self) -> float:
+        """Mean motion n of the reference orbit, rad/s."""
+        return math.sqrt(self.params.mu / self.reference_radius**3)
+
+    # ------------------------------------------------------------------ plant
+    def affine(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Affine form d^2 q/dt^2 = f(x) + g(x) u (paper Eq. 4).
+
+        Args:
+            x: state(s), shape (8,) or (N, 8).
+        Returns:
+            ``f`` of shape (4,) or (N, 4) in (m/s^2, rad/s^2, rad/s^2, rad/s^2) and
+            ``g`` of shape (4, 2) or (N, 4, 2), the same per ampere.
+        """
+        xs, single = _as_batch(x, 8, "x")
+        f = np.empty((xs.shape[0], 4))
+        g = np.empty((xs.shape[0], 4, 2))
+        kernel.affine_batch(xs, self._prm, f, g)
+        return (f[0], g[0]) if single else (f, g)
+
+    def rhs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """dx/dt for state(s) ``x`` (8,) / (N, 8) and currents ``u`` (2,) / (N, 2) in A."""
+        xs, single = _as_batch(x, 8, "x")
+        us, _ = _as_batch(u, 2, "u")
+        if us.shape[0] not in (1, xs.shape[0]):
+            raise ValueError(f"u has {us.shape[0]} rows but x has {xs.shape[0]}")
+        f, g = self.affine(xs)
+        dx = np.empty_like(xs)
+        dx[:, :4] = xs[:, 4:]
+        dx[:, 4:] = f + np.einsum("nij,nj->ni", g, np.broadcast_to(us, (xs.shape[0], 2)))
+        return dx[0] if single else dx
+
+    def positions(self, x: np.ndarray) -> np.ndarray:
+        """Inertial positions P0, P1, P2 (m) of the three satellites: shape (3, 2) or (N, 3, 2)."""
+        xs, single = _as_batch(x, 8, "x")
+        p = self.params
+        rc, eta, th1, th2 = xs[:, 0], xs[:, 1], xs[:, 2], xs[:, 3]
+        phi1 = eta + th1
+        phi2 = phi1 + th2
+        e1 = np.stack([np.cos(phi1), np.sin(phi1)], axis=-1)
+        e2 = np.stack([np.cos(phi2), np.sin(phi2)], axis=-1)
+        c = rc[:, None] * np.stack([np.cos(eta), np.sin(eta)], axis=-1)
+        p0 = c - ((p.m1 + p.m2) * p.l1 * e1 + p.m2 * p.l2 * e2) / p.total_mass
+        p1 = p0 + p.l1 * e1
+        p2 = p1 + p.l2 * e2
+        out = np.stack([p0, p1, p2], axis=1)
+        return out[0] if single else out
+
+    def velocities(self, x: np.ndarray) -> np.ndarray:
+        """Inertial velocities dP_k/dt (m/s) of the three satellites: shape (3, 2) or (N, 3, 2)."""
+        xs, single = _as_batch(x, 8, "x")
+        p = self.params
+        rc, eta, drc, deta = xs[:, 0], xs[:, 1], xs[:, 4], xs[:, 5]
+        phi1 = eta + xs[:, 2]
+        phi2 = phi1 + xs[:, 3]
+        w1 = deta + xs[:, 6]
+        w2 = w1 + xs[:, 7]
+        d1 = w1[:, None] * np.stack([-np.sin(phi1), np.cos(phi1)], axis=-1)  # de1/dt
+        d2 = w2[:, None] * np.stack([-np.sin(phi2), np.cos(phi2)], axis=-1)
+        vc = drc[:, None] * np.stack([np.cos(eta), np.sin(eta)], axis=-1) + (rc * deta)[:, None] * np.stack(
+            [-np.sin(eta), np.cos(eta)], axis=-1
+        )
+        v0 = vc - ((p.m1 + p.m2) * p.l1 * d1 + p.m2 * p.l2 * d2) / p.total_mass
+        v1 = v0 + p.l1 * d1
+        v2 = v1 + p.l2 * d2
+        out = np.stack([v0, v1, v2], axis=1)
+        return out[0] if single else out
+
+    def _kinetic_terms(self, xs: np.ndarray) -> tuple[np.ndarray, ...]:
+        p = self.params
+        mt = p.total_mass
+        a11 = p.m0 * (p.m1 + p.m2) * p.l1**2 / mt
+        a22 = p.m2 * (p.m0 + p.m1) * p.l2**2 / mt
+        a12 = p.m0 * p.m2 * p.l1 * p.l2 / mt * np.cos(xs[:, 3])
+        w1 = xs[:, 5] + xs[:, 6]
+        w2 = w1 + xs[:, 7]
+        return a11, a22, a12, w1, w2
+
+    def energy(self, x: np.ndarray) -> np.ndarray | float:
+        """Total energy T + V (J) with exact point-mass gravity; scalar or (N,)."""
+        xs, single = _as_batch(x, 8, "x")
+        p = self.params
+        a11, a22, a12, w1, w2 = self._kinetic_terms(xs)
+        t_orbit = 0.5 * p.total_mass * (xs[:, 4] ** 2 + (xs[:, 0] * xs[:, 5]) ** 2)
+        t_int = 0.5 * (a11 * w1**2 + 2.0 * a12 * w1 * w2 + a22 * w2**2)
+        r = np.linalg.norm(self.positions(xs), axis=-1)
+        v = -p.mu * (p.m0 / r[:, 0] + p.m1 / r[:, 1] + p.m2 / r[:, 2])
+        e = t_orbit + t_int + v
+        return float(e[0]) if single else e
+
+    def angular_momentum(self, x: np.ndarray) -> np.ndarray | float:
+        """Angular momentum about Earth's centre along the orbit normal (kg m^2/s); scalar or (N,)."""
+        xs, single = _as_batch(x, 8, "x")
+        p = self.params
+        a11, a22, a12, w1, w2 = self._kinetic_terms(xs)
+        h = p.total_mass * xs[:, 0] ** 2 * xs[:, 5] + a11 * w1 + a12 * (w1 + w2) + a22 * w2
+        return float(h[0]) if single else h
+
+    def lorentz_forces(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Lumped Lorentz forces F0, F11, F21, F2 (N) of paper Eq. 3 for one state: shape (4, 2)."""
+        xs, _ = _as_batch(x, 8, "x")
+        us, _ = _as_batch(u, 2, "u")
+        p = self.params
+        p0, p1, _p2 = self.positions(xs[0])
+        phi1 = xs[0, 1] + xs[0, 2]
+        phi2 = phi1 + xs[0, 3]
+        e1 = np.array([math.cos(phi1), math.sin(phi1)])
+        e2 = np.array([math.cos(phi2), math.sin(phi2)])
+        n1 = np.array([e1[1], -e1[0]])
+        n2 = np.array([e2[1], -e2[0]])
+        j = kernel.half_tether_integral
+        i1, i2 = us[0]
+        return np.array(
+            [
+                i1 * p.mu_m * n1 * j(p0[0], p0[1], e1[0], e1[1], 0.0, 0.5 * p.l1),
+                i1 * p.mu_m * n1 * j(p0[0], p0[1], e1[0], e1[1], 0.5 * p.l1, p.l1),
+                i2 * p.mu_m * n2 * j(p1[0], p1[1], e2[0], e2[1], 0.0, 0.5 * p.l2),
+                i2 * p.mu_m * n2 * j(p1[0], p1[1], e2[0], e2[1], 0.5 * p.l2, p.l2),
+            ]
+        )
+
+    # -------------------------------------------------------------- reference
+    def reference_affine(self, xm: np.ndarray, t: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Circular reference model d^2 thetaM = fM(xM, t) + gM(xM, t) uM (MODEL.md).
+
+        Args:
+            xm: reference state(s) (4,) or (N, 4).
+            t: time(s), s, scalar or (N,) (the orbit phase eta = n t).
+        Returns:
+            ``fM`` (2,) or (N, 2) in rad/s^2 and ``gM`` (2, 2) or (N, 2, 2) in rad/s^2/A.
+        """
+        xms, single = _as_batch(xm, 4, "xm")
+        ts = np.ascontiguousarray(np.broadcast_to(np.asarray(t, dtype=np.float64), (xms.shape[0],)))
+        f = np.empty((xms.shape[0], 2))
+        g = np.empty((xms.shape[0], 2, 2))
+        kernel.reference_affine_batch(xms, ts, self.reference_radius, self._prm, f, g)
+        return (f[0], g[0]) if single else (f, g)
+
+    def reference_rhs(self, xm: np.ndarray, t: np.ndarray | float = 0.0, um: np.ndarray | None = None) -> np.ndarray:
+        """dxM/dt of the reference model; ``um`` (A) defaults to zero (the paper's unforced reference)."""
+        xms, single = _as_batch(xm, 4, "xm")
+        f, g = self.reference_affine(xms, t)
+        acc = f if um is None else f + np.einsum("nij,nj->ni", g, np.broadcast_to(_as_batch(um, 2, "um")[0], f.shape))
+        out = np.concatenate([xms[:, 2:], acc], axis=1)
+        return out[0] if single else out

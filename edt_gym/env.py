@@ -1,0 +1,395 @@
+"""EDTDoublePendulum-v0: libration control of a double-pendulum electrodynamic tether.
+
+## Description
+
+A mother satellite (100 t) and two 50 kg subsatellites hang in series on two
+rigid, massless, conductive 50 km tethers; the system's centre of mass flies an
+elliptic orbit (e = 0.2, perigee 6600 km, period 7457 s) around the Earth.
+The only actuators are the currents I1, I2 in the two tethers: each current,
+crossing Earth's dipole field, feels a Lorentz force perpendicular to its
+tether.  The task is the paper's (Engineering Note, "Nonlinear Control of a
+Double Pendulum Electrodynamic Tether System"): in "stabilize" bring both
+tethers to the local vertical pointing at the Earth (theta1 = pi,
+theta2 = 0; paper Fig. 2); in "track" make the tether angles follow those of an
+unforced reference system in a circular orbit (paper Fig. 3).  Uncontrolled,
+the libration in the elliptic orbit is chaotic.  The dynamics are the exact
+point-mass Lagrangian model of ``MODEL.md`` (orbit and libration coupled, exact
+Lorentz integral along each half tether), integrated by a compiled fixed-step
+RK4 kernel with the currents held over each control interval.
+
+- `theta1`: angle of tether 1 (satellite 0 to 1) from the local radial
+  direction x toward the along-track direction y, rad.
+- `theta2`: angle of tether 2 (satellite 1 to 2) relative to tether 1, rad.
+- Positive current flows from satellite k-1 to satellite k.
+
+## Action Space
+
+`Box(-1, 1, (2,), float32)`, scaled by `max_current`.  Finite actions outside
+[-1, 1] are clipped; a non-finite or wrongly shaped action raises `ValueError`
+and leaves the state untouched.
+
+| Num | Action                    | Min  | Max | Unit            |
+|-----|---------------------------|------|-----|-----------------|
+| 0   | current I1 / max_current  | -1   | 1   | A / max_current |
+| 1   | current I2 / max_current  | -1   | 1   | A / max_current |
+
+## Observation Space
+
+`Box(float32)` of shape (11,) for "stabilize" and (21,) for "track".
+`R_SCALE` = 8250 km, `RATE_SCALE` = its mean motion n = 8.42e-4 rad/s.
+
+| Num    | Observation                                  | Min  | Max | Unit         |
+|--------|----------------------------------------------|------|-----|--------------|
+| 0      | Rc / R_SCALE - 1                             | -1   | 1   | -            |
+| 1      | dRc / (R_SCALE n)                            | -2   | 2   | -            |
+| 2, 3   | cos eta, sin eta (true anomaly)              | -1   | 1   | -            |
+| 4      | deta / n                                     | -4   | 4   | -            |
+| 5, 6   | cos theta1, sin theta1                       | -1   | 1   | -            |
+| 7, 8   | cos theta2, sin theta2                       | -1   | 1   | -            |
+| 9, 10  | dtheta1 / n, dtheta2 / n                     | -25  | 25  | -            |
+| 11, 12 | cos thetaM1, sin thetaM1 ("track")           | -1   | 1   | -            |
+| 13, 14 | cos thetaM2, sin thetaM2 ("track")           | -1   | 1   | -            |
+| 15, 16 | dthetaM1 / n, dthetaM2 / n ("track")         | -25  | 25  | -            |
+| 17, 18 | e_k = wrap(thetaM_k - theta_k) ("track")     | -pi  | pi  | rad          |
+| 19, 20 | de_k / n ("track")                           | -50  | 50  | -            |
+
+The observation is complete: `env.unwrapped.decode_observation(obs)` returns
+the plant state (and the reference state), so the paper's controllers are
+computable from observations alone.  With `observation_noise` > 0 each entry
+gets independent Gaussian noise of that standard deviation (observation units)
+before clipping to the bounds.
+
+## Rewards
+
+With the angle errors e_k and error rates de_k of the task ("stabilize":
+wrap(theta1 - pi), wrap(theta2) and the tether rates; "track": thetaM_k -
+theta_k wrapped and its rate) and the currents of the step,
+
+    c = (e1^2 + e2^2) / (0.1 rad)^2 + (de1^2 + de2^2) / (0.1 n)^2
+        + 0.05 (I1^2 + I2^2) / (10 A)^2,
+    r = -min(c, 100) * dt / 30 s.
+
+The last term is the ohmic loss of the tethers.  An episode that terminates
+collects the worst per-step reward, -100 dt / 30 s, for every step it did not
+live, so ending early never pays.
+
+## Starting State
+
+`initial_state="paper"`: the paper's conditions (MODEL.md): Rc = 6600 km,
+eta = 0, theta1 = pi ("stabilize") or 0.9 pi ("track"), theta2 = 0.2,
+dRc = 0, deta = 1.28994e-3 rad/s, tether rates 0; reference thetaM1 = pi + 0.1,
+thetaM2 = 0 at rest.  `initial_state="random"` (default): a Keplerian orbit
+with perigee 6600 km, e ~ U(0.15, 0.25), true anomaly ~ U(-pi, pi);
+theta1 = pi + U(+-0.3), theta2 = U(+-0.3), tether rates U(+-1e-4 rad/s);
+reference thetaM1 = pi + U(+-0.15), thetaM2 = U(+-0.1), at rest (ranges:
+:class:`edt_gym.task.RandomRanges`, settable with `random_ranges`).
+
+## Episode End
+
+Termination (`info["termination"]` says which):
+- "tumbling": either tether beyond the local horizontal (|wrap(theta1 - pi)| or
+  |wrap(theta1 + theta2 - pi)| above pi/2) or a tether rate above 10 n;
+- "crash": a satellite below the Earth's radius;
+- "escape": Rc above 2 R_SCALE (outside the modelled region).
+Truncation: after `episode_orbits` periods of the nominal 7457 s orbit, i.e.
+ceil(episode_orbits * 7457.5 s / dt) steps (498 at the defaults).  The
+environment owns this limit because it is a physical time: a step count fixed
+at registration would change the simulated time whenever `dt` changes.
+
+## Arguments
+
+```python
+gymnasium.make("EDTDoublePendulum-v0", task="stabilize", dt=30.0, max_current=10.0,
+               initial_state="random", params=EDTParams(), episode_orbits=2.0,
+               random_ranges=None, param_spread=None, observation_noise=0.0,
+               max_substep=5.0, render_mode=None)
+```
+
+- `task`: "stabilize" or "track".
+- `dt`: control interval, s (default 30 s: the closed-loop time constants are
+  ~1000 s, and the paper's laws sampled at 30 s keep a steady error of ~5e-3 rad).
+- `max_current`: current limit, A (the paper's 10 A).
+- `initial_state`: "random" or "paper".
+- `params`: :class:`edt_gym.params.EDTParams` of the plant.
+- `episode_orbits`: episode length in orbital periods.
+- `random_ranges`: :class:`edt_gym.task.RandomRanges` for "random" starts.
+- `param_spread`: {field: relative half-width}; each episode draws the plant's
+  field as nominal * (1 + U(+-half-width)) from the episode seed (model mismatch).
+- `observation_noise`: standard deviation of observation noise (observation units).
+- `max_substep`: largest RK4 step inside a control interval, s.
+
+## Version History
+
+- v0: initial release.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import fields
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from edt_gym import task as _task
+from edt_gym.dynamics import REFERENCE_RADIUS, EDTModel
+from edt_gym.observation import DecodedObservation, decode_observation, encode_observation, observation_bounds
+from edt_gym.params import EDTParams
+
+__all__ = ["NOMINAL_PERIOD", "TASKS", "EDTDoublePendulumEnv", "episode_steps"]
+
+TASKS = ("stabilize", "track")
+INITIAL_STATES = ("random", "paper")
+#: Period of the nominal orbit (a = 8250 km), s: the unit of ``episode_orbits``.
+NOMINAL_PERIOD = 2.0 * math.pi * math.sqrt(REFERENCE_RADIUS**3 / EDTParams().mu)
+
+
+def episode_steps(dt: float, episode_orbits: float) -> int:
+    """Number of control steps of an episode of ``episode_orbits`` nominal periods at interval ``dt`` (s)."""
+    return max(1, math.ceil(episode_orbits * NOMINAL_PERIOD / dt - 1e-9))
+
+
+def _positive(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    value = float(value)
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} must be finite and positive, got {value!r}")
+    return value
+
+
+def _check_param_spread(param_spread: Mapping[str, float] | None) -> dict[str, float]:
+    if param_spread is None:
+        return {}
+    if not isinstance(param_spread, Mapping):
+        raise TypeError(
+            f"param_spread must be a mapping of EDTParams fields to floats, got {type(param_spread).__name__}"
+        )
+    names = [f.name for f in fields(EDTParams)]
+    out = {}
+    for key, value in param_spread.items():
+        if key not in names:
+            raise ValueError(f"param_spread names unknown EDTParams field {key!r}; fields are {names}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= float(value) < 1.0:
+            raise ValueError(f"param_spread[{key!r}] must be a relative half-width in [0, 1), got {value!r}")
+        out[key] = float(value)
+    return {k: out[k] for k in names if k in out}  # fixed draw order
+
+
+class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
+    """Gymnasium environment of the double-pendulum EDT (see the module docstring)."""
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}  # noqa: RUF012 (Gymnasium's convention)
+
+    def __init__(
+        self,
+        task: str = "stabilize",
+        dt: float = _task.DT_REF,
+        max_current: float = 10.0,
+        initial_state: str = "random",
+        params: EDTParams | None = None,
+        episode_orbits: float = 2.0,
+        random_ranges: _task.RandomRanges | None = None,
+        param_spread: Mapping[str, float] | None = None,
+        observation_noise: float = 0.0,
+        max_substep: float = 5.0,
+        render_mode: str | None = None,
+    ) -> None:
+        if task not in TASKS:
+            raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+        if initial_state not in INITIAL_STATES:
+            raise ValueError(f"initial_state must be one of {INITIAL_STATES}, got {initial_state!r}")
+        if params is None:
+            params = EDTParams()
+        if not isinstance(params, EDTParams):
+            raise TypeError(f"params must be an EDTParams, got {type(params).__name__}")
+        if random_ranges is None:
+            random_ranges = _task.RandomRanges()
+        if not isinstance(random_ranges, _task.RandomRanges):
+            raise TypeError(f"random_ranges must be a RandomRanges, got {type(random_ranges).__name__}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        if isinstance(observation_noise, bool) or not isinstance(observation_noise, (int, float)):
+            raise TypeError(f"observation_noise must be a real number, got {type(observation_noise).__name__}")
+        if not (math.isfinite(observation_noise) and observation_noise >= 0.0):
+            raise ValueError(f"observation_noise must be finite and >= 0, got {observation_noise!r}")
+
+        self.task = task
+        self.tracking = task == "track"
+        self.dt = _positive("dt", dt)
+        self.max_current = _positive("max_current", max_current)
+        self.episode_orbits = _positive("episode_orbits", episode_orbits)
+        self.max_substep = _positive("max_substep", max_substep)
+        self.initial_state = initial_state
+        self.nominal_params = params
+        self.random_ranges = random_ranges
+        self.param_spread = _check_param_spread(param_spread)
+        self.observation_noise = float(observation_noise)
+        self.render_mode = render_mode
+
+        self.max_episode_steps = episode_steps(self.dt, self.episode_orbits)
+        self._nsub = max(1, math.ceil(self.dt / self.max_substep - 1e-9))
+        self._h = self.dt / self._nsub
+        self._dt_scale = self.dt / _task.DT_REF
+
+        low, high = observation_bounds(self.tracking)
+        self._low, self._high = low, high
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+        self._set_params(params)
+        self._x, self._xm = _task.paper_initial_state(self.tracking)
+        self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
+        self._currents = np.zeros(2)
+        self._t = 0.0
+        self._steps = 0
+        self._renderer = None
+
+    # ------------------------------------------------------------------ API
+    @property
+    def state(self) -> np.ndarray:
+        """A copy of the plant state [Rc, eta, theta1, theta2, dRc, deta, dtheta1, dtheta2] (SI)."""
+        return self._x.copy()
+
+    @property
+    def reference_state(self) -> np.ndarray | None:
+        """A copy of the reference state [thetaM1, thetaM2, dthetaM1, dthetaM2] ("track"), else None."""
+        return self._xm.copy() if self.tracking else None
+
+    @property
+    def t(self) -> float:
+        """Time since reset, s."""
+        return self._t
+
+    @property
+    def params(self) -> EDTParams:
+        """The plant's parameters in this episode (differ from ``nominal_params`` with ``param_spread``)."""
+        return self.model.params
+
+    def decode_observation(self, obs: np.ndarray) -> DecodedObservation:
+        """Physical plant (and reference) state(s) of observation(s); see :mod:`edt_gym.observation`."""
+        return decode_observation(obs)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode; ``options`` may give ``{"state": x (8,), "reference": xM (4,)}`` explicitly."""
+        super().reset(seed=seed)
+        rng = self.np_random
+        if self.param_spread:
+            changes = {
+                k: getattr(self.nominal_params, k) * (1.0 + rng.uniform(-s, s)) for k, s in self.param_spread.items()
+            }
+            self._set_params(self.nominal_params.replace(**changes))
+        if self.initial_state == "paper":
+            x, xm = _task.paper_initial_state(self.tracking)
+        else:
+            x, xm = _task.sample_initial_state(rng, self.random_ranges, self.tracking, self.params.mu)
+        if options:
+            unknown = set(options) - {"state", "reference"}
+            if unknown:
+                raise ValueError(f"reset options accepts 'state' and 'reference', got {sorted(unknown)}")
+            if "state" in options:
+                x = self._check_vector(options["state"], 8, "options['state']")
+            if "reference" in options:
+                if not self.tracking:
+                    raise ValueError("options['reference'] is only meaningful for task='track'")
+                xm = self._check_vector(options["reference"], 4, "options['reference']")
+        self._x, self._xm = x, xm
+        self._t = 0.0
+        self._steps = 0
+        self._currents = np.zeros(2)
+        encode_observation(self._x, self._xm, self.tracking, self._low, self._high, self._obs)
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), self._info(None)
+
+    def step(self, action: np.ndarray):
+        a = action
+        if not (isinstance(a, np.ndarray) and a.dtype in (np.float32, np.float64)):
+            a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,):
+            raise ValueError(f"action must have shape (2,), got {a.shape}")
+        currents = np.empty(2)
+        clip_code = _task.action_to_currents(a, self.max_current, currents)
+        if clip_code < 0:
+            raise ValueError(f"action must be finite, got {a}")
+        cost, code = _task.transition(
+            self._x,
+            self._xm,
+            self.tracking,
+            currents[0],
+            currents[1],
+            self._t,
+            self._prm,
+            self.model.reference_radius,
+            self._h,
+            self._nsub,
+            self._low,
+            self._high,
+            self._obs,
+        )
+        self._t += self.dt
+        self._steps += 1
+        self._currents = currents
+        terminated = code != _task.STATUS_OK
+        reward = -min(cost, _task.COST_CAP) * self._dt_scale
+        if terminated:
+            reward -= _task.COST_CAP * self._dt_scale * (self.max_episode_steps - self._steps)
+        truncated = not terminated and self._steps >= self.max_episode_steps
+        info = self._info(_task.STATUS_NAMES.get(code))
+        info["action_clipped"] = clip_code == 1
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), float(reward), terminated, truncated, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render without a render mode; e.g. "
+                'gymnasium.make("EDTDoublePendulum-v0", render_mode="rgb_array")'
+            )
+            return None
+        if self._renderer is None:
+            from edt_gym.rendering import Renderer
+
+            self._renderer = Renderer(self.render_mode, self.metadata["render_fps"])
+        return self._renderer.draw(
+            self.model, self._x, self._currents, self.max_current, self._t, self._xm if self.tracking else None
+        )
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # -------------------------------------------------------------- helpers
+    def _set_params(self, params: EDTParams) -> None:
+        self.model = EDTModel(params)
+        self._prm = self.model.packed_params
+
+    @staticmethod
+    def _check_vector(value: object, n: int, name: str) -> np.ndarray:
+        arr = np.array(value, dtype=np.float64)
+        if arr.shape != (n,) or not np.isfinite(arr).all():
+            raise ValueError(f"{name} must be a finite vector of shape ({n},), got {arr!r}")
+        return arr
+
+    def _observation(self) -> np.ndarray:
+        obs = self._obs.copy()
+        if self.observation_noise > 0.0:
+            obs += self.np_random.normal(0.0, self.observation_noise, size=obs.shape).astype(np.float32)
+            np.clip(obs, self._low, self._high, out=obs)
+        return obs
+
+    def _info(self, termination: str | None) -> dict[str, Any]:
+        info: dict[str, Any] = {
+            "state": self._x.copy(),
+            "currents": self._currents.copy(),
+            "t": self._t,
+            "termination": termination,
+        }
+        if self.tracking:
+            info["reference"] = self._xm.copy()
+        return info

@@ -1,0 +1,361 @@
+"""Compiled kernel: the one copy of the equations of motion (numba, SI units).
+
+Every consumer -- :class:`edt_gym.dynamics.EDTModel`, the environment, the
+vector environment, the controllers and the continuous-time simulator -- ends
+up in the functions of this module.  They are plain ``numba.njit`` functions
+on float64 scalars and arrays in fixed SI units (m, rad, s, A); conversion and
+validation happen at the edges (``dynamics.py``, ``env.py``).
+
+Model (``../shared/MODEL.md``; paper Eqs. 1-4).  The kinetic energy separates
+because C is the centre of mass.  In the coordinates
+``p = (Rc, eta, phi1, phi2)`` with the inertial tether angles
+``phi1 = eta + theta1``, ``phi2 = eta + theta1 + theta2`` it is
+
+    T = M (dRc^2 + Rc^2 deta^2) / 2
+        + (A11 w1^2 + 2 A12 cos(theta2) w1 w2 + A22 w2^2) / 2,
+
+    A11 = m0 (m1 + m2) l1^2 / M,  A22 = m2 (m0 + m1) l2^2 / M,
+    A12 = m0 m2 l1 l2 / M,        w_k = dphi_k,
+
+so Lagrange's equations in ``p`` have a block-diagonal mass matrix
+(``docs/derivation.md`` has every step):
+
+    M ddRc - M Rc deta^2                 = Q_R
+    M Rc^2 ddeta + 2 M Rc dRc deta       = Q_eta
+    A11 a1 + A12 c a2 - A12 sin(th2) w2^2 = Q_phi1     (a_k = ddphi_k, c = cos th2)
+    A12 c a1 + A22 a2 + A12 sin(th2) w1^2 = Q_phi2
+
+with ``Q_j = sum_k F_k . dP_k/dp_j`` over the exact point-mass gravity
+``-mu m_k P_k / |P_k|^3`` and the lumped Lorentz forces of paper Eq. 3.  The
+map p -> q = (Rc, eta, theta1, theta2) is linear and constant, so
+``ddtheta1 = a1 - ddeta`` and ``ddtheta2 = a2 - a1``.  Gravity and the
+velocity terms give ``f``; the Lorentz forces per ampere give the columns of
+``g`` (MODEL.md: d^2 q/dt^2 = f(x) + g(x) u).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+# The parameter vector layout is fixed by edt_gym.params (P_M0 ... P_RE).
+
+_JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
+
+
+@nb.njit(**_JIT)
+def half_tether_integral(px: float, py: float, ex: float, ey: float, sa: float, sb: float) -> float:
+    """J = integral_{sa}^{sb} ds / |p + s e|^3, in 1/m^2 (MODEL.md, "Lorentz force").
+
+    ``p`` (m) is the position of the tether's upper end relative to Earth's
+    centre, ``e`` the tether's unit vector and ``sa < sb`` (m) the arc-length
+    limits of the half tether.  With b = p.e, c2 = |p x e|^2, u_i = s_i + b and
+    r_i = sqrt(u_i^2 + c2):
+
+    * u_a, u_b of one sign (the usual case, the nearest point to Earth's centre
+      is outside the segment, always so for a near-radial tether where
+      c2 -> 0): MODEL.md's form (u_b - u_a)(u_b + u_a) / (r_a r_b (u_b r_a + u_a r_b)),
+      whose denominator has no cancellation;
+    * otherwise (the segment passes its nearest point, a near-horizontal tether):
+      the algebraically equal (u_b r_a - u_a r_b) / (c2 r_a r_b), where both
+      terms of the numerator are non-negative and c2 is of order |p|^2.
+
+    c2 is taken as the squared cross product, which is free of the cancellation
+    of |p|^2 - b^2.
+    """
+    b = px * ex + py * ey
+    cr = px * ey - py * ex
+    c2 = cr * cr
+    ua = sa + b
+    ub = sb + b
+    ra = math.sqrt(ua * ua + c2)
+    rb = math.sqrt(ub * ub + c2)
+    if ua * ub >= 0.0:
+        return (ub - ua) * (ub + ua) / (ra * rb * (ub * ra + ua * rb))
+    return (ub * ra - ua * rb) / (c2 * ra * rb)
+
+
+@nb.njit(**_JIT)
+def _core(rc, th1, th2, deta, dth1, dth2, prm):
+    """Generalised-force part of the equations in p = (Rc, eta, phi1, phi2).
+
+    Inputs in m, rad, rad/s; ``prm`` the packed parameters.  Gravity and the
+    aligned dipole are axisymmetric, so every projection is evaluated in the
+    local frame at C (x radial, y along-track), where eta drops out.  Returns 12 floats
+    in three groups of four -- drift (gravity + velocity terms), Lorentz per
+    ampere in tether 1, Lorentz per ampere in tether 2 -- each group being
+    ``(Q_R / M, Q_eta / M, a1, a2)``: the radial and tangential generalised
+    forces divided by the total mass (m/s^2 and m^2/s^2) and the internal
+    angular accelerations ddphi1, ddphi2 (rad/s^2) solved from the tether
+    equations (block-diagonal mass matrix, see the module docstring).
+    """
+    m0 = prm[0]
+    m1 = prm[1]
+    m2 = prm[2]
+    l1 = prm[3]
+    l2 = prm[4]
+    mu = prm[5]
+    mum = prm[6]
+    mt = m0 + m1 + m2
+
+    # tether unit vectors in the local frame: e_k = (cos, sin) of theta1, theta1 + theta2
+    c1 = math.cos(th1)
+    s1 = math.sin(th1)
+    cth2 = math.cos(th2)
+    sth2 = math.sin(th2)
+    c2 = c1 * cth2 - s1 * sth2
+    s2 = s1 * cth2 + c1 * sth2
+
+    # positions relative to C and to Earth's centre (MODEL.md)
+    r0x = -((m1 + m2) * l1 * c1 + m2 * l2 * c2) / mt
+    r0y = -((m1 + m2) * l1 * s1 + m2 * l2 * s2) / mt
+    p0x = rc + r0x
+    p0y = r0y
+    p1x = p0x + l1 * c1
+    p1y = p0y + l1 * s1
+    p2x = p1x + l2 * c2
+    p2y = p1y + l2 * s2
+
+    # point-mass gravity forces, N
+    d0 = p0x * p0x + p0y * p0y
+    d1 = p1x * p1x + p1y * p1y
+    d2 = p2x * p2x + p2y * p2y
+    k0 = -mu * m0 / (d0 * math.sqrt(d0))
+    k1 = -mu * m1 / (d1 * math.sqrt(d1))
+    k2 = -mu * m2 / (d2 * math.sqrt(d2))
+    g0x = k0 * p0x
+    g0y = k0 * p0y
+    g1x = k1 * p1x
+    g1y = k1 * p1y
+    g2x = k2 * p2x
+    g2y = k2 * p2y
+
+    # lumped Lorentz forces per ampere (paper Eq. 3): F = mu_m n J, n = e x z
+    h1 = 0.5 * l1
+    h2 = 0.5 * l2
+    j0 = mum * half_tether_integral(p0x, p0y, c1, s1, 0.0, h1)
+    j11 = mum * half_tether_integral(p0x, p0y, c1, s1, h1, l1)
+    j21 = mum * half_tether_integral(p1x, p1y, c2, s2, 0.0, h2)
+    j2 = mum * half_tether_integral(p1x, p1y, c2, s2, h2, l2)
+    n1x = s1
+    n1y = -c1
+    n2x = s2
+    n2y = -c2
+
+    # Lagrange coefficients
+    a11 = m0 * (m1 + m2) * l1 * l1 / mt
+    a22 = m2 * (m0 + m1) * l2 * l2 / mt
+    a12 = m0 * m2 * l1 * l2 / mt * cth2
+    det = a11 * a22 - a12 * a12
+    # projections of force sums on dP/dphi_k:
+    #   dP_k/dphi1 = c_k1 l1 e1perp, c_01 = -(m1+m2)/M, c_11 = c_21 = m0/M
+    #   dP_k/dphi2 = c_k2 l2 e2perp, c_02 = c_12 = -m2/M, c_22 = (m0+m1)/M
+    w1 = deta + dth1
+    w2 = w1 + dth2
+    b1 = m0 * m2 * l1 * l2 / mt * sth2
+
+    # --- drift: gravity plus velocity terms
+    sx = g0x + g1x + g2x
+    sy = g0y + g1y + g2y
+    qr = sx / mt
+    qe = rc * sy / mt
+    fx = (-(m1 + m2) * g0x + m0 * (g1x + g2x)) / mt
+    fy = (-(m1 + m2) * g0y + m0 * (g1y + g2y)) / mt
+    q1 = l1 * (-s1 * fx + c1 * fy) + b1 * w2 * w2
+    fx = (-m2 * (g0x + g1x) + (m0 + m1) * g2x) / mt
+    fy = (-m2 * (g0y + g1y) + (m0 + m1) * g2y) / mt
+    q2 = l2 * (-s2 * fx + c2 * fy) - b1 * w1 * w1
+    fa1 = (a22 * q1 - a12 * q2) / det
+    fa2 = (a11 * q2 - a12 * q1) / det
+
+    # --- tether 1 per ampere: j0 n1 at satellite 0, j11 n1 at satellite 1
+    sx = (j0 + j11) * n1x
+    sy = (j0 + j11) * n1y
+    ur1 = sx / mt
+    ue1 = rc * sy / mt
+    kk = (-(m1 + m2) * j0 + m0 * j11) / mt
+    q1 = l1 * kk * (-s1 * n1x + c1 * n1y)
+    kk = (-m2 * (j0 + j11)) / mt
+    q2 = l2 * kk * (-s2 * n1x + c2 * n1y)
+    ua11 = (a22 * q1 - a12 * q2) / det
+    ua12 = (a11 * q2 - a12 * q1) / det
+
+    # --- tether 2 per ampere: j21 n2 at satellite 1, j2 n2 at satellite 2
+    sx = (j21 + j2) * n2x
+    sy = (j21 + j2) * n2y
+    ur2 = sx / mt
+    ue2 = rc * sy / mt
+    kk = m0 * (j21 + j2) / mt
+    q1 = l1 * kk * (-s1 * n2x + c1 * n2y)
+    kk = (-m2 * j21 + (m0 + m1) * j2) / mt
+    q2 = l2 * kk * (-s2 * n2x + c2 * n2y)
+    ua21 = (a22 * q1 - a12 * q2) / det
+    ua22 = (a11 * q2 - a12 * q1) / det
+
+    return (qr, qe, fa1, fa2, ur1, ue1, ua11, ua12, ur2, ue2, ua21, ua22)
+
+
+@nb.njit(**_JIT)
+def plant_affine(rc, eta, th1, th2, drc, deta, dth1, dth2, prm):
+    """Affine form of the plant, paper Eq. 4: d^2 q/dt^2 = f + g u.
+
+    (``eta`` is accepted for the state's fixed layout; by axisymmetry f and g do not depend on it.)
+
+    State in m, rad, m/s, rad/s; returns 12 floats
+    ``(f0, f1, f2, f3, g00, g01, g10, g11, g20, g21, g30, g31)`` with f in
+    (m/s^2, rad/s^2, rad/s^2, rad/s^2) and g the same per ampere, ``g[i, k]``
+    the effect of the current in tether k+1 on coordinate i.
+    """
+    qr, qe, fa1, fa2, ur1, ue1, ua11, ua12, ur2, ue2, ua21, ua22 = _core(rc, th1, th2, deta, dth1, dth2, prm)
+    inv_r2 = 1.0 / (rc * rc)
+    f0 = rc * deta * deta + qr
+    f1 = qe * inv_r2 - 2.0 * drc * deta / rc
+    g10 = ue1 * inv_r2
+    g11 = ue2 * inv_r2
+    return (
+        f0,
+        f1,
+        fa1 - f1,
+        fa2 - fa1,
+        ur1,
+        ur2,
+        g10,
+        g11,
+        ua11 - g10,
+        ua21 - g11,
+        ua12 - ua11,
+        ua22 - ua21,
+    )
+
+
+@nb.njit(**_JIT)
+def reference_affine(thm1, thm2, dthm1, dthm2, t, a_m, prm):
+    """Circular-orbit reference model (MODEL.md): d^2 thetaM = fM + gM uM.
+
+    The same tether system with the orbit prescribed: Rc = a_m (m),
+    eta = n t, n = sqrt(mu / a_m^3), dRc = 0, deta = n, ddRc = ddeta = 0.
+    Returns ``(fM0, fM1, gM00, gM01, gM10, gM11)`` in rad/s^2 and rad/s^2/A.
+    (Gravity and the aligned dipole are axisymmetric, so the result does not
+    depend on t or eta; t is kept for the paper's fM(xM, t) form.)
+    """
+    n = math.sqrt(prm[5] / (a_m * a_m * a_m))
+    _qr, _qe, fa1, fa2, _ur1, _ue1, ua11, ua12, _ur2, _ue2, ua21, ua22 = _core(a_m, thm1, thm2, n, dthm1, dthm2, prm)
+    return (fa1, fa2 - fa1, ua11, ua21, ua12 - ua11, ua22 - ua21)
+
+
+@nb.njit(**_JIT)
+def plant_deriv(x, i1, i2, prm, out):
+    """dx/dt of the plant into ``out`` (8,), for state ``x`` (8,) and currents (A)."""
+    f0, f1, f2, f3, g00, g01, g10, g11, g20, g21, g30, g31 = plant_affine(
+        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], prm
+    )
+    out[0] = x[4]
+    out[1] = x[5]
+    out[2] = x[6]
+    out[3] = x[7]
+    out[4] = f0 + g00 * i1 + g01 * i2
+    out[5] = f1 + g10 * i1 + g11 * i2
+    out[6] = f2 + g20 * i1 + g21 * i2
+    out[7] = f3 + g30 * i1 + g31 * i2
+
+
+@nb.njit(**_JIT)
+def reference_deriv(xm, t, a_m, i1, i2, prm, out):
+    """dxM/dt of the reference model into ``out`` (4,); xM = (thM1, thM2, dthM1, dthM2)."""
+    fm0, fm1, gm00, gm01, gm10, gm11 = reference_affine(xm[0], xm[1], xm[2], xm[3], t, a_m, prm)
+    out[0] = xm[2]
+    out[1] = xm[3]
+    out[2] = fm0 + gm00 * i1 + gm01 * i2
+    out[3] = fm1 + gm10 * i1 + gm11 * i2
+
+
+@nb.njit(**_JIT)
+def rk4_plant(x, i1, i2, prm, h, nsub):
+    """Advance the plant state ``x`` (8,) in place by ``nsub`` RK4 steps of ``h`` s.
+
+    The currents (A) are held constant over the interval (zero-order hold).
+    """
+    k1 = np.empty(8)
+    k2 = np.empty(8)
+    k3 = np.empty(8)
+    k4 = np.empty(8)
+    y = np.empty(8)
+    for _ in range(nsub):
+        plant_deriv(x, i1, i2, prm, k1)
+        for j in range(8):
+            y[j] = x[j] + 0.5 * h * k1[j]
+        plant_deriv(y, i1, i2, prm, k2)
+        for j in range(8):
+            y[j] = x[j] + 0.5 * h * k2[j]
+        plant_deriv(y, i1, i2, prm, k3)
+        for j in range(8):
+            y[j] = x[j] + h * k3[j]
+        plant_deriv(y, i1, i2, prm, k4)
+        for j in range(8):
+            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@nb.njit(**_JIT)
+def rk4_reference(xm, t0, a_m, i1, i2, prm, h, nsub):
+    """Advance the reference state ``xm`` (4,) in place from time ``t0`` (s) by ``nsub`` RK4 steps of ``h`` s."""
+    k1 = np.empty(4)
+    k2 = np.empty(4)
+    k3 = np.empty(4)
+    k4 = np.empty(4)
+    y = np.empty(4)
+    t = t0
+    for _ in range(nsub):
+        reference_deriv(xm, t, a_m, i1, i2, prm, k1)
+        for j in range(4):
+            y[j] = xm[j] + 0.5 * h * k1[j]
+        reference_deriv(y, t + 0.5 * h, a_m, i1, i2, prm, k2)
+        for j in range(4):
+            y[j] = xm[j] + 0.5 * h * k2[j]
+        reference_deriv(y, t + 0.5 * h, a_m, i1, i2, prm, k3)
+        for j in range(4):
+            y[j] = xm[j] + h * k3[j]
+        reference_deriv(y, t + h, a_m, i1, i2, prm, k4)
+        for j in range(4):
+            xm[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        t += h
+
+
+@nb.njit(**_JIT)
+def affine_batch(xs, prm, f_out, g_out):
+    """Batched affine form: ``xs`` (N, 8) -> ``f_out`` (N, 4), ``g_out`` (N, 4, 2)."""
+    for i in range(xs.shape[0]):
+        r = plant_affine(xs[i, 0], xs[i, 1], xs[i, 2], xs[i, 3], xs[i, 4], xs[i, 5], xs[i, 6], xs[i, 7], prm)
+        for j in range(4):
+            f_out[i, j] = r[j]
+        for j in range(4):
+            g_out[i, j, 0] = r[4 + 2 * j]
+            g_out[i, j, 1] = r[5 + 2 * j]
+
+
+@nb.njit(**_JIT)
+def reference_affine_batch(xms, ts, a_m, prm, f_out, g_out):
+    """Batched reference model: ``xms`` (N, 4), ``ts`` (N,) -> ``f_out`` (N, 2), ``g_out`` (N, 2, 2)."""
+    for i in range(xms.shape[0]):
+        r = reference_affine(xms[i, 0], xms[i, 1], xms[i, 2], xms[i, 3], ts[i], a_m, prm)
+        f_out[i, 0] = r[0]
+        f_out[i, 1] = r[1]
+        g_out[i, 0, 0] = r[2]
+        g_out[i, 0, 1] = r[3]
+        g_out[i, 1, 0] = r[4]
+        g_out[i, 1, 1] = r[5]
+
+
+@nb.njit(**_JIT)
+def rk4_plant_batch(xs, us, prm, h, nsub):
+    """Advance every row of ``xs`` (N, 8) in place, currents ``us`` (N, 2) A held."""
+    for i in range(xs.shape[0]):
+        rk4_plant(xs[i], us[i, 0], us[i, 1], prm, h, nsub)
+
+
+@nb.njit(**_JIT)
+def rk4_reference_batch(xms, ts, a_m, prm, h, nsub):
+    """Advance every unforced reference row of ``xms`` (N, 4) in place from times ``ts`` (N,) s."""
+    for i in range(xms.shape[0]):
+        rk4_reference(xms[i], ts[i], a_m, 0.0, 0.0, prm, h, nsub)

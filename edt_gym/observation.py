@@ -1,0 +1,162 @@
+"""Observation encoding (compiled) and decoding (numpy) of the EDT environments.
+
+Layout (float32; angles as cos/sin, lengths and rates scaled by the nominal
+orbit ``R_SCALE`` = 8250 km and its mean motion ``RATE_SCALE``):
+
+| index | stabilize and track                 | unit of the raw quantity |
+|-------|--------------------------------------|--------------------------|
+| 0     | Rc / R_SCALE - 1                     | m                        |
+| 1     | dRc / (R_SCALE * RATE_SCALE)         | m/s                      |
+| 2, 3  | cos eta, sin eta                     | rad                      |
+| 4     | deta / RATE_SCALE                    | rad/s                    |
+| 5, 6  | cos theta1, sin theta1               | rad                      |
+| 7, 8  | cos theta2, sin theta2               | rad                      |
+| 9, 10 | dtheta1, dtheta2 / RATE_SCALE        | rad/s                    |
+
+"track" appends the reference model and the tracking errors:
+
+| index  | track only                                   | unit   |
+|--------|----------------------------------------------|--------|
+| 11, 12 | cos thetaM1, sin thetaM1                     | rad    |
+| 13, 14 | cos thetaM2, sin thetaM2                     | rad    |
+| 15, 16 | dthetaM1, dthetaM2 / RATE_SCALE              | rad/s  |
+| 17, 18 | e_k = wrap(thetaM_k - theta_k) (redundant)   | rad    |
+| 19, 20 | de_k / RATE_SCALE (redundant)                | rad/s  |
+
+The observation is complete: :func:`decode_observation` recovers the plant
+state (angles wrapped: eta, theta2 into (-pi, pi], theta1 into [0, 2 pi)) and
+the reference state, so every controller is computable from it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+
+__all__ = [
+    "OBS_SIZE_STABILIZE",
+    "OBS_SIZE_TRACK",
+    "RATE_SCALE",
+    "R_SCALE",
+    "DecodedObservation",
+    "decode_observation",
+    "encode_observation",
+    "observation_bounds",
+]
+
+R_SCALE = 8_250_000.0  # m, semi-major axis of the paper's orbit (= reference radius)
+RATE_SCALE = math.sqrt(3.986004418e14 / R_SCALE**3)  # rad/s, its mean motion (8.42e-4)
+OBS_SIZE_STABILIZE = 11
+OBS_SIZE_TRACK = 21
+
+# Box bounds (in observation units).  The environment terminates before a
+# state could leave them (see env.py, "Episode End"); an observation is also
+# clipped to them so it always lies in the space.
+_RC_BOUND = 1.0  # Rc within (0, 2 R_SCALE)
+_DRC_BOUND = 2.0  # radial speed below 2 R_SCALE n (above escape speed at the Earth's surface)
+_DETA_BOUND = 4.0
+_RATE_BOUND = 25.0  # tether rates; the tumbling bound is 10
+_ERR_RATE_BOUND = 50.0
+
+
+def observation_bounds(tracking: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds (float32) of the observation Box."""
+    high = np.array([_RC_BOUND, _DRC_BOUND, 1, 1, _DETA_BOUND, 1, 1, 1, 1, _RATE_BOUND, _RATE_BOUND], dtype=np.float32)
+    if tracking:
+        extra = [1, 1, 1, 1, _RATE_BOUND, _RATE_BOUND, np.pi, np.pi, _ERR_RATE_BOUND, _ERR_RATE_BOUND]
+        high = np.concatenate([high, np.array(extra, dtype=np.float32)])
+    return -high, high
+
+
+@nb.njit(cache=True, nogil=True)
+def _wrap(a):
+    """Wrap an angle (rad) into (-pi, pi]."""
+    return math.pi - ((math.pi - a) % (2.0 * math.pi))
+
+
+@nb.njit(cache=True, nogil=True)
+def encode_observation(x, xm, tracking, low, high, out):
+    """Write the observation of plant state ``x`` (8,) and reference ``xm`` (4,) into ``out`` (float32).
+
+    ``low``/``high`` are the Box bounds; each entry is clipped to them.
+    """
+    rs = R_SCALE
+    ns = RATE_SCALE
+    out[0] = x[0] / rs - 1.0
+    out[1] = x[4] / (rs * ns)
+    out[2] = math.cos(x[1])
+    out[3] = math.sin(x[1])
+    out[4] = x[5] / ns
+    out[5] = math.cos(x[2])
+    out[6] = math.sin(x[2])
+    out[7] = math.cos(x[3])
+    out[8] = math.sin(x[3])
+    out[9] = x[6] / ns
+    out[10] = x[7] / ns
+    if tracking:
+        out[11] = math.cos(xm[0])
+        out[12] = math.sin(xm[0])
+        out[13] = math.cos(xm[1])
+        out[14] = math.sin(xm[1])
+        out[15] = xm[2] / ns
+        out[16] = xm[3] / ns
+        out[17] = _wrap(xm[0] - x[2])
+        out[18] = _wrap(xm[1] - x[3])
+        out[19] = (xm[2] - x[6]) / ns
+        out[20] = (xm[3] - x[7]) / ns
+    for j in range(out.shape[0]):
+        if out[j] < low[j]:
+            out[j] = low[j]
+        elif out[j] > high[j]:
+            out[j] = high[j]
+
+
+class DecodedObservation(NamedTuple):
+    """Physical quantities recovered from observation(s).
+
+    Attributes:
+        state: plant state(s) [Rc, eta, theta1, theta2, dRc, deta, dtheta1, dtheta2], (8,) or (N, 8), SI.
+        reference: reference state(s) [thetaM1, thetaM2, dthetaM1, dthetaM2], (4,) or (N, 4), or None ("stabilize").
+    """
+
+    state: np.ndarray
+    reference: np.ndarray | None
+
+
+def decode_observation(obs: np.ndarray) -> DecodedObservation:
+    """Invert :func:`encode_observation` (to float32 precision) for one observation or a batch.
+
+    Args:
+        obs: shape (11,) / (N, 11) for "stabilize" or (21,) / (N, 21) for "track".
+    Raises:
+        ValueError: another shape.
+    """
+    o = np.asarray(obs, dtype=np.float64)
+    if o.ndim not in (1, 2) or o.shape[-1] not in (OBS_SIZE_STABILIZE, OBS_SIZE_TRACK):
+        raise ValueError(
+            f"obs must have shape ({OBS_SIZE_STABILIZE},), ({OBS_SIZE_TRACK},) or (N, either), got {o.shape}"
+        )
+    single = o.ndim == 1
+    o = o.reshape(-1, o.shape[-1])
+    x = np.empty((o.shape[0], 8))
+    x[:, 0] = (o[:, 0] + 1.0) * R_SCALE
+    x[:, 1] = np.arctan2(o[:, 3], o[:, 2])
+    x[:, 2] = np.mod(np.arctan2(o[:, 6], o[:, 5]), 2.0 * np.pi)
+    x[:, 3] = np.arctan2(o[:, 8], o[:, 7])
+    x[:, 4] = o[:, 1] * R_SCALE * RATE_SCALE
+    x[:, 5] = o[:, 4] * RATE_SCALE
+    x[:, 6] = o[:, 9] * RATE_SCALE
+    x[:, 7] = o[:, 10] * RATE_SCALE
+    xm = None
+    if o.shape[1] == OBS_SIZE_TRACK:
+        xm = np.empty((o.shape[0], 4))
+        xm[:, 0] = np.mod(np.arctan2(o[:, 12], o[:, 11]), 2.0 * np.pi)
+        xm[:, 1] = np.arctan2(o[:, 14], o[:, 13])
+        xm[:, 2] = o[:, 15] * RATE_SCALE
+        xm[:, 3] = o[:, 16] * RATE_SCALE
+    if single:
+        return DecodedObservation(x[0], None if xm is None else xm[0])
+    return DecodedObservation(x, xm)

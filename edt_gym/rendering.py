@@ -1,0 +1,135 @@
+"""pygame rendering of the EDT environments (imported lazily by ``render``).
+
+Left: Earth, the osculating orbit of the centre of mass and the system on it.
+Right: a close-up of the tethers around the mother satellite, in the local
+frame (radial up), with the tether length drawn exaggerated so the libration
+is visible; in "track" the reference tethers are drawn as thin grey lines.
+Bottom: the two currents as signed bars (red positive, blue negative).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from edt_gym.dynamics import EDTModel
+
+__all__ = ["Renderer"]
+
+WIDTH, HEIGHT = 720, 420  # px
+_EARTH = (70, 120, 200)
+_ORBIT = (150, 150, 150)
+_TETHER = (40, 40, 40)
+_REF = (170, 170, 170)
+_SATS = ((90, 90, 90), (220, 120, 20), (30, 150, 60))
+
+
+class Renderer:
+    """Draws a state onto a pygame surface; a window for "human", an array for "rgb_array"."""
+
+    def __init__(self, render_mode: str, fps: int) -> None:
+        try:
+            import pygame
+        except ImportError as e:  # pragma: no cover - pygame is a dependency
+            from gymnasium.error import DependencyNotInstalled
+
+            raise DependencyNotInstalled("pygame is not installed, run `pip install pygame`") from e
+        self._pg = pygame
+        self.render_mode = render_mode
+        self.fps = fps
+        pygame.font.init()
+        if render_mode == "human":
+            pygame.display.init()
+            self.screen = pygame.display.set_mode((WIDTH, HEIGHT))
+            pygame.display.set_caption("EDTDoublePendulum-v0")
+        else:
+            self.screen = pygame.Surface((WIDTH, HEIGHT))
+        self.clock = pygame.time.Clock()
+        self.font = pygame.font.Font(None, 20)
+
+    def draw(
+        self,
+        model: EDTModel,
+        x: np.ndarray,
+        currents: np.ndarray,
+        max_current: float,
+        t: float,
+        xm: np.ndarray | None,
+    ) -> np.ndarray | None:
+        pg = self._pg
+        s = self.screen
+        s.fill((255, 255, 255))
+        p = model.params
+
+        # --- orbit view (left half), 1 px = scale m
+        cx, cy, half = 210, 200, 190
+        mu = p.mu
+        rc, eta, drc, deta = x[0], x[1], x[4], x[5]
+        h = rc * rc * deta
+        semi_latus = h * h / mu
+        ec, es = semi_latus / rc - 1.0, drc * h / mu
+        ecc = math.hypot(ec, es)
+        omega = eta - math.atan2(es, ec)
+        apo = semi_latus / max(1.0 - ecc, 1e-3)
+        scale = min(apo, 3.0 * rc) * 1.05 / half
+        pg.draw.circle(s, _EARTH, (cx, cy), max(2, int(p.earth_radius / scale)))
+        pts = []
+        for k in range(181):
+            nu = 2.0 * math.pi * k / 180
+            r = semi_latus / (1.0 + ecc * math.cos(nu))
+            if r <= 0 or r > 3.0 * rc:
+                continue
+            pts.append((cx + r * math.cos(nu + omega) / scale, cy - r * math.sin(nu + omega) / scale))
+        if len(pts) > 2:
+            pg.draw.lines(s, _ORBIT, ecc < 1.0, pts, 1)
+        c = (cx + rc * math.cos(eta) / scale, cy - rc * math.sin(eta) / scale)
+        pg.draw.circle(s, (200, 30, 30), (int(c[0]), int(c[1])), 4)
+
+        # --- close-up (right half): local frame, radial up, tether lengths exaggerated
+        ox, oy, length = 540, 90, 110.0  # px per tether
+        ltot = p.l1 + p.l2
+
+        def local_points(th1: float, th2: float) -> list[tuple[float, float]]:
+            # local x (radial) up on screen, local y (along-track) to the left, so z (orbit normal)
+            # points out of the screen as in the orbit view
+            pts_local = [(0.0, 0.0)]
+            for ang, lk in ((th1, p.l1), (th1 + th2, p.l2)):
+                lx, ly = pts_local[-1]
+                frac = 2.0 * lk / ltot
+                pts_local.append((lx + frac * math.cos(ang), ly + frac * math.sin(ang)))
+            return [(ox - length * py, oy - length * px) for px, py in pts_local]
+
+        if xm is not None:
+            pg.draw.lines(s, _REF, False, local_points(xm[0], xm[1]), 1)
+        sat = local_points(x[2], x[3])
+        pg.draw.lines(s, _TETHER, False, sat, 2)
+        for pt, colour, radius in zip(sat, _SATS, (8, 5, 5), strict=False):
+            pg.draw.circle(s, colour, (int(pt[0]), int(pt[1])), radius)
+        pg.draw.line(s, (220, 220, 220), (ox, oy + 10), (ox, oy + 2.1 * length), 1)
+        s.blit(self.font.render("<- along-track", True, (90, 90, 90)), (ox - 150, oy - 5))
+        if xm is not None:
+            s.blit(self.font.render("grey: reference", True, (120, 120, 120)), (ox + 60, oy - 5))
+        s.blit(self.font.render("local vertical (Earth below), tethers not to scale", True, (90, 90, 90)), (400, 395))
+
+        # --- currents
+        for k, (label, y) in enumerate((("I1", 330), ("I2", 360))):
+            frac = float(np.clip(currents[k] / max_current, -1.0, 1.0))
+            bx, bw = 470, 100
+            pg.draw.rect(s, (230, 230, 230), (bx - bw, y, 2 * bw, 14))
+            colour = (210, 50, 50) if frac >= 0 else (50, 80, 210)
+            x0 = bx if frac >= 0 else bx + frac * bw
+            pg.draw.rect(s, colour, (x0, y, abs(frac) * bw, 14))
+            s.blit(self.font.render(f"{label} = {currents[k]:+6.2f} A", True, (0, 0, 0)), (bx + bw + 8, y))
+        s.blit(self.font.render(f"t = {t / 7457.5:5.2f} orbits", True, (0, 0, 0)), (10, 395))
+
+        if self.render_mode == "human":
+            pg.event.pump()
+            self.clock.tick(self.fps)
+            pg.display.flip()
+            return None
+        return np.transpose(np.array(pg.surfarray.pixels3d(s)), axes=(1, 0, 2))
+
+    def close(self) -> None:
+        if self.render_mode == "human":
+            self._pg.display.quit()

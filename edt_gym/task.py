@@ -1,0 +1,225 @@
+"""The control tasks as pure functions: transition, cost, termination, initial states.
+
+Shared by :class:`edt_gym.env.EDTDoublePendulumEnv` and the vector environment
+(one compiled copy).  The physics comes from :mod:`edt_gym.kernel`.
+
+Cost of one step (dimensionless), with errors e_k and error rates de_k:
+
+* "stabilize": e1 = wrap(theta1 - pi), e2 = wrap(theta2), de_k = dtheta_k;
+* "track": e_k = wrap(thetaM_k - theta_k), de_k = dthetaM_k - dtheta_k;
+
+    c = (e1^2 + e2^2) / SIGMA_ANGLE^2 + (de1^2 + de2^2) / SIGMA_RATE^2
+        + RHO_CURRENT (I1^2 + I2^2) / I_REF^2,
+
+capped at COST_CAP, and the reward is r = -min(c, COST_CAP) * dt / DT_REF.
+The I^2 term is the ohmic loss, normalised by a fixed 10 A so that it has the
+same meaning whatever ``max_current`` is; the dt factor makes the return an
+approximation of the time integral of the cost, comparable across ``dt``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from edt_gym import kernel
+from edt_gym.dynamics import REFERENCE_RADIUS, orbit_state
+from edt_gym.observation import RATE_SCALE, encode_observation
+
+__all__ = [
+    "COST_CAP",
+    "DT_REF",
+    "RHO_CURRENT",
+    "SIGMA_ANGLE",
+    "SIGMA_RATE",
+    "STATUS_NAMES",
+    "RandomRanges",
+    "paper_initial_state",
+    "sample_initial_state",
+]
+
+SIGMA_ANGLE = 0.1  # rad, angle error of unit cost
+SIGMA_RATE = 0.1 * RATE_SCALE  # rad/s (8.4e-5), rate error of unit cost
+RHO_CURRENT = 0.05  # weight of the ohmic term
+I_REF = 10.0  # A, current of unit ohmic term (the paper's 10 A)
+COST_CAP = 100.0  # per-step cost cap (an angle error of 1 rad on one tether)
+DT_REF = 30.0  # s, the default control interval: reward = -cost at dt = DT_REF
+TUMBLE_ANGLE = 0.5 * math.pi  # rad, a tether past the local horizontal is tumbling
+TUMBLE_RATE = 10.0 * RATE_SCALE  # rad/s, a tether spinning faster is tumbling
+ESCAPE_RADIUS = 2.0 * REFERENCE_RADIUS  # m, beyond this the orbit left the modelled region
+
+STATUS_OK, STATUS_TUMBLING, STATUS_CRASH, STATUS_ESCAPE = 0, 1, 2, 3
+#: Termination reasons by status code, as reported in ``info["termination"]``.
+STATUS_NAMES = {STATUS_TUMBLING: "tumbling", STATUS_CRASH: "crash", STATUS_ESCAPE: "escape"}
+
+
+@nb.njit(cache=True, nogil=True)
+def _wrap(a):
+    return math.pi - ((math.pi - a) % (2.0 * math.pi))
+
+
+@nb.njit(cache=True, nogil=True)
+def min_radius(x, prm):
+    """Smallest distance (m) of the three satellites from Earth's centre (local frame, MODEL.md positions)."""
+    m0, m1, m2, l1, l2 = prm[0], prm[1], prm[2], prm[3], prm[4]
+    mt = m0 + m1 + m2
+    c1 = math.cos(x[2])
+    s1 = math.sin(x[2])
+    c2 = math.cos(x[2] + x[3])
+    s2 = math.sin(x[2] + x[3])
+    px = x[0] - ((m1 + m2) * l1 * c1 + m2 * l2 * c2) / mt
+    py = -((m1 + m2) * l1 * s1 + m2 * l2 * s2) / mt
+    r = math.hypot(px, py)
+    px += l1 * c1
+    py += l1 * s1
+    r = min(r, math.hypot(px, py))
+    px += l2 * c2
+    py += l2 * s2
+    return min(r, math.hypot(px, py))
+
+
+@nb.njit(cache=True, nogil=True)
+def step_cost(x, xm, tracking, i1, i2):
+    """Uncapped dimensionless cost of the state after a step and the currents (A) applied in it."""
+    if tracking:
+        e1 = _wrap(xm[0] - x[2])
+        e2 = _wrap(xm[1] - x[3])
+        d1 = xm[2] - x[6]
+        d2 = xm[3] - x[7]
+    else:
+        e1 = _wrap(x[2] - math.pi)
+        e2 = _wrap(x[3])
+        d1 = x[6]
+        d2 = x[7]
+    return (
+        (e1 * e1 + e2 * e2) / (SIGMA_ANGLE * SIGMA_ANGLE)
+        + (d1 * d1 + d2 * d2) / (SIGMA_RATE * SIGMA_RATE)
+        + RHO_CURRENT * (i1 * i1 + i2 * i2) / (I_REF * I_REF)
+    )
+
+
+@nb.njit(cache=True, nogil=True)
+def status(x, prm):
+    """Termination status code of a plant state: STATUS_OK, _TUMBLING, _CRASH or _ESCAPE."""
+    if not (min_radius(x, prm) > prm[7]):  # also catches NaN
+        return STATUS_CRASH
+    if x[0] > ESCAPE_RADIUS:
+        return STATUS_ESCAPE
+    if abs(_wrap(x[2] - math.pi)) > TUMBLE_ANGLE or abs(_wrap(x[2] + x[3] - math.pi)) > TUMBLE_ANGLE:
+        return STATUS_TUMBLING
+    if abs(x[6]) > TUMBLE_RATE or abs(x[7]) > TUMBLE_RATE:
+        return STATUS_TUMBLING
+    return STATUS_OK
+
+
+@nb.njit(cache=True, nogil=True)
+def action_to_currents(action, max_current, out):
+    """Clip a normalised action (2,) to [-1, 1] and scale it to currents (A) in ``out`` (2,).
+
+    Returns -1 (and leaves ``out`` untouched) if an entry is not finite, 1 if
+    an entry was clipped, else 0.
+    """
+    if not (math.isfinite(action[0]) and math.isfinite(action[1])):
+        return -1
+    code = 0
+    for k in range(2):
+        a = float(action[k])
+        if a > 1.0:
+            a = 1.0
+            code = 1
+        elif a < -1.0:
+            a = -1.0
+            code = 1
+        out[k] = a * max_current
+    return code
+
+
+@nb.njit(cache=True, nogil=True)
+def transition(x, xm, tracking, i1, i2, t, prm, a_m, h, nsub, low, high, obs):
+    """One control interval: integrate plant (and unforced reference) in place, then observe.
+
+    Args:
+        x: plant state (8,), advanced in place.  xm: reference state (4,), advanced in place when tracking.
+        i1, i2: currents (A), held over the interval.  t: time at the start of the interval (s).
+        prm: packed parameters.  a_m: reference radius (m).  h, nsub: RK4 step (s) and count.
+        low, high: observation bounds.  obs: output observation (float32).
+    Returns:
+        (uncapped cost, status code) of the new state.
+    """
+    kernel.rk4_plant(x, i1, i2, prm, h, nsub)
+    if tracking:
+        kernel.rk4_reference(xm, t, a_m, 0.0, 0.0, prm, h, nsub)
+    encode_observation(x, xm, tracking, low, high, obs)
+    return step_cost(x, xm, tracking, i1, i2), status(x, prm)
+
+
+# ------------------------------------------------------------ initial states
+PAPER_PERIGEE = 6_600_000.0  # m
+PAPER_DETA = 1.28994e-3  # rad/s, the paper's printed initial anomaly rate
+
+
+def paper_initial_state(tracking: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's initial conditions (MODEL.md, "The paper's scenarios"): plant (8,) and reference (4,)."""
+    theta1 = 0.9 * math.pi if tracking else math.pi
+    x = np.array([PAPER_PERIGEE, 0.0, theta1, 0.2, 0.0, PAPER_DETA, 0.0, 0.0])
+    xm = np.array([math.pi + 0.1, 0.0, 0.0, 0.0]) if tracking else np.zeros(4)
+    return x, xm
+
+
+@dataclass(frozen=True)
+class RandomRanges:
+    """Ranges of the ``initial_state="random"`` draws (uniform; angles rad, rates rad/s).
+
+    The orbit of C is Keplerian with perigee ``perigee_radius`` (m), an
+    eccentricity in ``eccentricity`` and a true anomaly in ``true_anomaly``.
+    Plant: theta1 = pi + U(+-theta1), theta2 = U(+-theta2), dtheta_k = U(+-rate).
+    Reference ("track"): thetaM1 = pi + U(+-reference_theta1), thetaM2 = U(+-reference_theta2), at rest.
+    """
+
+    perigee_radius: float = PAPER_PERIGEE
+    eccentricity: tuple[float, float] = (0.15, 0.25)
+    true_anomaly: tuple[float, float] = (-math.pi, math.pi)
+    theta1: float = 0.3
+    theta2: float = 0.3
+    rate: float = 1.0e-4
+    reference_theta1: float = 0.15
+    reference_theta2: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("perigee_radius", "theta1", "theta2", "rate", "reference_theta1", "reference_theta2"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"RandomRanges.{name} must be a finite number >= 0, got {v!r}")
+        for name in ("eccentricity", "true_anomaly"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ValueError(f"RandomRanges.{name} must be a finite (low, high) with low <= high, got {(lo, hi)!r}")
+        if not 0.0 <= self.eccentricity[0] <= self.eccentricity[1] < 1.0:
+            raise ValueError(f"RandomRanges.eccentricity must lie in [0, 1), got {self.eccentricity!r}")
+        if self.theta1 >= TUMBLE_ANGLE:
+            raise ValueError(f"RandomRanges.theta1 must be below the tumbling bound pi/2, got {self.theta1!r}")
+
+
+def sample_initial_state(
+    rng: np.random.Generator, ranges: RandomRanges, tracking: bool, mu: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Draw a plant state (8,) and a reference state (4,) from ``ranges`` with ``rng``.
+
+    The draw order is fixed (eccentricity, anomaly, theta1, theta2, two rates,
+    then two reference angles), so a seed fixes the state.
+    """
+    e = rng.uniform(*ranges.eccentricity)
+    eta = rng.uniform(*ranges.true_anomaly)
+    orbit = orbit_state(ranges.perigee_radius, e, eta, mu)
+    th1 = math.pi + rng.uniform(-ranges.theta1, ranges.theta1)
+    th2 = rng.uniform(-ranges.theta2, ranges.theta2)
+    d1, d2 = rng.uniform(-ranges.rate, ranges.rate, size=2)
+    x = np.array([orbit.radius, eta, th1, th2, orbit.radial_rate, orbit.anomaly_rate, d1, d2])
+    xm = np.zeros(4)
+    if tracking:
+        xm[0] = math.pi + rng.uniform(-ranges.reference_theta1, ranges.reference_theta1)
+        xm[1] = rng.uniform(-ranges.reference_theta2, ranges.reference_theta2)
+    return x, xm
