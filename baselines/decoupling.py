@@ -1,0 +1,107 @@
+"""Decoupling control (paper Eqs. 6-10; MODEL.md, "Controllers").
+
+Outputs h = (theta1, theta2) have relative degree 2, so with
+a(x) = f[2:4] and b(x) = g[2:4, :] (paper Eq. 7) the law
+
+    u = b(x)^-1 (-a(x) + v),   v1 = -KP1 wrap(theta1 - pi) - KD1 dtheta1,
+                               v2 = -KP2 wrap(theta2)      - KD2 dtheta2
+
+(paper Eqs. 8, 10) gives d^2 theta = v exactly (Eq. 9) while the current is
+not saturated.  Gains: KP = 2.5e-6 s^-2, KD = 1.0e-3 s^-1 (the paper prints
+"A/rad", but they act on angular accelerations).
+
+Conditioning of b: over a 1-degree grid of all (theta1, theta2) and orbit
+radii 6600-9900 km its 2-norm condition number lies between 2.1 and 7.0 (the
+largest with both tethers pointing up, theta1 = theta2 = 0; 6.7 at the target
+theta1 = pi, theta2 = 0): ``python benchmarks/conditioning.py``.  The solve is
+therefore a plain batched linear solve; should b ever be worse conditioned
+than ``cond_limit`` (only possible with degenerate parameters) the least-
+squares (pseudo-inverse) solution is used instead and counted in
+``fallbacks``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from baselines.policy import ControllerPolicy, check_gains
+from edt_gym.dynamics import wrap_angle
+from edt_gym.observation import DecodedObservation
+from edt_gym.params import EDTParams
+
+__all__ = ["PAPER_KD", "PAPER_KP", "DecouplingController", "solve_decoupling"]
+
+PAPER_KP = 2.5e-6  # s^-2
+PAPER_KD = 1.0e-3  # s^-1
+
+
+def solve_decoupling(b: np.ndarray, rhs: np.ndarray, cond_limit: float) -> tuple[np.ndarray, int]:
+    """Solve b u = rhs for batches b (N, 2, 2), rhs (N, 2); pseudo-inverse where cond(b) > cond_limit.
+
+    Returns the solutions (N, 2) and how many rows used the fallback.
+    """
+    cond = np.linalg.cond(b)
+    ok = np.isfinite(cond) & (cond <= cond_limit)
+    u = np.empty_like(rhs)
+    if ok.all():
+        return np.linalg.solve(b, rhs[..., None])[..., 0], 0
+    u[ok] = np.linalg.solve(b[ok], rhs[ok][..., None])[..., 0]
+    bad = ~ok
+    u[bad] = np.einsum("nij,nj->ni", np.linalg.pinv(b[bad], rcond=1.0 / cond_limit), rhs[bad])
+    return u, int(bad.sum())
+
+
+class DecouplingController(ControllerPolicy):
+    """The paper's decoupling controller, as physical-units law and as an SB3-style policy.
+
+    Args:
+        params: the controller's plant model (default: the paper's).
+        kp, kd: PD gains of the fictitious inputs (Eq. 10), one value or one per tether, s^-2 and s^-1.
+        max_current: saturation of each current, A (``math.inf`` for the ideal law).
+        action_scale: amperes per unit of normalised action (the environment's ``max_current``).
+        cond_limit: condition number of b above which the least-squares fallback is used.
+    """
+
+    def __init__(
+        self,
+        params: EDTParams | None = None,
+        kp: float | tuple[float, float] = PAPER_KP,
+        kd: float | tuple[float, float] = PAPER_KD,
+        max_current: float = 10.0,
+        action_scale: float | None = None,
+        cond_limit: float = 1e6,
+    ) -> None:
+        super().__init__(params, max_current, action_scale)
+        self.kp = check_gains("kp", kp)
+        self.kd = check_gains("kd", kd)
+        if not (math.isfinite(cond_limit) and cond_limit >= 1.0):
+            raise ValueError(f"cond_limit must be finite and >= 1, got {cond_limit!r}")
+        self.cond_limit = float(cond_limit)
+        self.fallbacks = 0
+
+    def __repr__(self) -> str:
+        return f"DecouplingController(kp={self.kp.tolist()}, kd={self.kd.tolist()}, max_current={self.max_current})"
+
+    def fictitious_input(self, x: np.ndarray) -> np.ndarray:
+        """v of paper Eq. 10 (rad/s^2) for state(s) (N, 8)."""
+        e = np.stack([wrap_angle(x[:, 2] - np.pi), wrap_angle(x[:, 3])], axis=-1)
+        return -self.kp * e - self.kd * x[:, 6:8]
+
+    def unsaturated_currents(self, x: np.ndarray) -> np.ndarray:
+        """u = b^-1 (-a + v) (A) before saturation, for state(s) (8,) or (N, 8)."""
+        xs = np.asarray(x, dtype=np.float64)
+        single = xs.ndim == 1
+        xs = xs.reshape(-1, 8) if xs.shape[-1:] == (8,) else xs
+        f, g = self.model.affine(xs)
+        u, n_bad = solve_decoupling(g[:, 2:4, :], -f[:, 2:4] + self.fictitious_input(xs), self.cond_limit)
+        self.fallbacks += n_bad
+        return u[0] if single else u
+
+    def currents(self, x: np.ndarray) -> np.ndarray:
+        """Saturated currents (A), shape (2,) or (N, 2), for plant state(s) (8,) or (N, 8)."""
+        return self.saturate(self.unsaturated_currents(x))
+
+    def currents_from_decoded(self, decoded: DecodedObservation) -> np.ndarray:
+        return self.currents(decoded.state)

@@ -1,0 +1,100 @@
+"""Model-following decoupling control (paper Eqs. 11-26; MODEL.md, "Controllers").
+
+The plant (elliptic orbit, state xP (8,)) follows the circular-orbit reference
+model (state xM = (thetaM1, thetaM2, dthetaM1, dthetaM2)).  With the output
+error e = thetaM - thetaP (Eq. 13, wrapped), QP = gP[2:4, :] (Eq. 21) and
+QM = gM (Eq. 22):
+
+    uP = QP^-1 [fM - fP[2:4] + z] + QP^-1 QM uM     (Eqs. 14, 23, 24)
+    z  = KP e + KD de                                (Eq. 25)
+
+which gives d^2 e = -KP e - KD de (Eq. 26) while unsaturated.  Gains:
+KP = 1.0e-6 s^-2, KD = 1.0e-3 s^-1 (poles 1e-3 (-0.5 +- j sqrt(3)/2) rad/s).
+QP is the decoupling matrix b of :mod:`baselines.decoupling` and is solved the
+same way.  The reference is unforced (uM = 0) in the paper; a nonzero uM is
+supported.  Because gravity and the aligned dipole are axisymmetric, fM and gM
+do not depend on the time t, so the policy API (which sees no time) is exact.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from baselines.decoupling import solve_decoupling
+from baselines.policy import ControllerPolicy, check_gains
+from edt_gym.dynamics import REFERENCE_RADIUS, EDTModel, wrap_angle
+from edt_gym.observation import DecodedObservation
+from edt_gym.params import EDTParams
+
+__all__ = ["PAPER_KD", "PAPER_KP", "ModelFollowingController"]
+
+PAPER_KP = 1.0e-6  # s^-2
+PAPER_KD = 1.0e-3  # s^-1
+
+
+class ModelFollowingController(ControllerPolicy):
+    """The paper's model-following decoupling controller.
+
+    Args:
+        params: the controller's model of plant and reference (default: the paper's).
+        kp, kd: gains of z (Eq. 25), one value or one per output, s^-2 and s^-1.
+        max_current: saturation of each current, A (``math.inf`` for the ideal law).
+        action_scale: amperes per unit of normalised action (the environment's ``max_current``).
+        reference_radius: radius of the reference model's circular orbit, m.
+        cond_limit: condition number of QP above which the least-squares fallback is used.
+    """
+
+    needs_reference = True
+
+    def __init__(
+        self,
+        params: EDTParams | None = None,
+        kp: float | tuple[float, float] = PAPER_KP,
+        kd: float | tuple[float, float] = PAPER_KD,
+        max_current: float = 10.0,
+        action_scale: float | None = None,
+        reference_radius: float = REFERENCE_RADIUS,
+        cond_limit: float = 1e6,
+    ) -> None:
+        super().__init__(params, max_current, action_scale)
+        self.model = EDTModel(self.model.params, reference_radius=reference_radius)
+        self.kp = check_gains("kp", kp)
+        self.kd = check_gains("kd", kd)
+        if not (math.isfinite(cond_limit) and cond_limit >= 1.0):
+            raise ValueError(f"cond_limit must be finite and >= 1, got {cond_limit!r}")
+        self.cond_limit = float(cond_limit)
+        self.fallbacks = 0
+
+    def __repr__(self) -> str:
+        return f"ModelFollowingController(kp={self.kp.tolist()}, kd={self.kd.tolist()}, max_current={self.max_current})"
+
+    def unsaturated_currents(
+        self, x: np.ndarray, xm: np.ndarray, t: float | np.ndarray = 0.0, um: np.ndarray | None = None
+    ) -> np.ndarray:
+        """uP (A) before saturation for plant state(s) (8,)/(N, 8), reference state(s) (4,)/(N, 4), time(s) t (s)."""
+        xs = np.asarray(x, dtype=np.float64)
+        xms = np.asarray(xm, dtype=np.float64)
+        single = xs.ndim == 1
+        xs = xs.reshape(-1, 8)
+        xms = np.broadcast_to(xms.reshape(-1, 4), (xs.shape[0], 4))
+        fp, gp = self.model.affine(xs)
+        fm, gm = self.model.reference_affine(np.ascontiguousarray(xms), t)
+        e = wrap_angle(xms[:, :2] - xs[:, 2:4])
+        de = xms[:, 2:4] - xs[:, 6:8]
+        rhs = fm - fp[:, 2:4] + self.kp * e + self.kd * de
+        if um is not None:
+            rhs = rhs + np.einsum("nij,nj->ni", gm, np.broadcast_to(np.asarray(um, dtype=np.float64), (xs.shape[0], 2)))
+        u, n_bad = solve_decoupling(gp[:, 2:4, :], rhs, self.cond_limit)
+        self.fallbacks += n_bad
+        return u[0] if single else u
+
+    def currents(
+        self, x: np.ndarray, xm: np.ndarray, t: float | np.ndarray = 0.0, um: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Saturated currents (A), shape (2,) or (N, 2)."""
+        return self.saturate(self.unsaturated_currents(x, xm, t, um))
+
+    def currents_from_decoded(self, decoded: DecodedObservation) -> np.ndarray:
+        return self.currents(decoded.state, decoded.reference)
