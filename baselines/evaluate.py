@@ -1,8 +1,11 @@
 """edt-eval: reproduce the paper's simulations and compare policies on the environment.
 
     edt-eval paper [--out DIR] [--orbits 3]
-    edt-eval env --task {stabilize,track} --policy NAME [--policy NAME ...]
+    edt-eval env [--task {stabilize,track} | --scenario NAME] --policy NAME [--policy NAME ...]
                  --episodes N --seed S [--json FILE] [--out DIR]
+
+NAME is ``zero``, ``random``, ``decoupling``, ``model-following`` or the path
+of a model saved by ``train.py`` (``*.zip`` with its ``.json`` config beside it).
 
 Also ``python -m baselines.evaluate``.  Metrics of ``env`` (per episode, then
 averaged over episodes; the angle error is the Euclidean norm of the task's two
@@ -104,10 +107,27 @@ def run_episode(env, policy, seed: int) -> EpisodeMetrics:
         xms.append(info.get("reference", np.zeros(4)))
         us.append(info["currents"])
     t, x, xm, u = np.array(ts), np.array(xs), np.array(xms), np.array(us)
+    return _episode_metrics(task, env.unwrapped.dt, ret, terminated, t, x, xm, u)
+
+
+def _summarise(results: list[EpisodeMetrics]) -> dict[str, Any]:
+    rets = np.array([r.ret for r in results])
+    settled = [r.settling_time for r in results if math.isfinite(r.settling_time)]
+    return {
+        "mean_return": float(rets.mean()),
+        "std_return": float(rets.std()),
+        "mean_final_error": float(np.mean([r.final_error for r in results])),
+        "mean_settling_time": float(np.mean(settled)) if settled else None,
+        "mean_peak_current": float(np.mean([r.peak_current for r in results])),
+        "mean_current_sq_integral": float(np.mean([r.current_sq_integral for r in results])),
+        "success_rate": float(np.mean([r.success for r in results])),
+    }
+
+
+def _episode_metrics(task, dt, ret, terminated, t, x, xm, u) -> EpisodeMetrics:
     err = np.linalg.norm(angle_errors(task, x, xm), axis=-1)
-    dt = env.unwrapped.dt
     return EpisodeMetrics(
-        ret=ret,
+        ret=float(ret),
         final_error=float(err[-1]),
         settling_time=settling_time(t, err),
         peak_current=float(np.abs(u).max()),
@@ -115,6 +135,61 @@ def run_episode(env, policy, seed: int) -> EpisodeMetrics:
         terminated=bool(terminated),
         trace={"t": t, "x": x, "xm": xm, "u": u},
     )
+
+
+def evaluate_batched(
+    env_kwargs: dict[str, Any], policy, episodes: int, seed: int, progress: bool = False, label: str = ""
+) -> tuple[dict[str, Any], list[EpisodeMetrics]]:
+    """The same evaluation as :func:`evaluate_policy_metrics` in one batched rollout of the native vector env.
+
+    Environment k runs the episode of seed ``seed + k`` (the vector env's seeding rule), so for a
+    deterministic policy the results equal the sequential ones exactly.
+    """
+    from gymnasium.vector import AutoresetMode
+
+    from edt_gym.vector_env import EDTDoublePendulumVectorEnv
+
+    venv = EDTDoublePendulumVectorEnv(episodes, autoreset_mode=AutoresetMode.DISABLED, **env_kwargs)
+    obs, info = venv.reset(seed=seed)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    n = episodes
+    ts, xs, xms, us = [info["t"]], [info["state"]], [info.get("reference", np.zeros((n, 4)))], [np.zeros((n, 2))]
+    rets = np.zeros(n)
+    lengths = np.zeros(n, dtype=np.int64)
+    term = np.zeros(n, dtype=bool)
+    done = np.zeros(n, dtype=bool)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=venv.max_episode_steps, desc=label or "steps", unit="step", leave=False)
+    first = True
+    while not done.all():
+        action, _ = policy.predict(obs, episode_start=np.full(n, first), deterministic=True)
+        first = False
+        obs, rewards, terminated, truncated, info = venv.step(np.asarray(action, dtype=np.float32).reshape(n, 2))
+        live = ~done
+        rets[live] += rewards[live]
+        lengths[live] += 1
+        term |= terminated
+        done |= terminated | truncated
+        ts.append(info["t"])
+        xs.append(info["state"])
+        xms.append(info.get("reference", np.zeros((n, 4))))
+        us.append(info["currents"])
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    t, x, xm, u = np.array(ts), np.array(xs), np.array(xms), np.array(us)
+    dt = venv.dt
+    results = [
+        _episode_metrics(venv.task, dt, rets[k], term[k], t[: L + 1, k], x[: L + 1, k], xm[: L + 1, k], u[: L + 1, k])
+        for k, L in enumerate(lengths)
+    ]
+    venv.close()
+    return _summarise(results), results
 
 
 def evaluate_policy_metrics(
@@ -129,22 +204,22 @@ def evaluate_policy_metrics(
         seeds = tqdm(seeds, desc=label or "episodes", unit="ep", leave=False)
     results = [run_episode(env, policy, s) for s in seeds]
     env.close()
-    rets = np.array([r.ret for r in results])
-    settled = [r.settling_time for r in results if math.isfinite(r.settling_time)]
-    summary = {
-        "mean_return": float(rets.mean()),
-        "std_return": float(rets.std()),
-        "mean_final_error": float(np.mean([r.final_error for r in results])),
-        "mean_settling_time": float(np.mean(settled)) if settled else None,
-        "mean_peak_current": float(np.mean([r.peak_current for r in results])),
-        "mean_current_sq_integral": float(np.mean([r.current_sq_integral for r in results])),
-        "success_rate": float(np.mean([r.success for r in results])),
-    }
+    summary = _summarise(results)
     return summary, results
 
 
 def make_policy(name: str, task: str, max_current: float, seed: int):
-    """A baseline by name, acting on an environment with current limit ``max_current`` (A)."""
+    """A baseline by name, or a trained agent by path, acting on an env with current limit ``max_current`` (A)."""
+    if name.endswith(".zip"):
+        from baselines.agent import load_agent
+
+        try:
+            agent = load_agent(name)
+        except ValueError as e:
+            raise CLIError(str(e)) from None
+        if agent.config["env_kwargs"]["task"] != task:
+            raise CLIError(f"model {name!r} was trained for task {agent.config['env_kwargs']['task']!r}, not {task!r}")
+        return agent
     if name == "zero":
         return ZeroPolicy()
     if name == "random":
@@ -338,8 +413,20 @@ def command_env(args, console) -> dict[str, Any]:
     from rich.table import Table
 
     import edt_gym  # noqa: F401
+    from edt_gym import scenarios
 
-    env_kwargs = {"task": args.task}
+    if args.scenario is not None:
+        try:
+            scenario = scenarios.get(args.scenario)
+        except ValueError as e:
+            raise CLIError(str(e)) from None
+        if args.task is not None and args.task != scenario.task:
+            raise CLIError(f"--task {args.task} contradicts --scenario {args.scenario} (task {scenario.task})")
+        env_kwargs = scenario.env_kwargs()
+        args.task = scenario.task
+    else:
+        args.task = args.task or "stabilize"
+        env_kwargs = {"task": args.task}
 
     def factory():
         return gym.make("EDTDoublePendulum-v0", **env_kwargs)
@@ -349,14 +436,22 @@ def command_env(args, console) -> dict[str, Any]:
     probe.close()
     policies = {name: make_policy(name, args.task, max_current, args.seed) for name in args.policy}
     report: dict[str, Any] = {"task": args.task, "episodes": args.episodes, "seed": args.seed, "policies": {}}
+    if args.scenario is not None:
+        report["scenario"] = args.scenario
     firsts = {}
-    for name, policy in policies.items():
-        summary, results = evaluate_policy_metrics(
-            factory, policy, args.episodes, args.seed, progress=not args.quiet, label=name
-        )
+    for name, policy in policies.items():  # names may be paths: keep them as given
+        if args.sequential:
+            summary, results = evaluate_policy_metrics(
+                factory, policy, args.episodes, args.seed, progress=not args.quiet, label=name
+            )
+        else:
+            summary, results = evaluate_batched(
+                env_kwargs, policy, args.episodes, args.seed, progress=not args.quiet, label=name
+            )
         report["policies"][name] = summary
         firsts[name] = results[0].trace
-    table = Table(title=f"{args.task}: {args.episodes} episodes, seeds {args.seed}…{args.seed + args.episodes - 1}")
+    where = args.scenario or args.task
+    table = Table(title=f"{where}: {args.episodes} episodes, seeds {args.seed}…{args.seed + args.episodes - 1}")
     for col in ("policy", "return (mean ± std)", "final error [rad]", "settling [s]", "peak |I| [A]", "∫I² dt [A²s]"):
         table.add_column(col, justify="right" if col != "policy" else "left")
     table.add_column("success", justify="right")
@@ -375,8 +470,8 @@ def command_env(args, console) -> dict[str, Any]:
         Path(args.json).write_text(json.dumps(report, indent=2))
         console.print(f"wrote {args.json}")
     if args.out:
-        _episode_figure(args.task, args.out / f"env-{args.task}.png", firsts)
-        console.print(f"wrote {args.out}/env-{args.task}.png")
+        _episode_figure(args.task, args.out / f"env-{where}.png", firsts)
+        console.print(f"wrote {args.out}/env-{where}.png")
     return report
 
 
@@ -451,13 +546,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=_writable_dir, default=Path("out/paper"), help="output directory")
     p.add_argument("--orbits", type=_positive_float, default=3.0, help="simulated orbits (default 3)")
     e = sub.add_parser("env", help="roll policies out through gymnasium.make")
-    e.add_argument("--task", choices=("stabilize", "track"), default="stabilize")
-    e.add_argument("--policy", action="append", required=True, help=f"one of {', '.join(POLICY_NAMES)}; repeatable")
+    e.add_argument("--task", choices=("stabilize", "track"), help="default stabilize (or the scenario's task)")
+    e.add_argument("--scenario", help="a named scenario of edt_gym.scenarios (sets the task and the env arguments)")
+    e.add_argument(
+        "--policy", action="append", required=True, help=f"one of {', '.join(POLICY_NAMES)} or a model .zip; repeatable"
+    )
     e.add_argument("--episodes", type=_positive_int, default=10)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", help="write the summary as JSON to this file")
     e.add_argument("--out", type=_writable_dir, help="directory for plots of each policy's first episode")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
+    e.add_argument(
+        "--sequential",
+        action="store_true",
+        help="episodes one by one through gymnasium.make (default: one batched rollout of the native vector env)",
+    )
     return parser
 
 
@@ -475,7 +578,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if not parent.is_dir() or not os.access(parent, os.W_OK):
                     raise CLIError(f"cannot write --json file {args.json!r}: directory missing or not writable")
             for name in args.policy:
-                if name not in POLICY_NAMES:
+                if name not in POLICY_NAMES and not name.endswith(".zip"):
                     raise CLIError(f"unknown policy {name!r}; choose from {', '.join(POLICY_NAMES)}")
             command_env(args, console)
     except CLIError as e:

@@ -17,5 +17,6 @@ ENV_ID = "EDTDoublePendulum-v0"
 register(
     id=ENV_ID,
     entry_point="edt_gym.env:EDTDoublePendulumEnv",
+    vector_entry_point="edt_gym.vector_env:EDTDoublePendulumVectorEnv",
     # no max_episode_steps: the environment truncates after `episode_orbits` orbital periods itself
 )

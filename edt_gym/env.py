@@ -276,16 +276,16 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an episode; ``options`` may give ``{"state": x (8,), "reference": xM (4,)}`` explicitly."""
         super().reset(seed=seed)
-        rng = self.np_random
-        if self.param_spread:
-            changes = {
-                k: getattr(self.nominal_params, k) * (1.0 + rng.uniform(-s, s)) for k, s in self.param_spread.items()
-            }
-            self._set_params(self.nominal_params.replace(**changes))
-        if self.initial_state == "paper":
-            x, xm = _task.paper_initial_state(self.tracking)
-        else:
-            x, xm = _task.sample_initial_state(rng, self.random_ranges, self.tracking, self.params.mu)
+        params, x, xm = _task.draw_episode(
+            self.np_random,
+            self.nominal_params,
+            self.param_spread,
+            self.initial_state,
+            self.random_ranges,
+            self.tracking,
+        )
+        if params is not self.model.params:
+            self._set_params(params)
         if options:
             unknown = set(options) - {"state", "reference"}
             if unknown:
@@ -379,8 +379,7 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
     def _observation(self) -> np.ndarray:
         obs = self._obs.copy()
         if self.observation_noise > 0.0:
-            obs += self.np_random.normal(0.0, self.observation_noise, size=obs.shape).astype(np.float32)
-            np.clip(obs, self._low, self._high, out=obs)
+            _task.add_observation_noise(obs, self.np_random, self.observation_noise, self._low, self._high)
         return obs
 
     def _info(self, termination: str | None) -> dict[str, Any]:

@@ -203,6 +203,36 @@ class RandomRanges:
             raise ValueError(f"RandomRanges.theta1 must be below the tumbling bound pi/2, got {self.theta1!r}")
 
 
+def draw_episode(
+    rng: np.random.Generator,
+    nominal_params,
+    param_spread: dict[str, float],
+    initial_state: str,
+    ranges: RandomRanges,
+    tracking: bool,
+):
+    """The random part of a reset, in its fixed draw order: plant parameters, then the initial state.
+
+    Returns ``(params, x (8,), xm (4,))``.  ``param_spread`` maps EDTParams
+    fields to relative half-widths (field = nominal * (1 + U(+-w)), in field order).
+    """
+    params = nominal_params
+    if param_spread:
+        changes = {k: getattr(nominal_params, k) * (1.0 + rng.uniform(-w, w)) for k, w in param_spread.items()}
+        params = nominal_params.replace(**changes)
+    if initial_state == "paper":
+        x, xm = paper_initial_state(tracking)
+    else:
+        x, xm = sample_initial_state(rng, ranges, tracking, params.mu)
+    return params, x, xm
+
+
+def add_observation_noise(obs: np.ndarray, rng: np.random.Generator, sigma: float, low, high) -> None:
+    """Add N(0, sigma^2) noise (one draw per entry, float32) to ``obs`` in place and clip it to the bounds."""
+    obs += rng.normal(0.0, sigma, size=obs.shape).astype(np.float32)
+    np.clip(obs, low, high, out=obs)
+
+
 def sample_initial_state(
     rng: np.random.Generator, ranges: RandomRanges, tracking: bool, mu: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -223,3 +253,37 @@ def sample_initial_state(
         xm[0] = math.pi + rng.uniform(-ranges.reference_theta1, ranges.reference_theta1)
         xm[1] = rng.uniform(-ranges.reference_theta2, ranges.reference_theta2)
     return x, xm
+
+
+# ------------------------------------------------------------- batched transition
+@nb.njit(cache=True, nogil=True)
+def actions_finite(actions):
+    """True if every entry of the (N, 2) action array is finite."""
+    for i in range(actions.shape[0]):
+        for k in range(actions.shape[1]):
+            if not math.isfinite(actions[i, k]):
+                return False
+    return True
+
+
+def _transition_batch(xs, xms, tracking, actions, max_current, ts, prms, a_m, h, nsub, low, high, active, obs,
+                      currents, costs, codes, clipped):  # fmt: skip
+    """One control interval for every row i with ``active[i]`` (the others are left untouched).
+
+    xs (N, 8), xms (N, 4): advanced in place.  actions (N, 2): normalised, finite (checked by the caller).
+    ts (N,): times at the start of the interval (s).  prms (N, 8): each row's packed parameters.
+    Outputs per row: obs (N, n_obs) float32, currents (N, 2) A, costs (N,) uncapped, codes (N,) status,
+    clipped (N,) whether the action was clipped.
+    """
+    for i in nb.prange(xs.shape[0]):
+        if not active[i]:
+            continue
+        clipped[i] = action_to_currents(actions[i], max_current, currents[i]) == 1
+        costs[i], codes[i] = transition(
+            xs[i], xms[i], tracking, currents[i, 0], currents[i, 1], ts[i], prms[i], a_m, h, nsub, low, high, obs[i]
+        )
+
+
+#: Serial and multi-threaded compilations of the same batched transition.
+transition_batch = nb.njit(cache=True, nogil=True)(_transition_batch)
+transition_batch_parallel = nb.njit(cache=True, nogil=True, parallel=True)(_transition_batch)

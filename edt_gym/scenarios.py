@@ -1,0 +1,95 @@
+"""Named presets of environment arguments: a ladder from the paper's setting to harder ones.
+
+Used by ``train.py --scenario NAME`` and ``edt-eval env --scenario NAME``.
+Every scenario is a set of keyword arguments of ``EDTDoublePendulum-v0``;
+:func:`make` builds it through ``gymnasium.make``.  The baselines always keep
+the nominal (paper) model, whatever the plant is.
+
+| name | task | what changes | purpose |
+|---|---|---|---|
+| nominal | stabilize | nothing: paper parameters, random starts | the paper's setting |
+| saturated | stabilize | max_current 3 A; theta1 - pi, theta2 ~ U(+-0.5 rad) | the paper's law saturates and degrades |
+| mismatch | stabilize | plant m1, m2 x (1 + U(+-30 %)), l1, l2 x (1 + U(+-5 %)) per episode | model error |
+| noisy | stabilize | Gaussian observation noise, std 0.01 per entry | sensing error |
+| coarse | stabilize | dt = 120 s (4 x the default) | the sampled-data effect grows with dt |
+| track-* | track | the same five for the tracking task | the paper's Fig. 3 task |
+
+Observation noise of 0.01 (observation units) is about 0.01 rad on every angle,
+0.01 n = 8.4e-6 rad/s on every rate, 82 km on Rc and 1 % on deta.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+import gymnasium as gym
+
+from edt_gym.task import RandomRanges
+
+__all__ = ["SCENARIOS", "Scenario", "get", "make"]
+
+ENV_ID = "EDTDoublePendulum-v0"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named set of environment arguments."""
+
+    name: str
+    purpose: str
+    kwargs: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
+
+    @property
+    def task(self) -> str:
+        return self.kwargs.get("task", "stabilize")
+
+    def env_kwargs(self, **overrides: Any) -> dict[str, Any]:
+        """The scenario's keyword arguments, updated with ``overrides``."""
+        return {**self.kwargs, **overrides}
+
+
+_SATURATED_RANGES = RandomRanges(theta1=0.5, theta2=0.5)
+_MISMATCH = {"m1": 0.3, "m2": 0.3, "l1": 0.05, "l2": 0.05}
+
+_BASE = {
+    "nominal": ("paper parameters, random starts", {}),
+    "saturated": (
+        "max_current 3 A and initial errors up to 0.5 rad: the paper's law saturates and degrades",
+        {"max_current": 3.0, "random_ranges": _SATURATED_RANGES},
+    ),
+    "mismatch": (
+        "plant subsatellite masses +-30 %, tether lengths +-5 % drawn per episode; controllers keep the nominal model",
+        {"param_spread": _MISMATCH},
+    ),
+    "noisy": ("Gaussian observation noise of std 0.01 per entry", {"observation_noise": 0.01}),
+    "coarse": ("control interval 120 s, 4 x the default", {"dt": 120.0}),
+}
+
+
+def _build() -> dict[str, Scenario]:
+    out = {}
+    for name, (purpose, kwargs) in _BASE.items():
+        out[name] = Scenario(name, purpose, MappingProxyType({"task": "stabilize", **kwargs}))
+        out[f"track-{name}"] = Scenario(
+            f"track-{name}", f"tracking: {purpose}", MappingProxyType({"task": "track", **kwargs})
+        )
+    return out
+
+
+#: All scenarios by name.
+SCENARIOS: dict[str, Scenario] = _build()
+
+
+def get(name: str) -> Scenario:
+    """The scenario called ``name``; ``ValueError`` listing the names otherwise."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}") from None
+
+
+def make(name: str, **overrides: Any) -> gym.Env:
+    """``gymnasium.make`` of the scenario's environment, with keyword ``overrides``."""
+    return gym.make(ENV_ID, **get(name).env_kwargs(**overrides))

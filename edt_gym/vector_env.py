@@ -1,0 +1,263 @@
+"""Native vector environment: N copies of EDTDoublePendulum-v0 stepped by one call of the compiled kernel.
+
+``gymnasium.make_vec("EDTDoublePendulum-v0", num_envs=N,
+vectorization_mode="vector_entry_point", **kwargs)`` returns
+:class:`EDTDoublePendulumVectorEnv`.  Physics, observation, cost and
+termination of all N environments run in one call of
+:func:`edt_gym.task.transition_batch` (multi-threaded over the cores from
+``parallel_threshold`` environments on); every argument of the single
+environment is accepted, so every scenario of :mod:`edt_gym.scenarios` works.
+
+Seeding rule (the same as ``SyncVectorEnv``): ``reset(seed=s)`` seeds
+environment i with ``s + i``; ``reset(seed=[s0, s1, ...])`` seeds each
+explicitly.  Each environment owns a generator made exactly as the single
+environment's ``reset(seed=...)`` makes it, and draws from it in the same
+order (plant parameters, initial state, observation noise), so environment i
+is bit-for-bit the single environment reset with its seed -- observations,
+rewards, terminations and truncations, also across autoresets (later
+episodes continue the environment's generator, as ``reset()`` without a seed
+does in the single environment).
+
+Autoreset: ``metadata["autoreset_mode"]`` is ``NEXT_STEP`` by default
+(Gymnasium's convention: the step after an episode ends resets that
+environment, ignoring its action, with reward 0); ``SAME_STEP`` (reset inside
+the ending step, its last observation in ``info["final_obs"]``; the other
+``info`` entries then describe the step taken, i.e. the final state) and
+``DISABLED`` (an ended environment is frozen: not stepped, reward 0, until
+``reset``) are available with ``autoreset_mode=``.
+
+``info`` holds arrays over the environments: ``state`` (N, 8), ``currents``
+(N, 2) A, ``t`` (N,) s, ``status`` (N,) (0 running, 1 tumbling, 2 crash,
+3 escape; names in :data:`edt_gym.task.STATUS_NAMES`), ``action_clipped``
+(N,), and ``reference`` (N, 4) for "track"; each with its Gymnasium ``_key``
+mask.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from edt_gym import task as _task
+from edt_gym.env import EDTDoublePendulumEnv
+from edt_gym.observation import encode_observation
+
+__all__ = ["EDTDoublePendulumVectorEnv"]
+
+
+class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
+    """N EDT environments in struct-of-arrays form (see the module docstring).
+
+    Args:
+        num_envs: number of environments N.
+        autoreset_mode: ``AutoresetMode`` (or its value string); default ``NEXT_STEP``.
+        parallel_threshold: from this many environments on, the kernel runs multi-threaded.
+        **kwargs: the single environment's arguments (validated by it); ``render_mode``
+            may be None or "rgb_array" (a tuple of frames, one per environment).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        parallel_threshold: int = 64,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        try:
+            autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}"
+            ) from None
+        if kwargs.get("render_mode") not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {kwargs['render_mode']!r}")
+        self._template = EDTDoublePendulumEnv(**kwargs)  # validates every argument, owns the constants
+        t = self._template
+        self.num_envs = int(num_envs)
+        self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
+        self.autoreset_mode = autoreset_mode
+        self.render_mode = t.render_mode
+        self.single_observation_space = t.observation_space
+        self.single_action_space = t.action_space
+        self.observation_space = batch_space(t.observation_space, self.num_envs)
+        self.action_space = batch_space(t.action_space, self.num_envs)
+        self.task, self.tracking, self.dt, self.max_current = t.task, t.tracking, t.dt, t.max_current
+        self.max_episode_steps = t.max_episode_steps
+        self._kernel = (
+            _task.transition_batch_parallel if self.num_envs >= parallel_threshold else _task.transition_batch
+        )
+
+        n, n_obs = self.num_envs, t.observation_space.shape[0]
+        self._x = np.zeros((n, 8))
+        self._xm = np.zeros((n, 4))
+        self._t = np.zeros(n)
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._prm = np.tile(t.model.packed_params, (n, 1))
+        self._params = [t.nominal_params] * n
+        self._obs = np.zeros((n, n_obs), dtype=np.float32)
+        self._currents = np.zeros((n, 2))
+        self._costs = np.zeros(n)
+        self._codes = np.zeros(n, dtype=np.int64)
+        self._clipped = np.zeros(n, dtype=np.bool_)
+        self._done = np.zeros(n, dtype=np.bool_)  # the episode ended at the last step
+        self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
+        self._mask = np.ones(n, dtype=np.bool_)
+        self._renderer = None
+
+    # --------------------------------------------------------------- helpers
+    @property
+    def params(self) -> list:
+        """The plant parameters of each environment's current episode."""
+        return list(self._params)
+
+    @property
+    def state(self) -> np.ndarray:
+        """A copy of the plant states (N, 8)."""
+        return self._x.copy()
+
+    def decode_observation(self, obs: np.ndarray):
+        """Physical states of a batch of observations (see :mod:`edt_gym.observation`)."""
+        return self._template.decode_observation(obs)
+
+    def _reset_one(self, i: int, seed: int | None) -> None:
+        t = self._template
+        if seed is not None:
+            self._rngs[i] = seeding.np_random(seed)[0]
+        params, x, xm = _task.draw_episode(
+            self._rngs[i], t.nominal_params, t.param_spread, t.initial_state, t.random_ranges, self.tracking
+        )
+        if params is not self._params[i]:
+            self._params[i] = params
+            self._prm[i] = params.as_array()
+        self._x[i], self._xm[i] = x, xm
+        self._t[i] = 0.0
+        self._steps[i] = 0
+        self._currents[i] = 0.0
+        self._codes[i] = 0
+        self._clipped[i] = False
+        self._done[i] = False
+        encode_observation(self._x[i], self._xm[i], self.tracking, t._low, t._high, self._obs[i])
+        self._noise(i)
+
+    def _noise(self, i: int) -> None:
+        t = self._template
+        if t.observation_noise > 0.0:
+            _task.add_observation_noise(self._obs[i], self._rngs[i], t.observation_noise, t._low, t._high)
+
+    def _infos(self) -> dict[str, Any]:
+        m = self._mask
+        info: dict[str, Any] = {
+            "state": self._x.copy(),
+            "_state": m,
+            "currents": self._currents.copy(),
+            "_currents": m,
+            "t": self._t.copy(),
+            "_t": m,
+            "status": self._codes.copy(),
+            "_status": m,
+            "action_clipped": self._clipped.copy(),
+            "_action_clipped": m,
+        }
+        if self.tracking:
+            info["reference"] = self._xm.copy()
+            info["_reference"] = m
+        return info
+
+    # ------------------------------------------------------------------- API
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        """Reset all (or, with ``options={"reset_mask": mask}``, some) environments."""
+        if seed is None:
+            seeds = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seeds)}")
+        mask = np.ones(self.num_envs, dtype=np.bool_)
+        if options:
+            unknown = set(options) - {"reset_mask"}
+            if unknown:
+                raise ValueError(f"reset options accepts only 'reset_mask', got {sorted(unknown)}")
+            mask = np.asarray(options["reset_mask"], dtype=np.bool_)
+            if mask.shape != (self.num_envs,):
+                raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},), got {mask.shape}")
+        for i in np.nonzero(mask)[0]:
+            self._reset_one(int(i), seeds[i])
+        return self._obs.copy(), self._infos()
+
+    def step(self, actions: np.ndarray):
+        a = actions
+        if not (isinstance(a, np.ndarray) and a.dtype in (np.float32, np.float64)):
+            a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
+        if not _task.actions_finite(a):
+            raise ValueError("actions must be finite")
+        t = self._template
+        mode = self.autoreset_mode
+        if mode == AutoresetMode.SAME_STEP:
+            active = np.ones(self.num_envs, dtype=np.bool_)
+        else:
+            active = ~self._done  # NEXT_STEP: ended envs reset now; DISABLED: they stay frozen
+        self._kernel(
+            self._x, self._xm, self.tracking, a, self.max_current, self._t, self._prm, t.model.reference_radius,
+            t._h, t._nsub, t._low, t._high, active, self._obs, self._currents, self._costs, self._codes,
+            self._clipped,
+        )  # fmt: skip
+        self._t[active] += self.dt
+        self._steps[active] += 1
+        scale = t._dt_scale
+        rewards = np.where(active, -np.minimum(self._costs, _task.COST_CAP) * scale, 0.0)
+        terminated = active & (self._codes != _task.STATUS_OK)
+        if terminated.any():
+            remaining = self.max_episode_steps - self._steps[terminated]
+            rewards[terminated] -= _task.COST_CAP * scale * remaining
+        truncated = active & ~terminated & (self._steps >= self.max_episode_steps)
+        if t.observation_noise > 0.0:
+            for i in np.nonzero(active)[0]:
+                self._noise(int(i))
+        ended = terminated | truncated
+        if mode == AutoresetMode.NEXT_STEP:
+            for i in np.nonzero(~active)[0]:
+                self._reset_one(int(i), None)  # the environment reports its new episode in this step
+        infos = self._infos()
+        if mode == AutoresetMode.SAME_STEP and ended.any():
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for i in np.nonzero(ended)[0]:
+                final_obs[i] = self._obs[i].copy()
+                self._reset_one(int(i), None)
+            infos["final_obs"] = final_obs
+            infos["_final_obs"] = ended.copy()
+        self._done = ended if mode != AutoresetMode.DISABLED else (self._done | ended)
+        return self._obs.copy(), rewards, terminated, truncated, infos
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render_mode is None: pass render_mode='rgb_array' to render")
+            return None
+        if self._renderer is None:
+            from edt_gym.rendering import Renderer
+
+            self._renderer = Renderer("rgb_array", self._template.metadata["render_fps"])
+        t = self._template
+        frames = []
+        for i in range(self.num_envs):
+            model = type(t.model)(self._params[i])
+            xm = self._xm[i] if self.tracking else None
+            frames.append(self._renderer.draw(model, self._x[i], self._currents[i], self.max_current, self._t[i], xm))
+        return tuple(frames)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,64 @@
+"""The SB3 VecEnv adapter and the batched residual wrapper."""
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import edt_gym  # noqa: F401
+from baselines import DecouplingController
+from edt_gym.sb3_vec_env import EDTVecEnv, ResidualVecEnv
+from edt_gym.wrappers import ResidualWrapper
+
+ENV_ID = "EDTDoublePendulum-v0"
+
+
+def _dummy(n, wrap=None, **kwargs):
+    def fn():
+        env = gym.make(ENV_ID, **kwargs)
+        return wrap(env) if wrap else env
+
+    return DummyVecEnv([fn] * n)
+
+
+def test_adapter_equals_dummy_vec_env_of_single_envs():
+    kwargs = {"task": "track", "episode_orbits": 0.1, "observation_noise": 0.005}
+    native, dummy = EDTVecEnv(4, **kwargs), _dummy(4, **kwargs)
+    native.seed(11)
+    dummy.seed(11)
+    np.testing.assert_array_equal(native.reset(), dummy.reset())
+    rng = np.random.default_rng(1)
+    ended = 0
+    for _ in range(60):
+        a = rng.uniform(-1, 1, (4, 2)).astype(np.float32)
+        o1, r1, d1, i1 = native.step(a)
+        o2, r2, d2, i2 = dummy.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        np.testing.assert_array_equal(d1, d2)
+        for k in np.nonzero(d1)[0]:
+            ended += 1
+            np.testing.assert_array_equal(i1[k]["terminal_observation"], i2[k]["terminal_observation"])
+            assert i1[k]["TimeLimit.truncated"] == i2[k]["TimeLimit.truncated"]
+    assert ended >= 4
+    assert native.get_attr("dt") == [30.0] * 4 and native.env_is_wrapped(gym.Wrapper) == [False] * 4
+
+
+def test_residual_vec_env_equals_the_single_residual_wrapper():
+    base = DecouplingController(max_current=3.0)
+    kwargs = {"max_current": 3.0, "episode_orbits": 0.1}
+    native = ResidualVecEnv(EDTVecEnv(3, **kwargs), base, scale=0.7, observe_base=True)
+    dummy = _dummy(3, wrap=lambda e: ResidualWrapper(e, base, scale=0.7, observe_base=True), **kwargs)
+    native.seed(2)
+    dummy.seed(2)
+    np.testing.assert_allclose(native.reset(), dummy.reset(), rtol=0, atol=0)
+    rng = np.random.default_rng(3)
+    for _ in range(60):
+        a = rng.uniform(-1, 1, (3, 2)).astype(np.float32)
+        o1, r1, d1, i1 = native.step(a)
+        o2, r2, d2, i2 = dummy.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        np.testing.assert_array_equal(d1, d2)
+        for k in np.nonzero(d1)[0]:
+            np.testing.assert_array_equal(i1[k]["terminal_observation"], i2[k]["terminal_observation"])
+    assert native.observation_space.shape == (13,)

@@ -1,0 +1,147 @@
+"""The native vector environment: registration, spaces, bit-for-bit equivalence with the single env, autoreset."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import edt_gym
+from edt_gym import scenarios
+from edt_gym.vector_env import EDTDoublePendulumVectorEnv
+
+ENV_ID = "EDTDoublePendulum-v0"
+
+
+def test_make_vec_returns_the_native_vector_env():
+    v = gym.make_vec(ENV_ID, num_envs=5, vectorization_mode="vector_entry_point", task="track", dt=60.0)
+    assert isinstance(v, EDTDoublePendulumVectorEnv)
+    single = gym.make(ENV_ID, task="track")
+    assert v.single_observation_space == single.observation_space
+    assert v.single_action_space == single.action_space
+    assert v.observation_space.shape == (5, 21) and v.action_space.shape == (5, 2)
+    assert v.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    assert v.dt == 60.0 and v.num_envs == 5
+    obs, info = v.reset(seed=0)
+    assert v.observation_space.contains(obs)
+    assert info["state"].shape == (5, 8) and info["_state"].all()
+
+
+def _compare_with_single(n, kwargs, n_steps, seed, parallel_threshold):
+    """Step a vector env and n single envs with the same random actions; compare bit for bit."""
+    v = EDTDoublePendulumVectorEnv(n, parallel_threshold=parallel_threshold, **kwargs)
+    singles = [gym.make(ENV_ID, **kwargs) for _ in range(n)]
+    obs, _ = v.reset(seed=seed)
+    for i, s in enumerate(singles):
+        o, _ = s.reset(seed=seed + i)
+        np.testing.assert_array_equal(o, obs[i])
+    rng = np.random.default_rng(seed)
+    pending = [False] * n
+    resets = 0
+    for _ in range(n_steps):
+        a = rng.uniform(-1.2, 1.2, (n, 2)).astype(np.float32)
+        obs, rew, term, trunc, info = v.step(a)
+        for i, s in enumerate(singles):
+            if pending[i]:  # NEXT_STEP autoreset: this step resets env i, its action is ignored
+                o, _ = s.reset()
+                r, te, tr = 0.0, False, False
+                pending[i] = False
+                resets += 1
+            else:
+                o, r, te, tr, sinfo = s.step(a[i])
+                pending[i] = te or tr
+                np.testing.assert_array_equal(sinfo["state"], info["state"][i])
+            np.testing.assert_array_equal(o, obs[i])
+            assert r == rew[i] and te == term[i] and tr == trunc[i]
+    return resets
+
+
+@pytest.mark.parametrize("parallel_threshold", [10**9, 1])  # serial and multi-threaded kernels
+@pytest.mark.parametrize("scenario", ["nominal", "track-mismatch", "noisy", "track-saturated"])
+def test_bit_for_bit_equivalence_with_the_single_env_including_autoreset(scenario, parallel_threshold):
+    kwargs = scenarios.get(scenario).env_kwargs(episode_orbits=0.2)
+    resets = _compare_with_single(3, kwargs, 200, seed=17, parallel_threshold=parallel_threshold)
+    assert resets >= 3  # every environment went through at least one autoreset
+
+
+def test_terminations_match_too():
+    # starts near the tumbling bound: random currents make some episodes terminate early
+    ranges = edt_gym.task.RandomRanges(theta1=1.5, theta2=1.5, rate=8e-4)
+    kwargs = {"random_ranges": ranges, "episode_orbits": 0.5}
+    v = EDTDoublePendulumVectorEnv(8, **kwargs)
+    v.reset(seed=3)
+    seen = False
+    rng = np.random.default_rng(0)
+    for _ in range(150):
+        _, _, term, _, _ = v.step(rng.uniform(-1, 1, (8, 2)))
+        seen |= term.any()
+    assert seen
+    _compare_with_single(8, kwargs, 150, seed=3, parallel_threshold=10**9)
+
+
+def test_same_step_autoreset_reports_final_obs():
+    v = EDTDoublePendulumVectorEnv(2, autoreset_mode="SameStep", episode_orbits=0.05)
+    s = gym.make(ENV_ID, episode_orbits=0.05)
+    v.reset(seed=5)
+    s.reset(seed=5)
+    a = np.zeros((2, 2), np.float32)
+    for _ in range(v.max_episode_steps):
+        obs, _, _, trunc, info = v.step(a)
+        so, *_ = s.step(a[0])
+    assert trunc.all()
+    np.testing.assert_array_equal(info["final_obs"][0], so)
+    np.testing.assert_array_equal(obs[0], s.reset()[0])  # already the next episode
+
+
+def test_disabled_autoreset_freezes_ended_envs():
+    v = EDTDoublePendulumVectorEnv(2, autoreset_mode=AutoresetMode.DISABLED, episode_orbits=0.05)
+    v.reset(seed=0)
+    a = np.zeros((2, 2), np.float32)
+    for _ in range(v.max_episode_steps):
+        v.step(a)
+    frozen = v.state
+    _, rew, term, trunc, _ = v.step(a)
+    np.testing.assert_array_equal(v.state, frozen)
+    assert (rew == 0).all() and not term.any() and not trunc.any()
+
+
+@pytest.mark.parametrize("bad", [np.full((3, 2), np.nan), np.zeros((2, 2)), np.zeros(6)])
+def test_bad_actions_rejected_and_state_intact(bad):
+    v = EDTDoublePendulumVectorEnv(3)
+    v.reset(seed=0)
+    v.step(np.zeros((3, 2)))
+    before = v.state
+    with pytest.raises(ValueError, match="actions"):
+        v.step(bad)
+    np.testing.assert_array_equal(v.state, before)
+
+
+def test_partial_reset_and_seed_list():
+    v = EDTDoublePendulumVectorEnv(3)
+    obs, _ = v.reset(seed=[7, 8, 9])
+    single = gym.make(ENV_ID)
+    np.testing.assert_array_equal(obs[1], single.reset(seed=8)[0])
+    v.step(np.zeros((3, 2)))
+    obs2, _ = v.reset(seed=[None, 20, None], options={"reset_mask": np.array([False, True, False])})
+    np.testing.assert_array_equal(obs2[1], single.reset(seed=20)[0])
+    assert not np.array_equal(obs2[0], obs[0])  # env 0 was not reset: it moved on
+    with pytest.raises(ValueError, match="seed"):
+        v.reset(seed=[1, 2])
+
+
+def test_bad_construction():
+    with pytest.raises(ValueError, match="num_envs"):
+        EDTDoublePendulumVectorEnv(0)
+    with pytest.raises(ValueError, match="dt"):
+        EDTDoublePendulumVectorEnv(2, dt=-1.0)
+    with pytest.raises(TypeError):
+        EDTDoublePendulumVectorEnv(2, gains=3)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        EDTDoublePendulumVectorEnv(2, autoreset_mode="sometimes")
+
+
+def test_render_rgb_array_gives_one_frame_per_env():
+    v = EDTDoublePendulumVectorEnv(2, render_mode="rgb_array")
+    v.reset(seed=0)
+    frames = v.render()
+    assert len(frames) == 2 and frames[0].shape == (420, 720, 3)
+    v.close()
