@@ -85,7 +85,7 @@ class EDTModel:
             raise ValueError(f"reference_radius must be finite and above the Earth's radius, got {reference_radius!r}")
         self.params = params
         self.reference_radius = float(reference_radius)
-        self._prm = params.as_array()
+        self._prm = kernel.pack_params(params.as_array())
 
     def __repr__(self) -> str:
         return f"EDTModel(params={self.params!r}, reference_radius={self.reference_radius!r})"

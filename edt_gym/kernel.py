@@ -40,7 +40,7 @@ import math
 import numba as nb
 import numpy as np
 
-# The parameter vector layout is fixed by edt_gym.params (P_M0 ... P_RE).
+# The first 8 entries of the packed parameter vector are fixed by edt_gym.params (P_M0 ... P_RE).
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 
@@ -77,28 +77,77 @@ def half_tether_integral(px: float, py: float, ex: float, ey: float, sa: float, 
     return (ub * ra - ua * rb) / (c2 * ra * rb)
 
 
+N_PACKED = 21  # length of the packed parameter vector (8 physical values + derived constants)
+
+
+def pack_params(base: np.ndarray) -> np.ndarray:
+    """Packed parameter vector of the kernel from (m0, m1, m2, l1, l2, mu, mu_m, earth_radius).
+
+    Appends the constants the equations use at every stage, so that the hot
+    path has no divisions by parameters: 1/M, the mass ratios of the
+    positions rho_k, the inertia coefficients A11, A22, A12/cos(theta2), mu m_k
+    and the half-tether lengths.
+    """
+    m0, m1, m2, l1, l2, mu, mum, re = (float(v) for v in base)
+    mt = m0 + m1 + m2
+    return np.array(
+        [
+            m0, m1, m2, l1, l2, mu, mum, re,
+            1.0 / mt,
+            (m1 + m2) / mt,
+            m0 / mt,
+            m2 / mt,
+            (m0 + m1) / mt,
+            m0 * (m1 + m2) * l1 * l1 / mt,
+            m2 * (m0 + m1) * l2 * l2 / mt,
+            m0 * m2 * l1 * l2 / mt,
+            mu * m0,
+            mu * m1,
+            mu * m2,
+            0.5 * l1,
+            0.5 * l2,
+        ]
+    )  # fmt: skip
+
+
+@nb.njit(**_JIT)
+def _half_tether_from_radii(b, c2, sa, sb, ra, rb):
+    """J of :func:`half_tether_integral` given b = p.e, c2 = |p x e|^2 and the end radii ra, rb (m)."""
+    ua = sa + b
+    ub = sb + b
+    if ua * ub >= 0.0:
+        return (ub - ua) * (ub + ua) / (ra * rb * (ub * ra + ua * rb))
+    return (ub * ra - ua * rb) / (c2 * ra * rb)
+
+
 @nb.njit(**_JIT)
 def _core(rc, th1, th2, deta, dth1, dth2, prm):
     """Generalised-force part of the equations in p = (Rc, eta, phi1, phi2).
 
-    Inputs in m, rad, rad/s; ``prm`` the packed parameters.  Gravity and the
-    aligned dipole are axisymmetric, so every projection is evaluated in the
-    local frame at C (x radial, y along-track), where eta drops out.  Returns 12 floats
-    in three groups of four -- drift (gravity + velocity terms), Lorentz per
-    ampere in tether 1, Lorentz per ampere in tether 2 -- each group being
-    ``(Q_R / M, Q_eta / M, a1, a2)``: the radial and tangential generalised
-    forces divided by the total mass (m/s^2 and m^2/s^2) and the internal
-    angular accelerations ddphi1, ddphi2 (rad/s^2) solved from the tether
-    equations (block-diagonal mass matrix, see the module docstring).
+    Inputs in m, rad, rad/s; ``prm`` the packed parameters (:func:`pack_params`).
+    Gravity and the aligned dipole are axisymmetric, so every projection is
+    evaluated in the local frame at C (x radial, y along-track), where eta
+    drops out.  Returns 12 floats in three groups of four -- drift (gravity +
+    velocity terms), Lorentz per ampere in tether 1, Lorentz per ampere in
+    tether 2 -- each group being ``(Q_R / M, Q_eta / M, a1, a2)``: the radial
+    and tangential generalised forces divided by the total mass (m/s^2 and
+    m^2/s^2) and the internal angular accelerations ddphi1, ddphi2 (rad/s^2)
+    solved from the tether equations (block-diagonal mass matrix, see the
+    module docstring).
     """
-    m0 = prm[0]
-    m1 = prm[1]
-    m2 = prm[2]
     l1 = prm[3]
     l2 = prm[4]
-    mu = prm[5]
     mum = prm[6]
-    mt = m0 + m1 + m2
+    inv_mt = prm[8]
+    r01 = prm[9]  # (m1 + m2) / M
+    r0m = prm[10]  # m0 / M
+    r2m = prm[11]  # m2 / M
+    r3m = prm[12]  # (m0 + m1) / M
+    a11 = prm[13]
+    a22 = prm[14]
+    a12c = prm[15]
+    h1 = prm[19]
+    h2 = prm[20]
 
     # tether unit vectors in the local frame: e_k = (cos, sin) of theta1, theta1 + theta2
     c1 = math.cos(th1)
@@ -108,23 +157,24 @@ def _core(rc, th1, th2, deta, dth1, dth2, prm):
     c2 = c1 * cth2 - s1 * sth2
     s2 = s1 * cth2 + c1 * sth2
 
-    # positions relative to C and to Earth's centre (MODEL.md)
-    r0x = -((m1 + m2) * l1 * c1 + m2 * l2 * c2) / mt
-    r0y = -((m1 + m2) * l1 * s1 + m2 * l2 * s2) / mt
-    p0x = rc + r0x
-    p0y = r0y
+    # positions relative to Earth's centre (MODEL.md), radii and midpoint radii of the tethers
+    p0x = rc - (r01 * l1 * c1 + r2m * l2 * c2)
+    p0y = -(r01 * l1 * s1 + r2m * l2 * s2)
     p1x = p0x + l1 * c1
     p1y = p0y + l1 * s1
     p2x = p1x + l2 * c2
     p2y = p1y + l2 * s2
-
-    # point-mass gravity forces, N
     d0 = p0x * p0x + p0y * p0y
     d1 = p1x * p1x + p1y * p1y
     d2 = p2x * p2x + p2y * p2y
-    k0 = -mu * m0 / (d0 * math.sqrt(d0))
-    k1 = -mu * m1 / (d1 * math.sqrt(d1))
-    k2 = -mu * m2 / (d2 * math.sqrt(d2))
+    rr0 = math.sqrt(d0)
+    r1 = math.sqrt(d1)
+    r2 = math.sqrt(d2)
+
+    # point-mass gravity forces, N
+    k0 = -prm[16] / (d0 * rr0)
+    k1 = -prm[17] / (d1 * r1)
+    k2 = -prm[18] / (d2 * r2)
     g0x = k0 * p0x
     g0y = k0 * p0y
     g1x = k1 * p1x
@@ -132,67 +182,67 @@ def _core(rc, th1, th2, deta, dth1, dth2, prm):
     g2x = k2 * p2x
     g2y = k2 * p2y
 
-    # lumped Lorentz forces per ampere (paper Eq. 3): F = mu_m n J, n = e x z
-    h1 = 0.5 * l1
-    h2 = 0.5 * l2
-    j0 = mum * half_tether_integral(p0x, p0y, c1, s1, 0.0, h1)
-    j11 = mum * half_tether_integral(p0x, p0y, c1, s1, h1, l1)
-    j21 = mum * half_tether_integral(p1x, p1y, c2, s2, 0.0, h2)
-    j2 = mum * half_tether_integral(p1x, p1y, c2, s2, h2, l2)
+    # lumped Lorentz forces per ampere (paper Eq. 3): F = mu_m n J, n = e x z; J in closed form
+    b1 = p0x * c1 + p0y * s1
+    q1c = p0x * s1 - p0y * c1
+    cc1 = q1c * q1c
+    rm1 = math.sqrt((h1 + b1) * (h1 + b1) + cc1)
+    j0 = mum * _half_tether_from_radii(b1, cc1, 0.0, h1, rr0, rm1)
+    j11 = mum * _half_tether_from_radii(b1, cc1, h1, l1, rm1, r1)
+    b2 = p1x * c2 + p1y * s2
+    q2c = p1x * s2 - p1y * c2
+    cc2 = q2c * q2c
+    rm2 = math.sqrt((h2 + b2) * (h2 + b2) + cc2)
+    j21 = mum * _half_tether_from_radii(b2, cc2, 0.0, h2, r1, rm2)
+    j2 = mum * _half_tether_from_radii(b2, cc2, h2, l2, rm2, r2)
     n1x = s1
     n1y = -c1
     n2x = s2
     n2y = -c2
 
-    # Lagrange coefficients
-    a11 = m0 * (m1 + m2) * l1 * l1 / mt
-    a22 = m2 * (m0 + m1) * l2 * l2 / mt
-    a12 = m0 * m2 * l1 * l2 / mt * cth2
-    det = a11 * a22 - a12 * a12
-    # projections of force sums on dP/dphi_k:
+    # Lagrange coefficients; projections of force sums on dP/dphi_k:
     #   dP_k/dphi1 = c_k1 l1 e1perp, c_01 = -(m1+m2)/M, c_11 = c_21 = m0/M
     #   dP_k/dphi2 = c_k2 l2 e2perp, c_02 = c_12 = -m2/M, c_22 = (m0+m1)/M
+    a12 = a12c * cth2
+    inv_det = 1.0 / (a11 * a22 - a12 * a12)
     w1 = deta + dth1
     w2 = w1 + dth2
-    b1 = m0 * m2 * l1 * l2 / mt * sth2
+    b12 = a12c * sth2
+    # e1perp . n2 and e2perp . n1 (e_perp . n_k = -cos of the angle between the tethers; e_k perp . n_k = -1)
+    e1n2 = -s1 * n2x + c1 * n2y
+    e2n1 = -s2 * n1x + c2 * n1y
 
     # --- drift: gravity plus velocity terms
     sx = g0x + g1x + g2x
     sy = g0y + g1y + g2y
-    qr = sx / mt
-    qe = rc * sy / mt
-    fx = (-(m1 + m2) * g0x + m0 * (g1x + g2x)) / mt
-    fy = (-(m1 + m2) * g0y + m0 * (g1y + g2y)) / mt
-    q1 = l1 * (-s1 * fx + c1 * fy) + b1 * w2 * w2
-    fx = (-m2 * (g0x + g1x) + (m0 + m1) * g2x) / mt
-    fy = (-m2 * (g0y + g1y) + (m0 + m1) * g2y) / mt
-    q2 = l2 * (-s2 * fx + c2 * fy) - b1 * w1 * w1
-    fa1 = (a22 * q1 - a12 * q2) / det
-    fa2 = (a11 * q2 - a12 * q1) / det
+    qr = sx * inv_mt
+    qe = rc * sy * inv_mt
+    fx = -r01 * g0x + r0m * (g1x + g2x)
+    fy = -r01 * g0y + r0m * (g1y + g2y)
+    q1 = l1 * (-s1 * fx + c1 * fy) + b12 * w2 * w2
+    fx = -r2m * (g0x + g1x) + r3m * g2x
+    fy = -r2m * (g0y + g1y) + r3m * g2y
+    q2 = l2 * (-s2 * fx + c2 * fy) - b12 * w1 * w1
+    fa1 = (a22 * q1 - a12 * q2) * inv_det
+    fa2 = (a11 * q2 - a12 * q1) * inv_det
 
     # --- tether 1 per ampere: j0 n1 at satellite 0, j11 n1 at satellite 1
-    sx = (j0 + j11) * n1x
-    sy = (j0 + j11) * n1y
-    ur1 = sx / mt
-    ue1 = rc * sy / mt
-    kk = (-(m1 + m2) * j0 + m0 * j11) / mt
-    q1 = l1 * kk * (-s1 * n1x + c1 * n1y)
-    kk = (-m2 * (j0 + j11)) / mt
-    q2 = l2 * kk * (-s2 * n1x + c2 * n1y)
-    ua11 = (a22 * q1 - a12 * q2) / det
-    ua12 = (a11 * q2 - a12 * q1) / det
+    jt = j0 + j11
+    ur1 = jt * n1x * inv_mt
+    ue1 = rc * jt * n1y * inv_mt
+    q1 = -l1 * (-r01 * j0 + r0m * j11)
+    q2 = l2 * (-r2m * jt) * e2n1
+    ua11 = (a22 * q1 - a12 * q2) * inv_det
+    ua12 = (a11 * q2 - a12 * q1) * inv_det
 
     # --- tether 2 per ampere: j21 n2 at satellite 1, j2 n2 at satellite 2
-    sx = (j21 + j2) * n2x
-    sy = (j21 + j2) * n2y
-    ur2 = sx / mt
-    ue2 = rc * sy / mt
-    kk = m0 * (j21 + j2) / mt
-    q1 = l1 * kk * (-s1 * n2x + c1 * n2y)
-    kk = (-m2 * j21 + (m0 + m1) * j2) / mt
-    q2 = l2 * kk * (-s2 * n2x + c2 * n2y)
-    ua21 = (a22 * q1 - a12 * q2) / det
-    ua22 = (a11 * q2 - a12 * q1) / det
+    jt = j21 + j2
+    ur2 = jt * n2x * inv_mt
+    ue2 = rc * jt * n2y * inv_mt
+    q1 = l1 * (r0m * jt) * e1n2
+    q2 = -l2 * (-r2m * j21 + r3m * j2)
+    ua21 = (a22 * q1 - a12 * q2) * inv_det
+    ua22 = (a11 * q2 - a12 * q1) * inv_det
 
     return (qr, qe, fa1, fa2, ur1, ue1, ua11, ua12, ur2, ue2, ua21, ua22)
 
@@ -209,9 +259,10 @@ def plant_affine(rc, eta, th1, th2, drc, deta, dth1, dth2, prm):
     the effect of the current in tether k+1 on coordinate i.
     """
     qr, qe, fa1, fa2, ur1, ue1, ua11, ua12, ur2, ue2, ua21, ua22 = _core(rc, th1, th2, deta, dth1, dth2, prm)
-    inv_r2 = 1.0 / (rc * rc)
+    inv_rc = 1.0 / rc
+    inv_r2 = inv_rc * inv_rc
     f0 = rc * deta * deta + qr
-    f1 = qe * inv_r2 - 2.0 * drc * deta / rc
+    f1 = qe * inv_r2 - 2.0 * drc * deta * inv_rc
     g10 = ue1 * inv_r2
     g11 = ue2 * inv_r2
     return (

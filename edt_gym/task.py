@@ -266,22 +266,37 @@ def actions_finite(actions):
     return True
 
 
-def _transition_batch(xs, xms, tracking, actions, max_current, ts, prms, a_m, h, nsub, low, high, active, obs,
-                      currents, costs, codes, clipped):  # fmt: skip
-    """One control interval for every row i with ``active[i]`` (the others are left untouched).
+def _transition_batch(xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale,
+                      max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
+                      truncated):  # fmt: skip
+    """One control interval for every row i with ``active[i]``, with the single environment's bookkeeping.
 
-    xs (N, 8), xms (N, 4): advanced in place.  actions (N, 2): normalised, finite (checked by the caller).
-    ts (N,): times at the start of the interval (s).  prms (N, 8): each row's packed parameters.
-    Outputs per row: obs (N, n_obs) float32, currents (N, 2) A, costs (N,) uncapped, codes (N,) status,
-    clipped (N,) whether the action was clipped.
+    xs (N, 8), xms (N, 4), ts (N,) s and steps (N,) are advanced in place for the active rows; the others
+    are left untouched and get reward 0, not terminated, not truncated.  actions (N, 2): normalised, finite
+    (checked by the caller).  prms (N, n): each row's packed parameters.  Outputs per row: obs (N, n_obs)
+    float32, currents (N, 2) A, codes (N,) status, clipped (N,), rewards (N,), terminated (N,), truncated (N,)
+    -- computed with exactly the arithmetic of ``EDTDoublePendulumEnv.step``.
     """
     for i in nb.prange(xs.shape[0]):
         if not active[i]:
+            rewards[i] = 0.0
+            terminated[i] = False
+            truncated[i] = False
             continue
         clipped[i] = action_to_currents(actions[i], max_current, currents[i]) == 1
-        costs[i], codes[i] = transition(
+        cost, code = transition(
             xs[i], xms[i], tracking, currents[i, 0], currents[i, 1], ts[i], prms[i], a_m, h, nsub, low, high, obs[i]
         )
+        codes[i] = code
+        ts[i] += dt
+        steps[i] += 1
+        reward = -min(cost, COST_CAP) * dt_scale
+        term = code != STATUS_OK
+        if term:
+            reward -= COST_CAP * dt_scale * (max_steps - steps[i])
+        rewards[i] = reward
+        terminated[i] = term
+        truncated[i] = (not term) and steps[i] >= max_steps
 
 
 #: Serial and multi-threaded compilations of the same batched transition.

@@ -45,6 +45,7 @@ from gymnasium.vector.utils import batch_space
 
 from edt_gym import task as _task
 from edt_gym.env import EDTDoublePendulumEnv
+from edt_gym.kernel import pack_params
 from edt_gym.observation import encode_observation
 
 __all__ = ["EDTDoublePendulumVectorEnv"]
@@ -105,12 +106,12 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         self._params = [t.nominal_params] * n
         self._obs = np.zeros((n, n_obs), dtype=np.float32)
         self._currents = np.zeros((n, 2))
-        self._costs = np.zeros(n)
         self._codes = np.zeros(n, dtype=np.int64)
         self._clipped = np.zeros(n, dtype=np.bool_)
         self._done = np.zeros(n, dtype=np.bool_)  # the episode ended at the last step
         self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
-        self._mask = np.ones(n, dtype=np.bool_)
+        self._mask = np.ones(n, dtype=np.bool_)  # the `_key` masks of info: every env has every key
+        self._all = np.ones(n, dtype=np.bool_)
         self._renderer = None
 
     # --------------------------------------------------------------- helpers
@@ -137,7 +138,7 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         )
         if params is not self._params[i]:
             self._params[i] = params
-            self._prm[i] = params.as_array()
+            self._prm[i] = pack_params(params.as_array())
         self._x[i], self._xm[i] = x, xm
         self._t[i] = 0.0
         self._steps[i] = 0
@@ -206,28 +207,22 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         t = self._template
         mode = self.autoreset_mode
         if mode == AutoresetMode.SAME_STEP:
-            active = np.ones(self.num_envs, dtype=np.bool_)
+            active = self._all
         else:
             active = ~self._done  # NEXT_STEP: ended envs reset now; DISABLED: they stay frozen
+        rewards = np.empty(self.num_envs)
+        terminated = np.empty(self.num_envs, dtype=np.bool_)
+        truncated = np.empty(self.num_envs, dtype=np.bool_)
         self._kernel(
-            self._x, self._xm, self.tracking, a, self.max_current, self._t, self._prm, t.model.reference_radius,
-            t._h, t._nsub, t._low, t._high, active, self._obs, self._currents, self._costs, self._codes,
-            self._clipped,
+            self._x, self._xm, self.tracking, a, self.max_current, self._t, self._steps, self._prm,
+            t.model.reference_radius, t._h, t._nsub, self.dt, t._dt_scale, self.max_episode_steps, t._low, t._high,
+            active, self._obs, self._currents, self._codes, self._clipped, rewards, terminated, truncated,
         )  # fmt: skip
-        self._t[active] += self.dt
-        self._steps[active] += 1
-        scale = t._dt_scale
-        rewards = np.where(active, -np.minimum(self._costs, _task.COST_CAP) * scale, 0.0)
-        terminated = active & (self._codes != _task.STATUS_OK)
-        if terminated.any():
-            remaining = self.max_episode_steps - self._steps[terminated]
-            rewards[terminated] -= _task.COST_CAP * scale * remaining
-        truncated = active & ~terminated & (self._steps >= self.max_episode_steps)
         if t.observation_noise > 0.0:
             for i in np.nonzero(active)[0]:
                 self._noise(int(i))
         ended = terminated | truncated
-        if mode == AutoresetMode.NEXT_STEP:
+        if mode == AutoresetMode.NEXT_STEP and not active.all():
             for i in np.nonzero(~active)[0]:
                 self._reset_one(int(i), None)  # the environment reports its new episode in this step
         infos = self._infos()
