@@ -126,13 +126,13 @@ def main() -> None:
             ]
             for name in envs
         }
-        for name, env in envs.items():
+        for env in envs.values():
             env.reset(seed=0)
         rates = {name: [] for name in envs}
         for _ in range(args.rounds):
             for name, env in envs.items():
                 rates[name].append(_rate(env, acts[name], args.seconds))
-        for name, env in envs.items():
+        for env in envs.values():
             env.close()
         table[n] = {name: statistics.median(r) for name, r in rates.items()}
         row = "  ".join(f"{name} {v:>11,.0f}" for name, v in table[n].items())
