@@ -93,7 +93,7 @@ def kernel_profile(rounds: int) -> tuple[float, float]:
     prm = EDTModel().packed_params
     x0 = paper_initial_state(False)[0]
     nsub = 200_000
-    _stages(x0.copy(), prm, 0.01, 10)
+    _stages(x0.copy(), prm, 0.01, 10)  # compile
     _bare(10)
     stage, bare = [], []
     for _ in range(rounds):

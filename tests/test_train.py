@@ -160,3 +160,16 @@ def test_bad_arguments_one_line(args, needle):
     proc = run_train(*args)
     assert proc.returncode == 2
     assert needle in proc.stderr and proc.stderr.count("\n") == 1
+
+
+def test_native_vec_training_smoke_run(tmp_path):
+    out = tmp_path / "native"
+    proc = run_train("--vec", "native", "--n-envs", "4", "--timesteps", "400", "--out", str(out), "--hyperparams",
+                     "warmup_steps=100", *FAST)
+    assert proc.returncode == 0, proc.stderr
+    assert "not of the same type" not in proc.stderr  # train and eval envs share the wrapper stack
+    cfg = json.loads((out / "model.json").read_text())
+    assert cfg["vec"] == "native" and cfg["n_envs"] == 4
+    evaluations = np.load(out / "eval" / "evaluations.npz")
+    assert len(evaluations["timesteps"]) >= 1 and np.isfinite(evaluations["results"]).all()
+    assert load_agent(out / "model.zip").predict(np.zeros(11, np.float32))[0].shape == (2,)
