@@ -327,16 +327,6 @@ def train(args: argparse.Namespace) -> Path:
             save_vecnormalize=normalize,
         ),
     ]
-    t0 = time.perf_counter()
-    model.learn(
-        total_timesteps=timesteps,
-        callback=callbacks,
-        progress_bar=not args.no_progress,
-        tb_log_name=f"{args.algo}",
-        reset_num_timesteps=args.resume is None,
-    )
-    wall = time.perf_counter() - t0
-    model.save(out / "model.zip")
     probe = scenarios.make(args.scenario)
     config = {
         "algo": args.algo,
@@ -352,15 +342,29 @@ def train(args: argparse.Namespace) -> Path:
         "vec": args.vec,
         "hyperparams": hp,
         "reward_scale": reward_scale,
-        "wall_time_s": wall,
+        "wall_time_s": None,
         "resumed_from": str(args.resume) if args.resume else None,
         "command": " ".join(sys.argv),
         "machine": f"{platform.machine()}, Python {platform.python_version()}",
     }
     probe.close()
     if normalize:
-        venv.save(str(out / "vecnormalize.pkl"))
         config["vecnormalize"] = "vecnormalize.pkl"
+    # written now (checkpoints find it during and after the run), completed after training
+    (out / "model.json").write_text(json.dumps(config, indent=2, default=str))
+    t0 = time.perf_counter()
+    model.learn(
+        total_timesteps=timesteps,
+        callback=callbacks,
+        progress_bar=not args.no_progress,
+        tb_log_name=f"{args.algo}",
+        reset_num_timesteps=args.resume is None,
+    )
+    wall = time.perf_counter() - t0
+    model.save(out / "model.zip")
+    config["wall_time_s"] = wall
+    if normalize:
+        venv.save(str(out / "vecnormalize.pkl"))
     text = json.dumps(config, indent=2, default=str)
     (out / "model.json").write_text(text)
     if (out / "best_model.zip").is_file():

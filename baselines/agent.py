@@ -37,8 +37,13 @@ def make_base_policy(name: str, max_current: float):
 
 
 def config_path(model_path: str | Path) -> Path:
-    """The config file saved beside ``model_path`` (``NAME.zip`` -> ``NAME.json``)."""
-    return Path(model_path).with_suffix(".json")
+    """The config of a saved model: ``NAME.json`` beside ``NAME.zip``; for a checkpoint
+    (``RUN/checkpoints/model_<N>_steps.zip``, which has none of its own) the run's ``RUN/model.json``."""
+    path = Path(model_path)
+    own = path.with_suffix(".json")
+    if own.is_file() or path.parent.name != "checkpoints":
+        return own
+    return path.parent.parent / "model.json"
 
 
 class TrainedAgent:
@@ -96,7 +101,10 @@ def load_agent(path: str | Path) -> TrainedAgent:
     model = algos[config["algo"]].load(path, device="cpu")
     normalizer = None
     if config.get("vecnormalize"):
-        with (path.parent / config["vecnormalize"]).open("rb") as fh:
+        stats = path.parent / config["vecnormalize"]
+        if path.parent.name == "checkpoints":  # CheckpointCallback's statistics of that checkpoint
+            stats = path.with_name(path.name.replace("model_", "model_vecnormalize_").replace(".zip", ".pkl"))
+        with stats.open("rb") as fh:
             normalizer = pickle.load(fh)  # statistics only; no venv is needed to normalise observations
         normalizer.training = False
     return TrainedAgent(model, config, normalizer)

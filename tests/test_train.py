@@ -137,6 +137,14 @@ def test_pure_rl_smoke_runs(algo, extra, tmp_path):
     assert action.shape == (2,) and np.all(np.abs(action) <= 1)
 
 
+def test_checkpoints_load_with_the_run_config(residual_run):
+    ckpt = sorted((residual_run / "checkpoints").glob("model_*_steps.zip"))[-1]
+    agent = load_agent(ckpt)
+    assert agent.config["residual"] == "decoupling"
+    obs, _ = scenarios.make("saturated").reset(seed=1)
+    assert agent.predict(obs)[0].shape == (2,)
+
+
 def test_resume_from_checkpoint(residual_run, tmp_path):
     ckpt = sorted((residual_run / "checkpoints").glob("model_*_steps.zip"))[-1]
     out = tmp_path / "resumed"
@@ -164,8 +172,19 @@ def test_bad_arguments_one_line(args, needle):
 
 def test_native_vec_training_smoke_run(tmp_path):
     out = tmp_path / "native"
-    proc = run_train("--vec", "native", "--n-envs", "4", "--timesteps", "400", "--out", str(out), "--hyperparams",
-                     "warmup_steps=100", *FAST)
+    proc = run_train(
+        "--vec",
+        "native",
+        "--n-envs",
+        "4",
+        "--timesteps",
+        "400",
+        "--out",
+        str(out),
+        "--hyperparams",
+        "warmup_steps=100",
+        *FAST,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "not of the same type" not in proc.stderr  # train and eval envs share the wrapper stack
     cfg = json.loads((out / "model.json").read_text())
