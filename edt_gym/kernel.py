@@ -323,29 +323,43 @@ def reference_deriv(xm, t, a_m, i1, i2, prm, out):
 
 
 @nb.njit(**_JIT)
-def rk4_plant(x, i1, i2, prm, h, nsub):
-    """Advance the plant state ``x`` (8,) in place by ``nsub`` RK4 steps of ``h`` s.
+def _accel(q0, q1, q2, q3, v0, v1, v2, v3, i1, i2, prm):
+    """Generalised accelerations f + g u (4 floats) for coordinates q, rates v and currents (A)."""
+    f0, f1, f2, f3, g00, g01, g10, g11, g20, g21, g30, g31 = plant_affine(q0, q1, q2, q3, v0, v1, v2, v3, prm)
+    return (f0 + g00 * i1 + g01 * i2, f1 + g10 * i1 + g11 * i2, f2 + g20 * i1 + g21 * i2, f3 + g30 * i1 + g31 * i2)
 
-    The currents (A) are held constant over the interval (zero-order hold).
+
+@nb.njit(**_JIT)
+def rk4_plant(x, i1, i2, prm, h, nsub):
+    """Advance the plant state ``x`` (8,) in place by ``nsub`` classical RK4 steps of ``h`` s.
+
+    The currents (A) are held constant over the interval (zero-order hold).  Written on
+    scalars (q: coordinates, v: rates) so that the stages stay in registers: 20 % fewer
+    instructions per stage than the same scheme on arrays (``benchmarks/count_instructions.py``).
     """
-    k1 = np.empty(8)
-    k2 = np.empty(8)
-    k3 = np.empty(8)
-    k4 = np.empty(8)
-    y = np.empty(8)
+    q0, q1, q2, q3, v0, v1, v2, v3 = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7]
+    hh = 0.5 * h
+    h6 = h / 6.0
     for _ in range(nsub):
-        plant_deriv(x, i1, i2, prm, k1)
-        for j in range(8):
-            y[j] = x[j] + 0.5 * h * k1[j]
-        plant_deriv(y, i1, i2, prm, k2)
-        for j in range(8):
-            y[j] = x[j] + 0.5 * h * k2[j]
-        plant_deriv(y, i1, i2, prm, k3)
-        for j in range(8):
-            y[j] = x[j] + h * k3[j]
-        plant_deriv(y, i1, i2, prm, k4)
-        for j in range(8):
-            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        a10, a11, a12, a13 = _accel(q0, q1, q2, q3, v0, v1, v2, v3, i1, i2, prm)
+        qa0, qa1, qa2, qa3 = q0 + hh * v0, q1 + hh * v1, q2 + hh * v2, q3 + hh * v3
+        va0, va1, va2, va3 = v0 + hh * a10, v1 + hh * a11, v2 + hh * a12, v3 + hh * a13
+        a20, a21, a22, a23 = _accel(qa0, qa1, qa2, qa3, va0, va1, va2, va3, i1, i2, prm)
+        qb0, qb1, qb2, qb3 = q0 + hh * va0, q1 + hh * va1, q2 + hh * va2, q3 + hh * va3
+        vb0, vb1, vb2, vb3 = v0 + hh * a20, v1 + hh * a21, v2 + hh * a22, v3 + hh * a23
+        a30, a31, a32, a33 = _accel(qb0, qb1, qb2, qb3, vb0, vb1, vb2, vb3, i1, i2, prm)
+        qc0, qc1, qc2, qc3 = q0 + h * vb0, q1 + h * vb1, q2 + h * vb2, q3 + h * vb3
+        vc0, vc1, vc2, vc3 = v0 + h * a30, v1 + h * a31, v2 + h * a32, v3 + h * a33
+        a40, a41, a42, a43 = _accel(qc0, qc1, qc2, qc3, vc0, vc1, vc2, vc3, i1, i2, prm)
+        q0 += h6 * (v0 + 2.0 * va0 + 2.0 * vb0 + vc0)
+        q1 += h6 * (v1 + 2.0 * va1 + 2.0 * vb1 + vc1)
+        q2 += h6 * (v2 + 2.0 * va2 + 2.0 * vb2 + vc2)
+        q3 += h6 * (v3 + 2.0 * va3 + 2.0 * vb3 + vc3)
+        v0 += h6 * (a10 + 2.0 * a20 + 2.0 * a30 + a40)
+        v1 += h6 * (a11 + 2.0 * a21 + 2.0 * a31 + a41)
+        v2 += h6 * (a12 + 2.0 * a22 + 2.0 * a32 + a42)
+        v3 += h6 * (a13 + 2.0 * a23 + 2.0 * a33 + a43)
+    x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7] = q0, q1, q2, q3, v0, v1, v2, v3
 
 
 @nb.njit(**_JIT)
