@@ -30,10 +30,8 @@ kernel.rk4_plant(x, 1.0, -1.0, EDTModel().packed_params, 1e-3, int(sys.argv[1]))
 
 
 def _instructions(script: Path, steps: int, tmp: Path) -> int:
-    out = subprocess.run(
-        ["valgrind", "--tool=callgrind", f"--callgrind-out-file={tmp / 'cg.out'}", sys.executable, str(script), str(steps)],
-        capture_output=True, text=True, check=True,
-    )  # fmt: skip
+    cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={tmp / 'cg.out'}", sys.executable, str(script)]
+    out = subprocess.run([*cmd, str(steps)], capture_output=True, text=True, check=True)
     return int(re.search(r"Collected : (\d+)", out.stderr).group(1))
 
 
