@@ -240,29 +240,38 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
+        # state and outputs as one-row batches: the step runs the vector environment's kernel with N = 1
+        x, xm = _task.paper_initial_state(self.tracking)
+        self._x = x.reshape(1, 8)
+        self._xm = xm.reshape(1, 4)
+        self._t = np.zeros(1)
+        self._steps = np.zeros(1, dtype=np.int64)
+        self._obs = np.zeros((1, *self.observation_space.shape), dtype=np.float32)
+        self._currents = np.zeros((1, 2))
+        self._codes = np.zeros(1, dtype=np.int64)
+        self._clipped = np.zeros(1, dtype=np.bool_)
+        self._rewards = np.zeros(1)
+        self._terminated = np.zeros(1, dtype=np.bool_)
+        self._truncated = np.zeros(1, dtype=np.bool_)
+        self._active = np.ones(1, dtype=np.bool_)
         self._set_params(params)
-        self._x, self._xm = _task.paper_initial_state(self.tracking)
-        self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
-        self._currents = np.zeros(2)
-        self._t = 0.0
-        self._steps = 0
         self._renderer = None
 
     # ------------------------------------------------------------------ API
     @property
     def state(self) -> np.ndarray:
         """A copy of the plant state [Rc, eta, theta1, theta2, dRc, deta, dtheta1, dtheta2] (SI)."""
-        return self._x.copy()
+        return self._x[0].copy()
 
     @property
     def reference_state(self) -> np.ndarray | None:
         """A copy of the reference state [thetaM1, thetaM2, dthetaM1, dthetaM2] ("track"), else None."""
-        return self._xm.copy() if self.tracking else None
+        return self._xm[0].copy() if self.tracking else None
 
     @property
     def t(self) -> float:
         """Time since reset, s."""
-        return self._t
+        return float(self._t[0])
 
     @property
     def params(self) -> EDTParams:
@@ -296,11 +305,11 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
                 if not self.tracking:
                     raise ValueError("options['reference'] is only meaningful for task='track'")
                 xm = self._check_vector(options["reference"], 4, "options['reference']")
-        self._x, self._xm = x, xm
-        self._t = 0.0
-        self._steps = 0
-        self._currents = np.zeros(2)
-        encode_observation(self._x, self._xm, self.tracking, self._low, self._high, self._obs)
+        self._x[0], self._xm[0] = x, xm
+        self._t[0] = 0.0
+        self._steps[0] = 0
+        self._currents[0] = 0.0
+        encode_observation(self._x[0], self._xm[0], self.tracking, self._low, self._high, self._obs[0])
         if self.render_mode == "human":
             self.render()
         return self._observation(), self._info(None)
@@ -311,38 +320,24 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
             a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             raise ValueError(f"action must have shape (2,), got {a.shape}")
-        currents = np.empty(2)
-        clip_code = _task.action_to_currents(a, self.max_current, currents)
-        if clip_code < 0:
-            raise ValueError(f"action must be finite, got {a}")
-        cost, code = _task.transition(
-            self._x,
-            self._xm,
-            self.tracking,
-            currents[0],
-            currents[1],
-            self._t,
-            self._prm,
-            self.model.reference_radius,
-            self._h,
-            self._nsub,
-            self._low,
-            self._high,
-            self._obs,
-        )
-        self._t += self.dt
-        self._steps += 1
-        self._currents = currents
-        terminated = code != _task.STATUS_OK
-        reward = -min(cost, _task.COST_CAP) * self._dt_scale
-        if terminated:
-            reward -= _task.COST_CAP * self._dt_scale * (self.max_episode_steps - self._steps)
-        truncated = not terminated and self._steps >= self.max_episode_steps
+        a = a.reshape(1, 2)
+        if not _task.actions_finite(a):
+            raise ValueError(f"action must be finite, got {a[0]}")
+        _task.transition_batch(
+            self._x, self._xm, self.tracking, a, self.max_current, self._t, self._steps, self._prm,
+            self.model.reference_radius, self._h, self._nsub, self.dt, self._dt_scale, self.max_episode_steps,
+            self._low, self._high, self._active, self._obs, self._currents, self._codes, self._clipped,
+            self._rewards, self._terminated, self._truncated,
+        )  # fmt: skip
+        code = int(self._codes[0])
+        terminated = bool(self._terminated[0])
+        truncated = bool(self._truncated[0])
+        reward = float(self._rewards[0])
         info = self._info(_task.STATUS_NAMES.get(code))
-        info["action_clipped"] = clip_code == 1
+        info["action_clipped"] = bool(self._clipped[0])
         if self.render_mode == "human":
             self.render()
-        return self._observation(), float(reward), terminated, truncated, info
+        return self._observation(), reward, terminated, truncated, info
 
     def render(self):
         if self.render_mode is None:
@@ -356,7 +351,7 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
 
             self._renderer = Renderer(self.render_mode, self.metadata["render_fps"])
         return self._renderer.draw(
-            self.model, self._x, self._currents, self.max_current, self._t, self._xm if self.tracking else None
+            self.model, self._x[0], self._currents[0], self.max_current, self.t, self._xm[0] if self.tracking else None
         )
 
     def close(self) -> None:
@@ -367,7 +362,7 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
     # -------------------------------------------------------------- helpers
     def _set_params(self, params: EDTParams) -> None:
         self.model = EDTModel(params)
-        self._prm = self.model.packed_params
+        self._prm = self.model.packed_params.reshape(1, -1)
 
     @staticmethod
     def _check_vector(value: object, n: int, name: str) -> np.ndarray:
@@ -377,18 +372,18 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         return arr
 
     def _observation(self) -> np.ndarray:
-        obs = self._obs.copy()
+        obs = self._obs[0].copy()
         if self.observation_noise > 0.0:
             _task.add_observation_noise(obs, self.np_random, self.observation_noise, self._low, self._high)
         return obs
 
     def _info(self, termination: str | None) -> dict[str, Any]:
         info: dict[str, Any] = {
-            "state": self._x.copy(),
-            "currents": self._currents.copy(),
-            "t": self._t,
+            "state": self._x[0].copy(),
+            "currents": self._currents[0].copy(),
+            "t": self.t,
             "termination": termination,
         }
         if self.tracking:
-            info["reference"] = self._xm.copy()
+            info["reference"] = self._xm[0].copy()
         return info

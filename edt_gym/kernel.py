@@ -297,32 +297,6 @@ def reference_affine(thm1, thm2, dthm1, dthm2, t, a_m, prm):
 
 
 @nb.njit(**_JIT)
-def plant_deriv(x, i1, i2, prm, out):
-    """dx/dt of the plant into ``out`` (8,), for state ``x`` (8,) and currents (A)."""
-    f0, f1, f2, f3, g00, g01, g10, g11, g20, g21, g30, g31 = plant_affine(
-        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], prm
-    )
-    out[0] = x[4]
-    out[1] = x[5]
-    out[2] = x[6]
-    out[3] = x[7]
-    out[4] = f0 + g00 * i1 + g01 * i2
-    out[5] = f1 + g10 * i1 + g11 * i2
-    out[6] = f2 + g20 * i1 + g21 * i2
-    out[7] = f3 + g30 * i1 + g31 * i2
-
-
-@nb.njit(**_JIT)
-def reference_deriv(xm, t, a_m, i1, i2, prm, out):
-    """dxM/dt of the reference model into ``out`` (4,); xM = (thM1, thM2, dthM1, dthM2)."""
-    fm0, fm1, gm00, gm01, gm10, gm11 = reference_affine(xm[0], xm[1], xm[2], xm[3], t, a_m, prm)
-    out[0] = xm[2]
-    out[1] = xm[3]
-    out[2] = fm0 + gm00 * i1 + gm01 * i2
-    out[3] = fm1 + gm10 * i1 + gm11 * i2
-
-
-@nb.njit(**_JIT)
 def _accel(q0, q1, q2, q3, v0, v1, v2, v3, i1, i2, prm):
     """Generalised accelerations f + g u (4 floats) for coordinates q, rates v and currents (A)."""
     f0, f1, f2, f3, g00, g01, g10, g11, g20, g21, g30, g31 = plant_affine(q0, q1, q2, q3, v0, v1, v2, v3, prm)
@@ -330,14 +304,14 @@ def _accel(q0, q1, q2, q3, v0, v1, v2, v3, i1, i2, prm):
 
 
 @nb.njit(**_JIT)
-def rk4_plant(x, i1, i2, prm, h, nsub):
-    """Advance the plant state ``x`` (8,) in place by ``nsub`` classical RK4 steps of ``h`` s.
+def rk4_scalars(q0, q1, q2, q3, v0, v1, v2, v3, i1, i2, prm, h, nsub):
+    """``nsub`` classical RK4 steps of ``h`` s of the plant from state (q, v); returns the new 8 values.
 
     The currents (A) are held constant over the interval (zero-order hold).  Written on
     scalars (q: coordinates, v: rates) so that the stages stay in registers: 20 % fewer
     instructions per stage than the same scheme on arrays (``benchmarks/count_instructions.py``).
+    ``prm`` is the packed parameter vector or the same values as a tuple (:func:`param_row`).
     """
-    q0, q1, q2, q3, v0, v1, v2, v3 = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7]
     hh = 0.5 * h
     h6 = h / 6.0
     for _ in range(nsub):
@@ -359,32 +333,57 @@ def rk4_plant(x, i1, i2, prm, h, nsub):
         v1 += h6 * (a11 + 2.0 * a21 + 2.0 * a31 + a41)
         v2 += h6 * (a12 + 2.0 * a22 + 2.0 * a32 + a42)
         v3 += h6 * (a13 + 2.0 * a23 + 2.0 * a33 + a43)
-    x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7] = q0, q1, q2, q3, v0, v1, v2, v3
+    return q0, q1, q2, q3, v0, v1, v2, v3
+
+
+@nb.njit(**_JIT)
+def rk4_plant(x, i1, i2, prm, h, nsub):
+    """Advance the plant state ``x`` (8,) in place by ``nsub`` RK4 steps of ``h`` s, currents (A) held."""
+    x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7] = rk4_scalars(
+        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], i1, i2, prm, h, nsub
+    )
+
+
+@nb.njit(**_JIT)
+def rk4_reference_scalars(m0, m1, m2, m3, t0, a_m, i1, i2, prm, h, nsub):
+    """``nsub`` RK4 steps of ``h`` s of the reference model from (thetaM, dthetaM) at time ``t0`` (s)."""
+    hh = 0.5 * h
+    h6 = h / 6.0
+    t = t0
+    for _ in range(nsub):
+        f0, f1, g00, g01, g10, g11 = reference_affine(m0, m1, m2, m3, t, a_m, prm)
+        a10, a11 = f0 + g00 * i1 + g01 * i2, f1 + g10 * i1 + g11 * i2
+        pa0, pa1, ra0, ra1 = m0 + hh * m2, m1 + hh * m3, m2 + hh * a10, m3 + hh * a11
+        f0, f1, g00, g01, g10, g11 = reference_affine(pa0, pa1, ra0, ra1, t + hh, a_m, prm)
+        a20, a21 = f0 + g00 * i1 + g01 * i2, f1 + g10 * i1 + g11 * i2
+        pb0, pb1, rb0, rb1 = m0 + hh * ra0, m1 + hh * ra1, m2 + hh * a20, m3 + hh * a21
+        f0, f1, g00, g01, g10, g11 = reference_affine(pb0, pb1, rb0, rb1, t + hh, a_m, prm)
+        a30, a31 = f0 + g00 * i1 + g01 * i2, f1 + g10 * i1 + g11 * i2
+        pc0, pc1, rc0, rc1 = m0 + h * rb0, m1 + h * rb1, m2 + h * a30, m3 + h * a31
+        f0, f1, g00, g01, g10, g11 = reference_affine(pc0, pc1, rc0, rc1, t + h, a_m, prm)
+        a40, a41 = f0 + g00 * i1 + g01 * i2, f1 + g10 * i1 + g11 * i2
+        m0 += h6 * (m2 + 2.0 * ra0 + 2.0 * rb0 + rc0)
+        m1 += h6 * (m3 + 2.0 * ra1 + 2.0 * rb1 + rc1)
+        m2 += h6 * (a10 + 2.0 * a20 + 2.0 * a30 + a40)
+        m3 += h6 * (a11 + 2.0 * a21 + 2.0 * a31 + a41)
+        t += h
+    return m0, m1, m2, m3
 
 
 @nb.njit(**_JIT)
 def rk4_reference(xm, t0, a_m, i1, i2, prm, h, nsub):
     """Advance the reference state ``xm`` (4,) in place from time ``t0`` (s) by ``nsub`` RK4 steps of ``h`` s."""
-    k1 = np.empty(4)
-    k2 = np.empty(4)
-    k3 = np.empty(4)
-    k4 = np.empty(4)
-    y = np.empty(4)
-    t = t0
-    for _ in range(nsub):
-        reference_deriv(xm, t, a_m, i1, i2, prm, k1)
-        for j in range(4):
-            y[j] = xm[j] + 0.5 * h * k1[j]
-        reference_deriv(y, t + 0.5 * h, a_m, i1, i2, prm, k2)
-        for j in range(4):
-            y[j] = xm[j] + 0.5 * h * k2[j]
-        reference_deriv(y, t + 0.5 * h, a_m, i1, i2, prm, k3)
-        for j in range(4):
-            y[j] = xm[j] + h * k3[j]
-        reference_deriv(y, t + h, a_m, i1, i2, prm, k4)
-        for j in range(4):
-            xm[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        t += h
+    xm[0], xm[1], xm[2], xm[3] = rk4_reference_scalars(xm[0], xm[1], xm[2], xm[3], t0, a_m, i1, i2, prm, h, nsub)
+
+
+@nb.njit(**_JIT)
+def param_row(prms, i):
+    """Row ``i`` of a (N, N_PACKED) parameter array as a tuple (no array view is created)."""
+    return (
+        prms[i, 0], prms[i, 1], prms[i, 2], prms[i, 3], prms[i, 4], prms[i, 5], prms[i, 6], prms[i, 7],
+        prms[i, 8], prms[i, 9], prms[i, 10], prms[i, 11], prms[i, 12], prms[i, 13], prms[i, 14],
+        prms[i, 15], prms[i, 16], prms[i, 17], prms[i, 18], prms[i, 19], prms[i, 20],
+    )  # fmt: skip
 
 
 @nb.njit(**_JIT)

@@ -44,6 +44,7 @@ __all__ = [
     "DecodedObservation",
     "decode_observation",
     "encode_observation",
+    "encode_row",
     "observation_bounds",
 ]
 
@@ -78,40 +79,49 @@ def _wrap(a):
 
 
 @nb.njit(cache=True, nogil=True)
-def encode_observation(x, xm, tracking, low, high, out):
-    """Write the observation of plant state ``x`` (8,) and reference ``xm`` (4,) into ``out`` (float32).
+def encode_row(obs, i, x0, x1, x2, x3, x4, x5, x6, x7, m0, m1, m2, m3, tracking, low, high):
+    """Write the observation of plant state x0..x7 and reference m0..m3 into row ``i`` of ``obs`` (float32).
 
-    ``low``/``high`` are the Box bounds; each entry is clipped to them.
+    Each entry is clipped to the Box bounds ``low``/``high``.
     """
     rs = R_SCALE
     ns = RATE_SCALE
-    out[0] = x[0] / rs - 1.0
-    out[1] = x[4] / (rs * ns)
-    out[2] = math.cos(x[1])
-    out[3] = math.sin(x[1])
-    out[4] = x[5] / ns
-    out[5] = math.cos(x[2])
-    out[6] = math.sin(x[2])
-    out[7] = math.cos(x[3])
-    out[8] = math.sin(x[3])
-    out[9] = x[6] / ns
-    out[10] = x[7] / ns
+    obs[i, 0] = x0 / rs - 1.0
+    obs[i, 1] = x4 / (rs * ns)
+    obs[i, 2] = math.cos(x1)
+    obs[i, 3] = math.sin(x1)
+    obs[i, 4] = x5 / ns
+    obs[i, 5] = math.cos(x2)
+    obs[i, 6] = math.sin(x2)
+    obs[i, 7] = math.cos(x3)
+    obs[i, 8] = math.sin(x3)
+    obs[i, 9] = x6 / ns
+    obs[i, 10] = x7 / ns
     if tracking:
-        out[11] = math.cos(xm[0])
-        out[12] = math.sin(xm[0])
-        out[13] = math.cos(xm[1])
-        out[14] = math.sin(xm[1])
-        out[15] = xm[2] / ns
-        out[16] = xm[3] / ns
-        out[17] = _wrap(xm[0] - x[2])
-        out[18] = _wrap(xm[1] - x[3])
-        out[19] = (xm[2] - x[6]) / ns
-        out[20] = (xm[3] - x[7]) / ns
-    for j in range(out.shape[0]):
-        if out[j] < low[j]:
-            out[j] = low[j]
-        elif out[j] > high[j]:
-            out[j] = high[j]
+        obs[i, 11] = math.cos(m0)
+        obs[i, 12] = math.sin(m0)
+        obs[i, 13] = math.cos(m1)
+        obs[i, 14] = math.sin(m1)
+        obs[i, 15] = m2 / ns
+        obs[i, 16] = m3 / ns
+        obs[i, 17] = _wrap(m0 - x2)
+        obs[i, 18] = _wrap(m1 - x3)
+        obs[i, 19] = (m2 - x6) / ns
+        obs[i, 20] = (m3 - x7) / ns
+    for j in range(obs.shape[1]):
+        if obs[i, j] < low[j]:
+            obs[i, j] = low[j]
+        elif obs[i, j] > high[j]:
+            obs[i, j] = high[j]
+
+
+@nb.njit(cache=True, nogil=True)
+def encode_observation(x, xm, tracking, low, high, out):
+    """Write the observation of plant state ``x`` (8,) and reference ``xm`` (4,) into ``out`` (float32)."""
+    encode_row(
+        out.reshape((1, out.shape[0])), 0, x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7],
+        xm[0], xm[1], xm[2], xm[3], tracking, low, high,
+    )  # fmt: skip
 
 
 class DecodedObservation(NamedTuple):

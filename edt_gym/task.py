@@ -27,7 +27,7 @@ import numpy as np
 
 from edt_gym import kernel
 from edt_gym.dynamics import REFERENCE_RADIUS, orbit_state
-from edt_gym.observation import RATE_SCALE, encode_observation
+from edt_gym.observation import RATE_SCALE, encode_row
 
 __all__ = [
     "COST_CAP",
@@ -62,15 +62,15 @@ def _wrap(a):
 
 
 @nb.njit(cache=True, nogil=True)
-def min_radius(x, prm):
+def min_radius(rc, th1, th2, prm):
     """Smallest distance (m) of the three satellites from Earth's centre (local frame, MODEL.md positions)."""
     m0, m1, m2, l1, l2 = prm[0], prm[1], prm[2], prm[3], prm[4]
     mt = m0 + m1 + m2
-    c1 = math.cos(x[2])
-    s1 = math.sin(x[2])
-    c2 = math.cos(x[2] + x[3])
-    s2 = math.sin(x[2] + x[3])
-    px = x[0] - ((m1 + m2) * l1 * c1 + m2 * l2 * c2) / mt
+    c1 = math.cos(th1)
+    s1 = math.sin(th1)
+    c2 = math.cos(th1 + th2)
+    s2 = math.sin(th1 + th2)
+    px = rc - ((m1 + m2) * l1 * c1 + m2 * l2 * c2) / mt
     py = -((m1 + m2) * l1 * s1 + m2 * l2 * s2) / mt
     r = math.hypot(px, py)
     px += l1 * c1
@@ -82,18 +82,18 @@ def min_radius(x, prm):
 
 
 @nb.njit(cache=True, nogil=True)
-def step_cost(x, xm, tracking, i1, i2):
-    """Uncapped dimensionless cost of the state after a step and the currents (A) applied in it."""
+def step_cost(th1, th2, dth1, dth2, m0, m1, m2, m3, tracking, i1, i2):
+    """Uncapped dimensionless cost of a state (plant angles and rates, reference m0..m3) and currents (A)."""
     if tracking:
-        e1 = _wrap(xm[0] - x[2])
-        e2 = _wrap(xm[1] - x[3])
-        d1 = xm[2] - x[6]
-        d2 = xm[3] - x[7]
+        e1 = _wrap(m0 - th1)
+        e2 = _wrap(m1 - th2)
+        d1 = m2 - dth1
+        d2 = m3 - dth2
     else:
-        e1 = _wrap(x[2] - math.pi)
-        e2 = _wrap(x[3])
-        d1 = x[6]
-        d2 = x[7]
+        e1 = _wrap(th1 - math.pi)
+        e2 = _wrap(th2)
+        d1 = dth1
+        d2 = dth2
     return (
         (e1 * e1 + e2 * e2) / (SIGMA_ANGLE * SIGMA_ANGLE)
         + (d1 * d1 + d2 * d2) / (SIGMA_RATE * SIGMA_RATE)
@@ -102,58 +102,98 @@ def step_cost(x, xm, tracking, i1, i2):
 
 
 @nb.njit(cache=True, nogil=True)
-def status(x, prm):
+def status(rc, th1, th2, dth1, dth2, prm):
     """Termination status code of a plant state: STATUS_OK, _TUMBLING, _CRASH or _ESCAPE."""
-    if not (min_radius(x, prm) > prm[7]):  # also catches NaN
+    if not (min_radius(rc, th1, th2, prm) > prm[7]):  # also catches NaN
         return STATUS_CRASH
-    if x[0] > ESCAPE_RADIUS:
+    if rc > ESCAPE_RADIUS:
         return STATUS_ESCAPE
-    if abs(_wrap(x[2] - math.pi)) > TUMBLE_ANGLE or abs(_wrap(x[2] + x[3] - math.pi)) > TUMBLE_ANGLE:
+    if abs(_wrap(th1 - math.pi)) > TUMBLE_ANGLE or abs(_wrap(th1 + th2 - math.pi)) > TUMBLE_ANGLE:
         return STATUS_TUMBLING
-    if abs(x[6]) > TUMBLE_RATE or abs(x[7]) > TUMBLE_RATE:
+    if abs(dth1) > TUMBLE_RATE or abs(dth2) > TUMBLE_RATE:
         return STATUS_TUMBLING
     return STATUS_OK
 
 
 @nb.njit(cache=True, nogil=True)
-def action_to_currents(action, max_current, out):
-    """Clip a normalised action (2,) to [-1, 1] and scale it to currents (A) in ``out`` (2,).
-
-    Returns -1 (and leaves ``out`` untouched) if an entry is not finite, 1 if
-    an entry was clipped, else 0.
-    """
-    if not (math.isfinite(action[0]) and math.isfinite(action[1])):
-        return -1
-    code = 0
-    for k in range(2):
-        a = float(action[k])
-        if a > 1.0:
-            a = 1.0
-            code = 1
-        elif a < -1.0:
-            a = -1.0
-            code = 1
-        out[k] = a * max_current
-    return code
+def action_to_currents(a0, a1, max_current):
+    """Clip a normalised action (a0, a1) to [-1, 1] and scale it to currents (A): (I1, I2, clipped)."""
+    clipped = False
+    if a0 > 1.0:
+        a0 = 1.0
+        clipped = True
+    elif a0 < -1.0:
+        a0 = -1.0
+        clipped = True
+    if a1 > 1.0:
+        a1 = 1.0
+        clipped = True
+    elif a1 < -1.0:
+        a1 = -1.0
+        clipped = True
+    return a0 * max_current, a1 * max_current, clipped
 
 
 @nb.njit(cache=True, nogil=True)
-def transition(x, xm, tracking, i1, i2, t, prm, a_m, h, nsub, low, high, obs):
-    """One control interval: integrate plant (and unforced reference) in place, then observe.
+def actions_finite(actions):
+    """True if every entry of the (N, 2) action array is finite."""
+    for i in range(actions.shape[0]):
+        for k in range(actions.shape[1]):
+            if not math.isfinite(actions[i, k]):
+                return False
+    return True
 
-    Args:
-        x: plant state (8,), advanced in place.  xm: reference state (4,), advanced in place when tracking.
-        i1, i2: currents (A), held over the interval.  t: time at the start of the interval (s).
-        prm: packed parameters.  a_m: reference radius (m).  h, nsub: RK4 step (s) and count.
-        low, high: observation bounds.  obs: output observation (float32).
-    Returns:
-        (uncapped cost, status code) of the new state.
+
+def _transition_batch(xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale,
+                      max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
+                      truncated):  # fmt: skip
+    """One control interval of every environment i with ``active[i]``: the transition of both environments.
+
+    The single environment calls it with N = 1, the vector environment with N rows, so both run the
+    same compiled arithmetic.  xs (N, 8), xms (N, 4), ts (N,) s and steps (N,) are advanced in place for
+    the active rows; the others are left untouched and get reward 0, not terminated, not truncated.
+    actions (N, 2): normalised, finite (checked by the caller), held over the interval.  prms (N, n):
+    each row's packed parameters.  Outputs per row: obs (N, n_obs) float32, currents (N, 2) A,
+    codes (N,) status, clipped (N,), rewards (N,), terminated (N,), truncated (N,).  Rows are read and
+    written by index -- no array views -- so that threads never share a reference count.
     """
-    kernel.rk4_plant(x, i1, i2, prm, h, nsub)
-    if tracking:
-        kernel.rk4_reference(xm, t, a_m, 0.0, 0.0, prm, h, nsub)
-    encode_observation(x, xm, tracking, low, high, obs)
-    return step_cost(x, xm, tracking, i1, i2), status(x, prm)
+    for i in nb.prange(xs.shape[0]):
+        if not active[i]:
+            rewards[i] = 0.0
+            terminated[i] = False
+            truncated[i] = False
+            continue
+        p = kernel.param_row(prms, i)
+        i1, i2, clip = action_to_currents(actions[i, 0], actions[i, 1], max_current)
+        q0, q1, q2, q3, v0, v1, v2, v3 = kernel.rk4_scalars(
+            xs[i, 0], xs[i, 1], xs[i, 2], xs[i, 3], xs[i, 4], xs[i, 5], xs[i, 6], xs[i, 7], i1, i2, p, h, nsub
+        )
+        xs[i, 0], xs[i, 1], xs[i, 2], xs[i, 3], xs[i, 4], xs[i, 5], xs[i, 6], xs[i, 7] = q0, q1, q2, q3, v0, v1, v2, v3
+        m0, m1, m2, m3 = xms[i, 0], xms[i, 1], xms[i, 2], xms[i, 3]
+        if tracking:
+            m0, m1, m2, m3 = kernel.rk4_reference_scalars(m0, m1, m2, m3, ts[i], a_m, 0.0, 0.0, p, h, nsub)
+            xms[i, 0], xms[i, 1], xms[i, 2], xms[i, 3] = m0, m1, m2, m3
+        encode_row(obs, i, q0, q1, q2, q3, v0, v1, v2, v3, m0, m1, m2, m3, tracking, low, high)
+        cost = step_cost(q2, q3, v2, v3, m0, m1, m2, m3, tracking, i1, i2)
+        code = status(q0, q2, q3, v2, v3, p)
+        currents[i, 0] = i1
+        currents[i, 1] = i2
+        clipped[i] = clip
+        codes[i] = code
+        ts[i] += dt
+        steps[i] += 1
+        reward = -min(cost, COST_CAP) * dt_scale
+        term = code != STATUS_OK
+        if term:
+            reward -= COST_CAP * dt_scale * (max_steps - steps[i])
+        rewards[i] = reward
+        terminated[i] = term
+        truncated[i] = (not term) and steps[i] >= max_steps
+
+
+#: Serial and multi-threaded compilations of the same batched transition.
+transition_batch = nb.njit(cache=True, nogil=True)(_transition_batch)
+transition_batch_parallel = nb.njit(cache=True, nogil=True, parallel=True)(_transition_batch)
 
 
 # ------------------------------------------------------------ initial states
@@ -253,52 +293,3 @@ def sample_initial_state(
         xm[0] = math.pi + rng.uniform(-ranges.reference_theta1, ranges.reference_theta1)
         xm[1] = rng.uniform(-ranges.reference_theta2, ranges.reference_theta2)
     return x, xm
-
-
-# ------------------------------------------------------------- batched transition
-@nb.njit(cache=True, nogil=True)
-def actions_finite(actions):
-    """True if every entry of the (N, 2) action array is finite."""
-    for i in range(actions.shape[0]):
-        for k in range(actions.shape[1]):
-            if not math.isfinite(actions[i, k]):
-                return False
-    return True
-
-
-def _transition_batch(xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale,
-                      max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
-                      truncated):  # fmt: skip
-    """One control interval for every row i with ``active[i]``, with the single environment's bookkeeping.
-
-    xs (N, 8), xms (N, 4), ts (N,) s and steps (N,) are advanced in place for the active rows; the others
-    are left untouched and get reward 0, not terminated, not truncated.  actions (N, 2): normalised, finite
-    (checked by the caller).  prms (N, n): each row's packed parameters.  Outputs per row: obs (N, n_obs)
-    float32, currents (N, 2) A, codes (N,) status, clipped (N,), rewards (N,), terminated (N,), truncated (N,)
-    -- computed with exactly the arithmetic of ``EDTDoublePendulumEnv.step``.
-    """
-    for i in nb.prange(xs.shape[0]):
-        if not active[i]:
-            rewards[i] = 0.0
-            terminated[i] = False
-            truncated[i] = False
-            continue
-        clipped[i] = action_to_currents(actions[i], max_current, currents[i]) == 1
-        cost, code = transition(
-            xs[i], xms[i], tracking, currents[i, 0], currents[i, 1], ts[i], prms[i], a_m, h, nsub, low, high, obs[i]
-        )
-        codes[i] = code
-        ts[i] += dt
-        steps[i] += 1
-        reward = -min(cost, COST_CAP) * dt_scale
-        term = code != STATUS_OK
-        if term:
-            reward -= COST_CAP * dt_scale * (max_steps - steps[i])
-        rewards[i] = reward
-        terminated[i] = term
-        truncated[i] = (not term) and steps[i] >= max_steps
-
-
-#: Serial and multi-threaded compilations of the same batched transition.
-transition_batch = nb.njit(cache=True, nogil=True)(_transition_batch)
-transition_batch_parallel = nb.njit(cache=True, nogil=True, parallel=True)(_transition_batch)
