@@ -145,7 +145,8 @@ def main() -> None:
             f"native / best Acrobot = {t['native'] / acro:6.1f}x"
         )
     stage, bare = kernel_profile(args.rounds)
-    per_step = stage * 4 * 6  # 6 RK4 substeps of 4 stages per default 30 s step
+    nsub = gym.make("EDTDoublePendulum-v0").unwrapped._nsub  # RK4 steps per default control interval
+    per_step = stage * 4 * nsub
     print(f"kernel: {stage:.1f} ns per RK4 stage (single thread); bare operation count {bare:.1f} ns "
           f"-> {stage / bare:.2f}x the bare arithmetic; {per_step / 1000:.2f} us of stages per env-step")  # fmt: skip
     print("target: native at N = 1024 >= 20x sync(ours), around 1e6 env-steps/s")

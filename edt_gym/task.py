@@ -144,12 +144,13 @@ def actions_finite(actions):
     return True
 
 
-def _transition_batch(xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale,
-                      max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
-                      truncated):  # fmt: skip
-    """One control interval of every environment i with ``active[i]``: the transition of both environments.
+@nb.njit(cache=True, nogil=True)
+def _transition_row(i, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale,
+                    max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
+                    truncated):  # fmt: skip
+    """One control interval of environment (row) ``i`` if ``active[i]``: the transition of both environments.
 
-    The single environment calls it with N = 1, the vector environment with N rows, so both run the
+    The single environment runs it for N = 1, the vector environment for N rows, so both execute the
     same compiled arithmetic.  xs (N, 8), xms (N, 4), ts (N,) s and steps (N,) are advanced in place for
     the active rows; the others are left untouched and get reward 0, not terminated, not truncated.
     actions (N, 2): normalised, finite (checked by the caller), held over the interval.  prms (N, n):
@@ -157,43 +158,60 @@ def _transition_batch(xs, xms, tracking, actions, max_current, ts, steps, prms, 
     codes (N,) status, clipped (N,), rewards (N,), terminated (N,), truncated (N,).  Rows are read and
     written by index -- no array views -- so that threads never share a reference count.
     """
+    if not active[i]:
+        rewards[i] = 0.0
+        terminated[i] = False
+        truncated[i] = False
+        return
+    p = kernel.param_row(prms, i)
+    i1, i2, clip = action_to_currents(actions[i, 0], actions[i, 1], max_current)
+    q0, q1, q2, q3, v0, v1, v2, v3 = kernel.rk4_scalars(
+        xs[i, 0], xs[i, 1], xs[i, 2], xs[i, 3], xs[i, 4], xs[i, 5], xs[i, 6], xs[i, 7], i1, i2, p, h, nsub
+    )
+    xs[i, 0], xs[i, 1], xs[i, 2], xs[i, 3], xs[i, 4], xs[i, 5], xs[i, 6], xs[i, 7] = q0, q1, q2, q3, v0, v1, v2, v3
+    m0, m1, m2, m3 = xms[i, 0], xms[i, 1], xms[i, 2], xms[i, 3]
+    if tracking:
+        m0, m1, m2, m3 = kernel.rk4_reference_scalars(m0, m1, m2, m3, ts[i], a_m, 0.0, 0.0, p, h, nsub)
+        xms[i, 0], xms[i, 1], xms[i, 2], xms[i, 3] = m0, m1, m2, m3
+    encode_row(obs, i, q0, q1, q2, q3, v0, v1, v2, v3, m0, m1, m2, m3, tracking, low, high)
+    cost = step_cost(q2, q3, v2, v3, m0, m1, m2, m3, tracking, i1, i2)
+    code = status(q0, q2, q3, v2, v3, p)
+    currents[i, 0] = i1
+    currents[i, 1] = i2
+    clipped[i] = clip
+    codes[i] = code
+    ts[i] += dt
+    steps[i] += 1
+    reward = -min(cost, COST_CAP) * dt_scale
+    term = code != STATUS_OK
+    if term:
+        reward -= COST_CAP * dt_scale * (max_steps - steps[i])
+    rewards[i] = reward
+    terminated[i] = term
+    truncated[i] = (not term) and steps[i] >= max_steps
+
+
+@nb.njit(cache=True, nogil=True)
+def transition_batch(xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale, max_steps,
+                     low, high, active, obs, currents, codes, clipped, rewards, terminated, truncated):  # fmt: skip
+    """:func:`_transition_row` for every row, one after another (arguments as there)."""
+    for i in range(xs.shape[0]):
+        _transition_row(
+            i, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale, max_steps,
+            low, high, active, obs, currents, codes, clipped, rewards, terminated, truncated,
+        )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True, parallel=True)
+def transition_batch_parallel(xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale,
+                              max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
+                              truncated):  # fmt: skip
+    """:func:`_transition_row` for every row, the rows shared out over the cores (arguments as there)."""
     for i in nb.prange(xs.shape[0]):
-        if not active[i]:
-            rewards[i] = 0.0
-            terminated[i] = False
-            truncated[i] = False
-            continue
-        p = kernel.param_row(prms, i)
-        i1, i2, clip = action_to_currents(actions[i, 0], actions[i, 1], max_current)
-        q0, q1, q2, q3, v0, v1, v2, v3 = kernel.rk4_scalars(
-            xs[i, 0], xs[i, 1], xs[i, 2], xs[i, 3], xs[i, 4], xs[i, 5], xs[i, 6], xs[i, 7], i1, i2, p, h, nsub
-        )
-        xs[i, 0], xs[i, 1], xs[i, 2], xs[i, 3], xs[i, 4], xs[i, 5], xs[i, 6], xs[i, 7] = q0, q1, q2, q3, v0, v1, v2, v3
-        m0, m1, m2, m3 = xms[i, 0], xms[i, 1], xms[i, 2], xms[i, 3]
-        if tracking:
-            m0, m1, m2, m3 = kernel.rk4_reference_scalars(m0, m1, m2, m3, ts[i], a_m, 0.0, 0.0, p, h, nsub)
-            xms[i, 0], xms[i, 1], xms[i, 2], xms[i, 3] = m0, m1, m2, m3
-        encode_row(obs, i, q0, q1, q2, q3, v0, v1, v2, v3, m0, m1, m2, m3, tracking, low, high)
-        cost = step_cost(q2, q3, v2, v3, m0, m1, m2, m3, tracking, i1, i2)
-        code = status(q0, q2, q3, v2, v3, p)
-        currents[i, 0] = i1
-        currents[i, 1] = i2
-        clipped[i] = clip
-        codes[i] = code
-        ts[i] += dt
-        steps[i] += 1
-        reward = -min(cost, COST_CAP) * dt_scale
-        term = code != STATUS_OK
-        if term:
-            reward -= COST_CAP * dt_scale * (max_steps - steps[i])
-        rewards[i] = reward
-        terminated[i] = term
-        truncated[i] = (not term) and steps[i] >= max_steps
-
-
-#: Serial and multi-threaded compilations of the same batched transition.
-transition_batch = nb.njit(cache=True, nogil=True)(_transition_batch)
-transition_batch_parallel = nb.njit(cache=True, nogil=True, parallel=True)(_transition_batch)
+        _transition_row(
+            i, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale, max_steps,
+            low, high, active, obs, currents, codes, clipped, rewards, terminated, truncated,
+        )  # fmt: skip
 
 
 # ------------------------------------------------------------ initial states
