@@ -2,7 +2,7 @@
 # Every key may be overridden on the command line: python train.py --hyperparams learning_rate=1e-4 ...
 # Keys that are not SB3 arguments: n_timesteps, residual_scale, observe_base, normalize, warmup_steps, warmup_noise.
 default:
-  n_timesteps: 150000
+  n_timesteps: 100000
   policy: MlpPolicy
   learning_rate: 3.0e-4
   buffer_size: 300000

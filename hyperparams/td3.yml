@@ -1,6 +1,6 @@
 # TD3 hyperparameters (RL Zoo style): `default`, then per-scenario overrides.
 default:
-  n_timesteps: 150000
+  n_timesteps: 100000
   policy: MlpPolicy
   learning_rate: 3.0e-4
   buffer_size: 300000
