@@ -35,9 +35,11 @@ mask.
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
@@ -49,6 +51,14 @@ from edt_gym.kernel import pack_params
 from edt_gym.observation import encode_observation
 
 __all__ = ["EDTDoublePendulumVectorEnv"]
+
+# numba's OpenMP layer keeps its worker threads spinning between kernel calls; beside a learner
+# (torch) or another process on a 2-core machine that made the batched kernel 3x slower and PPO
+# training 5x slower (benchmarks/bench_training.py).  The workqueue layer sleeps instead.  A
+# choice made with NUMBA_THREADING_LAYER is respected; workqueue does not support launching
+# parallel kernels from several Python threads at once.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
 
 
 class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
