@@ -12,11 +12,13 @@ the baselines of :mod:`baselines` or a trained SB3 model.  The base acts on
 the wrapped environment's own observation (noise included).
 
 With ``observe_base=True`` the base action that will be applied at the next
-step is appended to the observation (two entries in [-1, 1]).  Our finding on
-the ``saturated`` scenario (README, "Residual RL"): the base action is a
+step is appended to the observation (two entries in [-1, 1]).  It is a
 deterministic function of the observation, so it adds no information, but it
-hands the network the nonlinear decoupling law directly; we ship the plain
-variant (``observe_base=False``), which learned as well in our runs.
+hands the network the nonlinear (and, under saturation, clipped) decoupling
+law directly.  On the ``saturated`` scenario (README, "Residual RL"; one
+100k-step SAC run each) the two variants ended level: observing the base gave
+a 6 % better held-out return and a 12 % worse final error.  The default and
+the shipped agent use ``observe_base=False``, the smaller network input.
 """
 
 from __future__ import annotations
