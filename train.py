@@ -244,6 +244,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def train(args: argparse.Namespace) -> Path:
     import torch as th
+
+    from edt_gym.vector_env import prefer_sleeping_threads
+
+    prefer_sleeping_threads()  # torch runs in this process: no spinning kernel threads
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
     from stable_baselines3.common.noise import NormalActionNoise

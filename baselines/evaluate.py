@@ -567,6 +567,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     from rich.console import Console
 
+    from edt_gym.vector_env import prefer_sleeping_threads
+
+    prefer_sleeping_threads()  # trained agents run torch in this process
     console = Console() if sys.stdout.isatty() else Console(width=150)
     try:
         args = build_parser().parse_args(argv)

@@ -308,8 +308,8 @@ def rk4_scalars(q0, q1, q2, q3, v0, v1, v2, v3, i1, i2, prm, h, nsub):
     """``nsub`` classical RK4 steps of ``h`` s of the plant from state (q, v); returns the new 8 values.
 
     The currents (A) are held constant over the interval (zero-order hold).  Written on
-    scalars (q: coordinates, v: rates) so that the stages stay in registers: 20 % fewer
-    instructions per stage than the same scheme on arrays (``benchmarks/count_instructions.py``).
+    scalars (q: coordinates, v: rates) so that the stages stay in registers instead of
+    going through small temporary arrays.
     ``prm`` is the packed parameter vector or the same values as a tuple (:func:`param_row`).
     """
     hh = 0.5 * h

@@ -50,15 +50,21 @@ from edt_gym.env import EDTDoublePendulumEnv
 from edt_gym.kernel import pack_params
 from edt_gym.observation import encode_observation
 
-__all__ = ["EDTDoublePendulumVectorEnv"]
+__all__ = ["EDTDoublePendulumVectorEnv", "prefer_sleeping_threads"]
 
-# numba's OpenMP layer keeps its worker threads spinning between kernel calls; beside a learner
-# (torch) or another process on a 2-core machine that made the batched kernel 3x slower and PPO
-# training 5x slower (benchmarks/bench_training.py).  The workqueue layer sleeps instead.  A
-# choice made with NUMBA_THREADING_LAYER is respected; workqueue does not support launching
-# parallel kernels from several Python threads at once.
-if "NUMBA_THREADING_LAYER" not in os.environ:
-    numba.config.THREADING_LAYER = "workqueue"
+
+def prefer_sleeping_threads() -> None:
+    """Use numba's workqueue threading layer for the multi-threaded kernel, unless NUMBA_THREADING_LAYER is set.
+
+    numba's default OpenMP layer keeps its worker threads spinning between kernel calls.  For raw
+    environment throughput that is the fastest choice (``benchmarks/bench_vector.py``), but beside a
+    learner in the same process (torch) or a busy second core, the spinning made PPO training 5x
+    slower on a 2-core machine (``benchmarks/bench_training.py``).  ``train.py`` and ``edt-eval``
+    call this before any kernel runs; it has no effect once a parallel kernel has run.  The
+    workqueue layer does not support launching parallel kernels from several Python threads at once.
+    """
+    if "NUMBA_THREADING_LAYER" not in os.environ:
+        numba.config.THREADING_LAYER = "workqueue"
 
 
 class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):

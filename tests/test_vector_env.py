@@ -147,16 +147,19 @@ def test_render_rgb_array_gives_one_frame_per_env():
     v.close()
 
 
-def test_parallel_kernel_uses_the_sleeping_workqueue_layer():
+@pytest.mark.parametrize("prefer", [False, True])
+def test_prefer_sleeping_threads_selects_the_workqueue_layer(prefer):
     # OpenMP's spinning workers slowed training beside torch 5x; see edt_gym/vector_env.py
+    import os
     import subprocess
     import sys
 
     code = (
         "import numpy as np, numba, edt_gym.vector_env as ve\n"
-        "v = ve.EDTDoublePendulumVectorEnv(4, parallel_threshold=1); v.reset(seed=0); v.step(np.zeros((4, 2)))\n"
+        + ("ve.prefer_sleeping_threads()\n" if prefer else "")
+        + "v = ve.EDTDoublePendulumVectorEnv(4, parallel_threshold=1); v.reset(seed=0); v.step(np.zeros((4, 2)))\n"
         "print(numba.threading_layer())\n"
     )
-    env = {k: v for k, v in __import__("os").environ.items() if k != "NUMBA_THREADING_LAYER"}
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
-    assert out.stdout.strip() == "workqueue"
+    assert (out.stdout.strip() == "workqueue") == prefer
