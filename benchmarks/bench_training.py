@@ -5,6 +5,7 @@ Runs ``train.py`` twice, one after the other, with identical arguments except
 (``wall_time_s`` in its config, the time inside ``model.learn``) and the ratio.
 
     python benchmarks/bench_training.py [--algo ppo] [--n-envs 32] [--timesteps 200000] [--scenario nominal]
+                                        [--torch-threads 2] [--hyperparams KEY=VALUE ...]
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ def main() -> None:
     parser.add_argument("--scenario", default="nominal")
     parser.add_argument("--residual", default="none")
     parser.add_argument("--torch-threads", type=int, default=2)
+    parser.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="passed to train.py")
     args = parser.parse_args()
     walls = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -36,7 +38,7 @@ def main() -> None:
                 sys.executable, str(ROOT / "train.py"), "--algo", args.algo, "--scenario", args.scenario,
                 "--residual", args.residual, "--n-envs", str(args.n_envs), "--timesteps", str(args.timesteps),
                 "--vec", vec, "--out", str(out), "--no-progress", "--torch-threads", str(args.torch_threads),
-                "--hyperparams", "eval_freq=1000000000", "checkpoint_freq=1000000000",
+                "--hyperparams", "eval_freq=1000000000", "checkpoint_freq=1000000000", *args.hyperparams,
             ]  # fmt: skip
             print(" ".join(cmd[1:]))
             subprocess.run(cmd, check=True)
