@@ -22,35 +22,17 @@ squares (pseudo-inverse) solution is used instead and counted in
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from baselines.policy import ControllerPolicy, check_gains
+from baselines.policy import ControllerPolicy
 from edt_gym.dynamics import wrap_angle
 from edt_gym.observation import DecodedObservation
 from edt_gym.params import EDTParams
 
-__all__ = ["PAPER_KD", "PAPER_KP", "DecouplingController", "solve_decoupling"]
+__all__ = ["PAPER_KD", "PAPER_KP", "DecouplingController"]
 
 PAPER_KP = 2.5e-6  # s^-2
 PAPER_KD = 1.0e-3  # s^-1
-
-
-def solve_decoupling(b: np.ndarray, rhs: np.ndarray, cond_limit: float) -> tuple[np.ndarray, int]:
-    """Solve b u = rhs for batches b (N, 2, 2), rhs (N, 2); pseudo-inverse where cond(b) > cond_limit.
-
-    Returns the solutions (N, 2) and how many rows used the fallback.
-    """
-    cond = np.linalg.cond(b)
-    ok = np.isfinite(cond) & (cond <= cond_limit)
-    u = np.empty_like(rhs)
-    if ok.all():
-        return np.linalg.solve(b, rhs[..., None])[..., 0], 0
-    u[ok] = np.linalg.solve(b[ok], rhs[ok][..., None])[..., 0]
-    bad = ~ok
-    u[bad] = np.einsum("nij,nj->ni", np.linalg.pinv(b[bad], rcond=1.0 / cond_limit), rhs[bad])
-    return u, int(bad.sum())
 
 
 class DecouplingController(ControllerPolicy):
@@ -73,16 +55,7 @@ class DecouplingController(ControllerPolicy):
         action_scale: float | None = None,
         cond_limit: float = 1e6,
     ) -> None:
-        super().__init__(params, max_current, action_scale)
-        self.kp = check_gains("kp", kp)
-        self.kd = check_gains("kd", kd)
-        if not (math.isfinite(cond_limit) and cond_limit >= 1.0):
-            raise ValueError(f"cond_limit must be finite and >= 1, got {cond_limit!r}")
-        self.cond_limit = float(cond_limit)
-        self.fallbacks = 0
-
-    def __repr__(self) -> str:
-        return f"DecouplingController(kp={self.kp.tolist()}, kd={self.kd.tolist()}, max_current={self.max_current})"
+        super().__init__(params, kp, kd, max_current, action_scale, cond_limit)
 
     def fictitious_input(self, x: np.ndarray) -> np.ndarray:
         """v of paper Eq. 10 (rad/s^2) for state(s) (N, 8)."""
@@ -95,8 +68,7 @@ class DecouplingController(ControllerPolicy):
         single = xs.ndim == 1
         xs = xs.reshape(-1, 8) if xs.shape[-1:] == (8,) else xs
         f, g = self.model.affine(xs)
-        u, n_bad = solve_decoupling(g[:, 2:4, :], -f[:, 2:4] + self.fictitious_input(xs), self.cond_limit)
-        self.fallbacks += n_bad
+        u = self.solve(g[:, 2:4, :], -f[:, 2:4] + self.fictitious_input(xs))
         return u[0] if single else u
 
     def currents(self, x: np.ndarray) -> np.ndarray:

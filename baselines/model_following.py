@@ -18,13 +18,10 @@ do not depend on the time t, so the policy API (which sees no time) is exact.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from baselines.decoupling import solve_decoupling
-from baselines.policy import ControllerPolicy, check_gains
-from edt_gym.dynamics import REFERENCE_RADIUS, EDTModel, wrap_angle
+from baselines.policy import ControllerPolicy
+from edt_gym.dynamics import REFERENCE_RADIUS, wrap_angle
 from edt_gym.observation import DecodedObservation
 from edt_gym.params import EDTParams
 
@@ -58,17 +55,7 @@ class ModelFollowingController(ControllerPolicy):
         reference_radius: float = REFERENCE_RADIUS,
         cond_limit: float = 1e6,
     ) -> None:
-        super().__init__(params, max_current, action_scale)
-        self.model = EDTModel(self.model.params, reference_radius=reference_radius)
-        self.kp = check_gains("kp", kp)
-        self.kd = check_gains("kd", kd)
-        if not (math.isfinite(cond_limit) and cond_limit >= 1.0):
-            raise ValueError(f"cond_limit must be finite and >= 1, got {cond_limit!r}")
-        self.cond_limit = float(cond_limit)
-        self.fallbacks = 0
-
-    def __repr__(self) -> str:
-        return f"ModelFollowingController(kp={self.kp.tolist()}, kd={self.kd.tolist()}, max_current={self.max_current})"
+        super().__init__(params, kp, kd, max_current, action_scale, cond_limit, reference_radius)
 
     def unsaturated_currents(
         self, x: np.ndarray, xm: np.ndarray, t: float | np.ndarray = 0.0, um: np.ndarray | None = None
@@ -86,8 +73,7 @@ class ModelFollowingController(ControllerPolicy):
         rhs = fm - fp[:, 2:4] + self.kp * e + self.kd * de
         if um is not None:
             rhs = rhs + np.einsum("nij,nj->ni", gm, np.broadcast_to(np.asarray(um, dtype=np.float64), (xs.shape[0], 2)))
-        u, n_bad = solve_decoupling(gp[:, 2:4, :], rhs, self.cond_limit)
-        self.fallbacks += n_bad
+        u = self.solve(gp[:, 2:4, :], rhs)
         return u[0] if single else u
 
     def currents(

@@ -13,11 +13,27 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from edt_gym.dynamics import EDTModel
+from edt_gym.dynamics import REFERENCE_RADIUS, EDTModel
 from edt_gym.observation import DecodedObservation, decode_observation
 from edt_gym.params import EDTParams
 
-__all__ = ["ControllerPolicy", "RandomPolicy", "ZeroPolicy", "check_gains"]
+__all__ = ["ControllerPolicy", "RandomPolicy", "ZeroPolicy", "check_gains", "solve_decoupling"]
+
+
+def solve_decoupling(b: np.ndarray, rhs: np.ndarray, cond_limit: float) -> tuple[np.ndarray, int]:
+    """Solve b u = rhs for batches b (N, 2, 2), rhs (N, 2); pseudo-inverse where cond(b) > cond_limit.
+
+    Returns the solutions (N, 2) and how many rows used the fallback.
+    """
+    cond = np.linalg.cond(b)
+    ok = np.isfinite(cond) & (cond <= cond_limit)
+    if ok.all():
+        return np.linalg.solve(b, rhs[..., None])[..., 0], 0
+    u = np.empty_like(rhs)
+    u[ok] = np.linalg.solve(b[ok], rhs[ok][..., None])[..., 0]
+    bad = ~ok
+    u[bad] = np.einsum("nij,nj->ni", np.linalg.pinv(b[bad], rcond=1.0 / cond_limit), rhs[bad])
+    return u, int(bad.sum())
 
 
 def check_gains(name: str, value: float | tuple[float, float]) -> np.ndarray:
@@ -33,20 +49,39 @@ def check_gains(name: str, value: float | tuple[float, float]) -> np.ndarray:
 
 
 class ControllerPolicy(ABC):
-    """Base of the model-based baselines.
+    """Base of the model-based baselines (the paper's two laws share all but the law itself).
 
     Args:
         params: the controller's model of the plant (may differ from the plant's, for mismatch studies).
+        kp, kd: PD gains, one value or one per output, s^-2 and s^-1.
         max_current: saturation of each commanded current, A (``math.inf``: none).
         action_scale: amperes per unit of normalised action (the environment's
             ``max_current``); defaults to ``max_current``.
+        cond_limit: condition number of the decoupling matrix above which the least-squares
+            fallback is used (counted in ``fallbacks``).
+        reference_radius: radius of the reference model's circular orbit, m.
     """
 
     #: Observation width this controller needs (11: any task, 21: "track").
     needs_reference = False
 
-    def __init__(self, params: EDTParams | None, max_current: float, action_scale: float | None) -> None:
-        self.model = EDTModel(params)
+    def __init__(
+        self,
+        params: EDTParams | None,
+        kp: float | tuple[float, float],
+        kd: float | tuple[float, float],
+        max_current: float,
+        action_scale: float | None,
+        cond_limit: float,
+        reference_radius: float = REFERENCE_RADIUS,
+    ) -> None:
+        self.model = EDTModel(params, reference_radius=reference_radius)
+        self.kp = check_gains("kp", kp)
+        self.kd = check_gains("kd", kd)
+        if not (math.isfinite(cond_limit) and cond_limit >= 1.0):
+            raise ValueError(f"cond_limit must be finite and >= 1, got {cond_limit!r}")
+        self.cond_limit = float(cond_limit)
+        self.fallbacks = 0
         if isinstance(max_current, bool) or not isinstance(max_current, (int, float)) or not max_current > 0:
             raise ValueError(f"max_current must be positive, got {max_current!r}")
         if action_scale is None:
@@ -58,9 +93,18 @@ class ControllerPolicy(ABC):
         self.max_current = float(max_current)
         self.action_scale = float(action_scale)
 
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(kp={self.kp.tolist()}, kd={self.kd.tolist()}, max_current={self.max_current})"
+
     @property
     def params(self) -> EDTParams:
         return self.model.params
+
+    def solve(self, b: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """u with b u = rhs for b (N, 2, 2), rhs (N, 2); least squares where cond(b) > cond_limit."""
+        u, n_bad = solve_decoupling(b, rhs, self.cond_limit)
+        self.fallbacks += n_bad
+        return u
 
     def saturate(self, currents: np.ndarray) -> np.ndarray:
         """Clip each current to +-max_current (A)."""

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import edt_gym  # noqa: F401
-from baselines.decoupling import PAPER_KD, PAPER_KP, DecouplingController, solve_decoupling
+from baselines.decoupling import PAPER_KD, PAPER_KP, DecouplingController
 from baselines.evaluate import evaluate_policy_metrics, paper_claims, run_paper_scenario
-from baselines.policy import ZeroPolicy
+from baselines.policy import ZeroPolicy, solve_decoupling
 from edt_gym.observation import decode_observation
 
 ENV_BOUND = 0.01  # rad: final angle error of every sampled-data episode (README, "Baselines")
