@@ -3,7 +3,7 @@
 Left: Earth, the osculating orbit of the centre of mass and the system on it.
 Right: a close-up of the tethers around the mother satellite, in the local
 frame (radial up), with the tether length drawn exaggerated so the libration
-is visible; in "track" the reference tethers are drawn as thin grey lines.
+is visible; in "track" the reference tethers are drawn as blue lines.
 Bottom: the two currents as signed bars (red positive, blue negative).
 """
 
@@ -21,7 +21,7 @@ WIDTH, HEIGHT = 720, 420  # px
 _EARTH = (70, 120, 200)
 _ORBIT = (150, 150, 150)
 _TETHER = (40, 40, 40)
-_REF = (170, 170, 170)
+_REF = (110, 140, 230)
 _SATS = ((90, 90, 90), (220, 120, 20), (30, 150, 60))
 
 
@@ -101,7 +101,7 @@ class Renderer:
             return [(ox - length * py, oy - length * px) for px, py in pts_local]
 
         if xm is not None:
-            pg.draw.lines(s, _REF, False, local_points(xm[0], xm[1]), 1)
+            pg.draw.lines(s, _REF, False, local_points(xm[0], xm[1]), 2)
         sat = local_points(x[2], x[3])
         pg.draw.lines(s, _TETHER, False, sat, 2)
         for pt, colour, radius in zip(sat, _SATS, (8, 5, 5), strict=False):
@@ -109,7 +109,7 @@ class Renderer:
         pg.draw.line(s, (220, 220, 220), (ox, oy + 10), (ox, oy + 2.1 * length), 1)
         s.blit(self.font.render("<- along-track", True, (90, 90, 90)), (ox - 150, oy - 5))
         if xm is not None:
-            s.blit(self.font.render("grey: reference", True, (120, 120, 120)), (ox + 60, oy - 5))
+            s.blit(self.font.render("blue: reference", True, _REF), (ox + 60, oy - 5))
         s.blit(self.font.render("local vertical (Earth below), tethers not to scale", True, (90, 90, 90)), (400, 395))
 
         # --- currents
