@@ -40,9 +40,19 @@ import math
 import numba as nb
 import numpy as np
 
-# The first 8 entries of the packed parameter vector are fixed by edt_gym.params (P_M0 ... P_RE).
+# The first 8 entries of the packed parameter vector are EDTParams.as_array(): m0, m1, m2, l1, l2, mu, mu_m, R_E.
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
+
+
+@nb.njit(**_JIT)
+def _half_tether_from_radii(b, c2, sa, sb, ra, rb):
+    """J of :func:`half_tether_integral` given b = p.e, c2 = |p x e|^2 and the end radii ra, rb (m)."""
+    ua = sa + b
+    ub = sb + b
+    if ua * ub >= 0.0:
+        return (ub - ua) * (ub + ua) / (ra * rb * (ub * ra + ua * rb))
+    return (ub * ra - ua * rb) / (c2 * ra * rb)
 
 
 @nb.njit(**_JIT)
@@ -68,13 +78,9 @@ def half_tether_integral(px: float, py: float, ex: float, ey: float, sa: float, 
     b = px * ex + py * ey
     cr = px * ey - py * ex
     c2 = cr * cr
-    ua = sa + b
-    ub = sb + b
-    ra = math.sqrt(ua * ua + c2)
-    rb = math.sqrt(ub * ub + c2)
-    if ua * ub >= 0.0:
-        return (ub - ua) * (ub + ua) / (ra * rb * (ub * ra + ua * rb))
-    return (ub * ra - ua * rb) / (c2 * ra * rb)
+    ra = math.sqrt((sa + b) * (sa + b) + c2)
+    rb = math.sqrt((sb + b) * (sb + b) + c2)
+    return _half_tether_from_radii(b, c2, sa, sb, ra, rb)
 
 
 N_PACKED = 21  # length of the packed parameter vector (8 physical values + derived constants)
@@ -108,16 +114,6 @@ def pack_params(base: np.ndarray) -> np.ndarray:
             0.5 * l2,
         ]
     )  # fmt: skip
-
-
-@nb.njit(**_JIT)
-def _half_tether_from_radii(b, c2, sa, sb, ra, rb):
-    """J of :func:`half_tether_integral` given b = p.e, c2 = |p x e|^2 and the end radii ra, rb (m)."""
-    ua = sa + b
-    ub = sb + b
-    if ua * ub >= 0.0:
-        return (ub - ua) * (ub + ua) / (ra * rb * (ub * ra + ua * rb))
-    return (ub * ra - ua * rb) / (c2 * ra * rb)
 
 
 @nb.njit(**_JIT)
@@ -416,10 +412,3 @@ def rk4_plant_batch(xs, us, prm, h, nsub):
     """Advance every row of ``xs`` (N, 8) in place, currents ``us`` (N, 2) A held."""
     for i in range(xs.shape[0]):
         rk4_plant(xs[i], us[i, 0], us[i, 1], prm, h, nsub)
-
-
-@nb.njit(**_JIT)
-def rk4_reference_batch(xms, ts, a_m, prm, h, nsub):
-    """Advance every unforced reference row of ``xms`` (N, 4) in place from times ``ts`` (N,) s."""
-    for i in range(xms.shape[0]):
-        rk4_reference(xms[i], ts[i], a_m, 0.0, 0.0, prm, h, nsub)

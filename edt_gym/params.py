@@ -14,10 +14,6 @@ import numpy as np
 
 __all__ = ["PAPER_PARAMS", "EDTParams"]
 
-# Indices of the packed parameter vector handed to the compiled kernel.
-P_M0, P_M1, P_M2, P_L1, P_L2, P_MU, P_MUM, P_RE = range(8)
-N_PARAMS = 8
-
 
 @dataclass(frozen=True)
 class EDTParams:
