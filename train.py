@@ -253,6 +253,7 @@ def train(args: argparse.Namespace) -> Path:
     from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from baselines.agent import checkpoint_vecnormalize_path
     from edt_gym import scenarios
 
     try:
@@ -289,8 +290,8 @@ def train(args: argparse.Namespace) -> Path:
     else:
         eval_venv = make_vec(eval_fn, 1, args.seed + 1_000_000, "dummy")
     if normalize:
-        if args.resume is not None and _vecnormalize_of(args.resume).is_file():
-            venv = VecNormalize.load(str(_vecnormalize_of(args.resume)), venv)
+        if args.resume is not None and checkpoint_vecnormalize_path(args.resume).is_file():
+            venv = VecNormalize.load(str(checkpoint_vecnormalize_path(args.resume)), venv)
         else:
             venv = VecNormalize(venv, norm_obs=True, norm_reward=False)
         eval_venv = VecNormalize(eval_venv, norm_obs=True, norm_reward=False, training=False)
@@ -379,13 +380,6 @@ def train(args: argparse.Namespace) -> Path:
         f"trained {args.algo} ({args.residual} base) on {args.scenario} for {timesteps} steps in {wall:.0f} s -> {out}"
     )
     return out
-
-
-def _vecnormalize_of(checkpoint: Path) -> Path:
-    """CheckpointCallback's statistics file beside ``model_<N>_steps.zip``."""
-    stem = checkpoint.stem
-    steps = stem.split("_")[-2] if stem.endswith("_steps") else ""
-    return checkpoint.with_name(f"model_vecnormalize_{steps}_steps.pkl")
 
 
 def main(argv: list[str] | None = None) -> int:

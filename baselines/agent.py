@@ -22,7 +22,14 @@ from baselines.decoupling import DecouplingController
 from baselines.model_following import ModelFollowingController
 from edt_gym.wrappers import combine_actions
 
-__all__ = ["RESIDUAL_BASES", "TrainedAgent", "config_path", "load_agent", "make_base_policy"]
+__all__ = [
+    "RESIDUAL_BASES",
+    "TrainedAgent",
+    "checkpoint_vecnormalize_path",
+    "config_path",
+    "load_agent",
+    "make_base_policy",
+]
 
 RESIDUAL_BASES = ("none", "decoupling", "model-following")
 
@@ -44,6 +51,12 @@ def config_path(model_path: str | Path) -> Path:
     if own.is_file() or path.parent.name != "checkpoints":
         return own
     return path.parent.parent / "model.json"
+
+
+def checkpoint_vecnormalize_path(checkpoint: str | Path) -> Path:
+    """SB3 CheckpointCallback's statistics file beside ``model_<N>_steps.zip``: ``model_vecnormalize_<N>_steps.pkl``."""
+    path = Path(checkpoint)
+    return path.with_name(path.name.replace("model_", "model_vecnormalize_", 1).replace(".zip", ".pkl"))
 
 
 class TrainedAgent:
@@ -103,7 +116,7 @@ def load_agent(path: str | Path) -> TrainedAgent:
     if config.get("vecnormalize"):
         stats = path.parent / config["vecnormalize"]
         if path.parent.name == "checkpoints":  # CheckpointCallback's statistics of that checkpoint
-            stats = path.with_name(path.name.replace("model_", "model_vecnormalize_").replace(".zip", ".pkl"))
+            stats = checkpoint_vecnormalize_path(path)
         with stats.open("rb") as fh:
             normalizer = pickle.load(fh)  # statistics only; no venv is needed to normalise observations
         normalizer.training = False
