@@ -27,7 +27,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
 
 from edt_gym.task import STATUS_NAMES
 from edt_gym.vector_env import EDTDoublePendulumVectorEnv
-from edt_gym.wrappers import combine_actions
+from edt_gym.wrappers import combine_actions, with_base_action_space
 
 __all__ = ["EDTVecEnv", "ResidualVecEnv"]
 
@@ -100,13 +100,7 @@ class ResidualVecEnv(VecEnvWrapper):
     def __init__(self, venv: VecEnv, base_policy: Any, scale: float = 0.5, observe_base: bool = False) -> None:
         if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
             raise ValueError(f"scale must be finite and positive, got {scale!r}")
-        obs_space = venv.observation_space
-        if observe_base:
-            obs_space = spaces.Box(
-                np.concatenate([obs_space.low, -np.ones(2, np.float32)]),
-                np.concatenate([obs_space.high, np.ones(2, np.float32)]),
-                dtype=np.float32,
-            )
+        obs_space = with_base_action_space(venv.observation_space) if observe_base else venv.observation_space
         super().__init__(venv, observation_space=obs_space, action_space=spaces.Box(-1.0, 1.0, (2,), np.float32))
         self.base_policy = base_policy
         self.scale = float(scale)

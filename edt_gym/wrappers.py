@@ -30,13 +30,22 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["ResidualWrapper", "combine_actions"]
+__all__ = ["ResidualWrapper", "combine_actions", "with_base_action_space"]
 
 
 def combine_actions(base: np.ndarray, residual: np.ndarray, scale: float) -> tuple[np.ndarray, bool]:
     """clip(base + scale * clip(residual, -1, 1), -1, 1) and whether that sum saturated (any |entry| > 1)."""
     total = np.asarray(base, dtype=np.float64) + scale * np.clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
     return np.clip(total, -1.0, 1.0).astype(np.float32), bool(np.any(np.abs(total) > 1.0))
+
+
+def with_base_action_space(space: spaces.Box) -> spaces.Box:
+    """The observation space ``space`` with the two base-action entries in [-1, 1] appended."""
+    return spaces.Box(
+        np.concatenate([space.low, -np.ones(2, np.float32)]),
+        np.concatenate([space.high, np.ones(2, np.float32)]),
+        dtype=np.float32,
+    )
 
 
 class ResidualWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -73,12 +82,7 @@ class ResidualWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.observe_base = bool(observe_base)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         if self.observe_base:
-            obs_space = env.observation_space
-            self.observation_space = spaces.Box(
-                np.concatenate([obs_space.low, -np.ones(2, np.float32)]),
-                np.concatenate([obs_space.high, np.ones(2, np.float32)]),
-                dtype=np.float32,
-            )
+            self.observation_space = with_base_action_space(env.observation_space)
         self._base = np.zeros(2, dtype=np.float32)
 
     def _base_action(self, obs: np.ndarray, episode_start: bool) -> np.ndarray:
