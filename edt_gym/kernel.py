@@ -43,9 +43,67 @@ import numpy as np
 # The first 8 entries of the packed parameter vector are EDTParams.as_array(): m0, m1, m2, l1, l2, mu, mu_m, R_E.
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
+# The equations are inlined into their callers (numba IR inlining), so that the per-environment loops of
+# rk4_block are single straight-line bodies that LLVM's loop vectorizer turns into SIMD code.
+_INLINE = {**_JIT, "inline": "always"}
+
+# ---------------------------------------------------------------- sin and cos
+# fdlibm's (Sun Microsystems, 1993; as kept in musl's __rem_pio2.c, __sin.c, __cos.c) reduction by pi/2
+# and its minimax polynomials on [-pi/4, pi/4], written branch-free.  Only arithmetic, so that a loop
+# over environments vectorizes (libm's sin/cos calls do not) and every SIMD lane and the scalar code
+# give the same bits.
+_TOINT = 1.5 / 2.220446049250313e-16  # 1.5 * 2^52: x + _TOINT - _TOINT rounds x to an integer
+_INVPIO2 = 6.36619772367581382433e-01  # 2/pi
+_PIO2_1 = 1.57079632673412561417e00  # first 33 bits of pi/2
+_PIO2_2 = 6.07710050630396597660e-11  # second 33 bits of pi/2
+_PIO2_2T = 2.02226624879595063154e-21  # pi/2 - _PIO2_1 - _PIO2_2
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+#: |x| (rad) below which :func:`sincos` is accurate to about one ulp (fn * _PIO2_1 stays exact).
+SINCOS_DOMAIN = 2.0**20 * (math.pi / 2.0)
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_INLINE)
+def sincos(x):
+    """``(sin x, cos x)`` for x in rad, within about 1 ulp of libm's for ``|x| < SINCOS_DOMAIN``.
+
+    fdlibm's algorithm: x = n pi/2 + (y0 + y1) with a two-round Cody-Waite
+    reduction (pi/2 split into 33-bit pieces, good to ~118 bits, enough for every
+    double below 2^20 pi/2), then fdlibm's degree-13/14 minimax kernels
+    __sin(y0, y1) and __cos(y0, y1) on [-pi/4, pi/4] and the quadrant n mod 4.
+    Beyond SINCOS_DOMAIN the reduction loses bits (no Payne-Hanek); NaN and
+    infinities give NaN.
+    """
+    fn = (x * _INVPIO2 + _TOINT) - _TOINT
+    t = x - fn * _PIO2_1  # exact for |fn| < 2^20
+    w = fn * _PIO2_2  # fdlibm's second round (its first round, with _PIO2_1T, is subsumed), taken always
+    r = t - w
+    w = fn * _PIO2_2T - ((t - r) - w)
+    y0 = r - w
+    y1 = (r - y0) - w
+    z = y0 * y0
+    zz = z * z
+    rs = _S2 + z * (_S3 + z * _S4) + z * zz * (_S5 + z * _S6)
+    v = z * y0
+    s = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * _S1)
+    rc = z * (_C1 + z * (_C2 + z * _C3)) + zz * zz * (_C4 + z * (_C5 + z * _C6))
+    hz = 0.5 * z
+    wc = 1.0 - hz
+    c = wc + (((1.0 - wc) - hz) + (z * rc - y0 * y1))
+    q = fn - 4.0 * np.floor(0.25 * fn)  # n mod 4 as 0.0, 1.0, 2.0 or 3.0
+    odd = (q == 1.0) | (q == 3.0)
+    sn = c if odd else s
+    cs = s if odd else c
+    if q >= 2.0:
+        sn = -sn
+    if (q == 1.0) | (q == 2.0):
+        cs = -cs
+    return sn, cs
+
+
+@nb.njit(**_INLINE)
 def _half_tether_from_radii(b, c2, sa, sb, ra, rb):
     """J of :func:`half_tether_integral` given b = p.e, c2 = |p x e|^2 and the end radii ra, rb (m)."""
     ua = sa + b
@@ -116,7 +174,7 @@ def pack_params(base: np.ndarray) -> np.ndarray:
     )  # fmt: skip
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_INLINE)
 def _core(rc, th1, th2, deta, dth1, dth2, prm):
     """Generalised-force part of the equations in p = (Rc, eta, phi1, phi2).
 
@@ -146,10 +204,8 @@ def _core(rc, th1, th2, deta, dth1, dth2, prm):
     h2 = prm[20]
 
     # tether unit vectors in the local frame: e_k = (cos, sin) of theta1, theta1 + theta2
-    c1 = math.cos(th1)
-    s1 = math.sin(th1)
-    cth2 = math.cos(th2)
-    sth2 = math.sin(th2)
+    s1, c1 = sincos(th1)
+    sth2, cth2 = sincos(th2)
     c2 = c1 * cth2 - s1 * sth2
     s2 = s1 * cth2 + c1 * sth2
 
@@ -243,7 +299,7 @@ def _core(rc, th1, th2, deta, dth1, dth2, prm):
     return (qr, qe, fa1, fa2, ur1, ue1, ua11, ua12, ur2, ue2, ua21, ua22)
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_INLINE)
 def plant_affine(rc, eta, th1, th2, drc, deta, dth1, dth2, prm):
     """Affine form of the plant, paper Eq. 4: d^2 q/dt^2 = f + g u.
 
@@ -277,7 +333,7 @@ def plant_affine(rc, eta, th1, th2, drc, deta, dth1, dth2, prm):
     )
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_INLINE)
 def reference_affine(thm1, thm2, dthm1, dthm2, t, a_m, prm):
     """Circular-orbit reference model (MODEL.md): d^2 thetaM = fM + gM uM.
 
@@ -292,84 +348,222 @@ def reference_affine(thm1, thm2, dthm1, dthm2, t, a_m, prm):
     return (fa1, fa2 - fa1, ua11, ua21, ua12 - ua11, ua22 - ua21)
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_INLINE)
 def _accel(q0, q1, q2, q3, v0, v1, v2, v3, i1, i2, prm):
     """Generalised accelerations f + g u (4 floats) for coordinates q, rates v and currents (A)."""
     f0, f1, f2, f3, g00, g01, g10, g11, g20, g21, g30, g31 = plant_affine(q0, q1, q2, q3, v0, v1, v2, v3, prm)
     return (f0 + g00 * i1 + g01 * i2, f1 + g10 * i1 + g11 * i2, f2 + g20 * i1 + g21 * i2, f3 + g30 * i1 + g31 * i2)
 
 
-@nb.njit(**_JIT)
-def rk4_scalars(q0, q1, q2, q3, v0, v1, v2, v3, i1, i2, prm, h, nsub):
-    """``nsub`` classical RK4 steps of ``h`` s of the plant from state (q, v); returns the new 8 values.
+# ------------------------------------------------------- SIMD blocks of RK4
+# Environments are integrated LANES at a time, in a block: a flat work array of BLOCK_ROWS rows of
+# LANES values (row r, lane i at r * LANES + i).  Each RK4 stage is one loop over the lanes whose body
+# is the inlined equations of motion; with the row offsets compile-time constants, LLVM can prove the
+# lanes independent and turns the loop into SIMD code (AVX-512: one instruction per 8 lanes).  A lane
+# computes exactly the same operations whatever the other lanes hold, so results do not depend on
+# the batch an environment is in (tests/test_kernel.py checks this bit for bit).
+LANES = 8  # environments per block
+ROW_X = 0  # 8 rows: plant state (q0..q3, v0..v3), m, rad, m/s, rad/s
+ROW_U = 8  # 2 rows: currents (A), held over the interval
+ROW_Y = 10  # 8 rows: the current stage point (the reference model uses the first 4)
+ROW_K = 18  # 8 rows: the running RK4 sums (the reference model uses the first 4)
+ROW_P = 26  # N_PACKED rows: packed parameters
+ROW_M = ROW_P + 21  # 4 rows: reference state (thetaM1, thetaM2, dthetaM1, dthetaM2)
+ROW_T = ROW_M + 4  # 1 row: time of the reference model (s)
+BLOCK_ROWS = ROW_T + 1
 
-    The currents (A) are held constant over the interval (zero-order hold).  Written on
-    scalars (q: coordinates, v: rates) so that the stages stay in registers instead of
-    going through small temporary arrays.
-    ``prm`` is the packed parameter vector or the same values as a tuple (:func:`param_row`).
+
+@nb.njit(**_INLINE)
+def _lane_params(w, i):
+    """Packed parameters of lane ``i`` of block ``w`` as a tuple."""
+    o = ROW_P * LANES + i
+    return (
+        w[o], w[o + LANES], w[o + 2 * LANES], w[o + 3 * LANES], w[o + 4 * LANES], w[o + 5 * LANES],
+        w[o + 6 * LANES], w[o + 7 * LANES], w[o + 8 * LANES], w[o + 9 * LANES], w[o + 10 * LANES],
+        w[o + 11 * LANES], w[o + 12 * LANES], w[o + 13 * LANES], w[o + 14 * LANES], w[o + 15 * LANES],
+        w[o + 16 * LANES], w[o + 17 * LANES], w[o + 18 * LANES], w[o + 19 * LANES], w[o + 20 * LANES],
+    )  # fmt: skip
+
+
+@nb.njit(**_JIT)
+def _start_substep(w, src, n):
+    """Y = the ``n`` rows from ``src`` (the stage point of stage 1) and K = 0, in every lane."""
+    for r in range(n):
+        for i in range(LANES):
+            w[(ROW_Y + r) * LANES + i] = w[(src + r) * LANES + i]
+            w[(ROW_K + r) * LANES + i] = 0.0
+
+
+@nb.njit(**_JIT)
+def _plant_stage(w, c, f):
+    """RK4 stages 1-3 of the plant in every lane: k = a(Y); K += c k; Y = X + f k.
+
+    With (c, f) = (1, h/2), (2, h/2), (2, h) and K = 0 before stage 1 the sums are the textbook ones.
     """
-    hh = 0.5 * h
-    h6 = h / 6.0
+    L = LANES
+    for i in range(LANES):
+        x = ROW_X * L + i
+        y = ROW_Y * L + i
+        k = ROW_K * L + i
+        v0, v1, v2, v3 = w[y + 4 * L], w[y + 5 * L], w[y + 6 * L], w[y + 7 * L]
+        a0, a1, a2, a3 = _accel(
+            w[y], w[y + L], w[y + 2 * L], w[y + 3 * L], v0, v1, v2, v3,
+            w[ROW_U * L + i], w[(ROW_U + 1) * L + i], _lane_params(w, i),
+        )  # fmt: skip
+        w[k] += c * v0
+        w[k + L] += c * v1
+        w[k + 2 * L] += c * v2
+        w[k + 3 * L] += c * v3
+        w[k + 4 * L] += c * a0
+        w[k + 5 * L] += c * a1
+        w[k + 6 * L] += c * a2
+        w[k + 7 * L] += c * a3
+        w[y] = w[x] + f * v0
+        w[y + L] = w[x + L] + f * v1
+        w[y + 2 * L] = w[x + 2 * L] + f * v2
+        w[y + 3 * L] = w[x + 3 * L] + f * v3
+        w[y + 4 * L] = w[x + 4 * L] + f * a0
+        w[y + 5 * L] = w[x + 5 * L] + f * a1
+        w[y + 6 * L] = w[x + 6 * L] + f * a2
+        w[y + 7 * L] = w[x + 7 * L] + f * a3
+
+
+@nb.njit(**_JIT)
+def _plant_last(w, h6):
+    """RK4 stage 4 of the plant and the update in every lane: X += h/6 (K + a(Y))."""
+    L = LANES
+    for i in range(LANES):
+        x = ROW_X * L + i
+        y = ROW_Y * L + i
+        k = ROW_K * L + i
+        v0, v1, v2, v3 = w[y + 4 * L], w[y + 5 * L], w[y + 6 * L], w[y + 7 * L]
+        a0, a1, a2, a3 = _accel(
+            w[y], w[y + L], w[y + 2 * L], w[y + 3 * L], v0, v1, v2, v3,
+            w[ROW_U * L + i], w[(ROW_U + 1) * L + i], _lane_params(w, i),
+        )  # fmt: skip
+        w[x] += h6 * (w[k] + v0)
+        w[x + L] += h6 * (w[k + L] + v1)
+        w[x + 2 * L] += h6 * (w[k + 2 * L] + v2)
+        w[x + 3 * L] += h6 * (w[k + 3 * L] + v3)
+        w[x + 4 * L] += h6 * (w[k + 4 * L] + a0)
+        w[x + 5 * L] += h6 * (w[k + 5 * L] + a1)
+        w[x + 6 * L] += h6 * (w[k + 6 * L] + a2)
+        w[x + 7 * L] += h6 * (w[k + 7 * L] + a3)
+
+
+@nb.njit(**_JIT)
+def rk4_block(w, h, nsub):
+    """``nsub`` classical RK4 steps of ``h`` s of the plant in every lane of block ``w``, currents held.
+
+    ``w``: flat float64 work array of BLOCK_ROWS * LANES values with the states (rows ROW_X),
+    currents (ROW_U) and packed parameters (ROW_P) filled in; the states are advanced in place
+    (zero-order hold of the currents over the interval).  Rows ROW_Y and ROW_K are overwritten.
+    """
     for _ in range(nsub):
-        a10, a11, a12, a13 = _accel(q0, q1, q2, q3, v0, v1, v2, v3, i1, i2, prm)
-        qa0, qa1, qa2, qa3 = q0 + hh * v0, q1 + hh * v1, q2 + hh * v2, q3 + hh * v3
-        va0, va1, va2, va3 = v0 + hh * a10, v1 + hh * a11, v2 + hh * a12, v3 + hh * a13
-        a20, a21, a22, a23 = _accel(qa0, qa1, qa2, qa3, va0, va1, va2, va3, i1, i2, prm)
-        qb0, qb1, qb2, qb3 = q0 + hh * va0, q1 + hh * va1, q2 + hh * va2, q3 + hh * va3
-        vb0, vb1, vb2, vb3 = v0 + hh * a20, v1 + hh * a21, v2 + hh * a22, v3 + hh * a23
-        a30, a31, a32, a33 = _accel(qb0, qb1, qb2, qb3, vb0, vb1, vb2, vb3, i1, i2, prm)
-        qc0, qc1, qc2, qc3 = q0 + h * vb0, q1 + h * vb1, q2 + h * vb2, q3 + h * vb3
-        vc0, vc1, vc2, vc3 = v0 + h * a30, v1 + h * a31, v2 + h * a32, v3 + h * a33
-        a40, a41, a42, a43 = _accel(qc0, qc1, qc2, qc3, vc0, vc1, vc2, vc3, i1, i2, prm)
-        q0 += h6 * (v0 + 2.0 * va0 + 2.0 * vb0 + vc0)
-        q1 += h6 * (v1 + 2.0 * va1 + 2.0 * vb1 + vc1)
-        q2 += h6 * (v2 + 2.0 * va2 + 2.0 * vb2 + vc2)
-        q3 += h6 * (v3 + 2.0 * va3 + 2.0 * vb3 + vc3)
-        v0 += h6 * (a10 + 2.0 * a20 + 2.0 * a30 + a40)
-        v1 += h6 * (a11 + 2.0 * a21 + 2.0 * a31 + a41)
-        v2 += h6 * (a12 + 2.0 * a22 + 2.0 * a32 + a42)
-        v3 += h6 * (a13 + 2.0 * a23 + 2.0 * a33 + a43)
-    return q0, q1, q2, q3, v0, v1, v2, v3
+        _start_substep(w, ROW_X, 8)
+        _plant_stage(w, 1.0, 0.5 * h)
+        _plant_stage(w, 2.0, 0.5 * h)
+        _plant_stage(w, 2.0, h)
+        _plant_last(w, h / 6.0)
+
+
+@nb.njit(**_JIT)
+def _reference_stage(w, c, f, dt, a_m):
+    """RK4 stages 1-3 of the free reference model (uM = 0) at time ROW_T + ``dt``; as :func:`_plant_stage`."""
+    L = LANES
+    for i in range(LANES):
+        m = ROW_M * L + i
+        y = ROW_Y * L + i
+        k = ROW_K * L + i
+        r0, r1 = w[y + 2 * L], w[y + 3 * L]
+        f0, f1, _g00, _g01, _g10, _g11 = reference_affine(
+            w[y], w[y + L], r0, r1, w[ROW_T * L + i] + dt, a_m, _lane_params(w, i)
+        )
+        w[k] += c * r0
+        w[k + L] += c * r1
+        w[k + 2 * L] += c * f0
+        w[k + 3 * L] += c * f1
+        w[y] = w[m] + f * r0
+        w[y + L] = w[m + L] + f * r1
+        w[y + 2 * L] = w[m + 2 * L] + f * f0
+        w[y + 3 * L] = w[m + 3 * L] + f * f1
+
+
+@nb.njit(**_JIT)
+def _reference_last(w, h6, dt, a_m):
+    """RK4 stage 4 of the reference model at time ROW_T + ``dt`` and the update: M += h/6 (K + a(Y))."""
+    L = LANES
+    for i in range(LANES):
+        m = ROW_M * L + i
+        y = ROW_Y * L + i
+        k = ROW_K * L + i
+        r0, r1 = w[y + 2 * L], w[y + 3 * L]
+        f0, f1, _g00, _g01, _g10, _g11 = reference_affine(
+            w[y], w[y + L], r0, r1, w[ROW_T * L + i] + dt, a_m, _lane_params(w, i)
+        )
+        w[m] += h6 * (w[k] + r0)
+        w[m + L] += h6 * (w[k + L] + r1)
+        w[m + 2 * L] += h6 * (w[k + 2 * L] + f0)
+        w[m + 3 * L] += h6 * (w[k + 3 * L] + f1)
+
+
+@nb.njit(**_JIT)
+def rk4_reference_block(w, a_m, h, nsub):
+    """``nsub`` RK4 steps of ``h`` s of the free reference model (uM = 0) in every lane of block ``w``.
+
+    Reference states in rows ROW_M, their times (s) in ROW_T (advanced too), parameters in ROW_P;
+    ``a_m`` (m) is the reference orbit radius.  Rows ROW_Y and ROW_K are overwritten.
+    """
+    for _ in range(nsub):
+        _start_substep(w, ROW_M, 4)
+        _reference_stage(w, 1.0, 0.5 * h, 0.0, a_m)
+        _reference_stage(w, 2.0, 0.5 * h, 0.5 * h, a_m)
+        _reference_stage(w, 2.0, h, 0.5 * h, a_m)
+        _reference_last(w, h / 6.0, h, a_m)
+        for i in range(LANES):
+            w[ROW_T * LANES + i] += h
+
+
+@nb.njit(**_JIT)
+def load_lane(w, i, xs, j, prms):
+    """Copy state row ``j`` of ``xs`` (N, 8) and parameter row ``j`` of ``prms`` (N, N_PACKED) into lane ``i``."""
+    for r in range(8):
+        w[(ROW_X + r) * LANES + i] = xs[j, r]
+    for r in range(N_PACKED):
+        w[(ROW_P + r) * LANES + i] = prms[j, r]
+
+
+@nb.njit(**_JIT)
+def rk4_batch(xs, us, prms, h, nsub):
+    """Advance every row of ``xs`` (N, 8) in place by ``nsub`` RK4 steps of ``h`` s, currents ``us`` (N, 2) A.
+
+    ``prms`` (N, N_PACKED): each row's packed parameters.  Rows go through :func:`rk4_block`
+    LANES at a time (a short last block is padded with copies of its first row).
+    """
+    n = xs.shape[0]
+    w = np.empty(BLOCK_ROWS * LANES)
+    for b0 in range(0, n, LANES):
+        for i in range(LANES):
+            j = b0 + i if b0 + i < n else b0
+            load_lane(w, i, xs, j, prms)
+            w[ROW_U * LANES + i] = us[j, 0]
+            w[(ROW_U + 1) * LANES + i] = us[j, 1]
+        rk4_block(w, h, nsub)
+        for i in range(min(LANES, n - b0)):
+            for r in range(8):
+                xs[b0 + i, r] = w[(ROW_X + r) * LANES + i]
 
 
 @nb.njit(**_JIT)
 def rk4_plant(x, i1, i2, prm, h, nsub):
-    """Advance the plant state ``x`` (8,) in place by ``nsub`` RK4 steps of ``h`` s, currents (A) held."""
-    x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7] = rk4_scalars(
-        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], i1, i2, prm, h, nsub
-    )
+    """Advance the plant state ``x`` (8,) in place by ``nsub`` RK4 steps of ``h`` s, currents (A) held.
 
-
-@nb.njit(**_JIT)
-def rk4_reference_scalars(m0, m1, m2, m3, t0, a_m, i1, i2, prm, h, nsub):
-    """``nsub`` RK4 steps of ``h`` s of the reference model from (thetaM, dthetaM) at time ``t0`` (s)."""
-    hh = 0.5 * h
-    h6 = h / 6.0
-    t = t0
-    for _ in range(nsub):
-        f0, f1, g00, g01, g10, g11 = reference_affine(m0, m1, m2, m3, t, a_m, prm)
-        a10, a11 = f0 + g00 * i1 + g01 * i2, f1 + g10 * i1 + g11 * i2
-        pa0, pa1, ra0, ra1 = m0 + hh * m2, m1 + hh * m3, m2 + hh * a10, m3 + hh * a11
-        f0, f1, g00, g01, g10, g11 = reference_affine(pa0, pa1, ra0, ra1, t + hh, a_m, prm)
-        a20, a21 = f0 + g00 * i1 + g01 * i2, f1 + g10 * i1 + g11 * i2
-        pb0, pb1, rb0, rb1 = m0 + hh * ra0, m1 + hh * ra1, m2 + hh * a20, m3 + hh * a21
-        f0, f1, g00, g01, g10, g11 = reference_affine(pb0, pb1, rb0, rb1, t + hh, a_m, prm)
-        a30, a31 = f0 + g00 * i1 + g01 * i2, f1 + g10 * i1 + g11 * i2
-        pc0, pc1, rc0, rc1 = m0 + h * rb0, m1 + h * rb1, m2 + h * a30, m3 + h * a31
-        f0, f1, g00, g01, g10, g11 = reference_affine(pc0, pc1, rc0, rc1, t + h, a_m, prm)
-        a40, a41 = f0 + g00 * i1 + g01 * i2, f1 + g10 * i1 + g11 * i2
-        m0 += h6 * (m2 + 2.0 * ra0 + 2.0 * rb0 + rc0)
-        m1 += h6 * (m3 + 2.0 * ra1 + 2.0 * rb1 + rc1)
-        m2 += h6 * (a10 + 2.0 * a20 + 2.0 * a30 + a40)
-        m3 += h6 * (a11 + 2.0 * a21 + 2.0 * a31 + a41)
-        t += h
-    return m0, m1, m2, m3
-
-
-@nb.njit(**_JIT)
-def rk4_reference(xm, t0, a_m, i1, i2, prm, h, nsub):
-    """Advance the reference state ``xm`` (4,) in place from time ``t0`` (s) by ``nsub`` RK4 steps of ``h`` s."""
-    xm[0], xm[1], xm[2], xm[3] = rk4_reference_scalars(xm[0], xm[1], xm[2], xm[3], t0, a_m, i1, i2, prm, h, nsub)
+    ``prm``: the packed parameters (N_PACKED,).  (One row through :func:`rk4_batch`.)
+    """
+    us = np.empty((1, 2))
+    us[0, 0] = i1
+    us[0, 1] = i2
+    rk4_batch(x.reshape(1, 8), us, prm.reshape(1, N_PACKED), h, nsub)
 
 
 @nb.njit(**_JIT)
@@ -405,10 +599,3 @@ def reference_affine_batch(xms, ts, a_m, prm, f_out, g_out):
         g_out[i, 0, 1] = r[3]
         g_out[i, 1, 0] = r[4]
         g_out[i, 1, 1] = r[5]
-
-
-@nb.njit(**_JIT)
-def rk4_plant_batch(xs, us, prm, h, nsub):
-    """Advance every row of ``xs`` (N, 8) in place, currents ``us`` (N, 2) A held."""
-    for i in range(xs.shape[0]):
-        rk4_plant(xs[i], us[i, 0], us[i, 1], prm, h, nsub)

@@ -145,59 +145,88 @@ def actions_finite(actions):
 
 
 @nb.njit(cache=True, nogil=True)
-def _transition_row(i, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale,
-                    max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
-                    truncated):  # fmt: skip
-    """One control interval of environment (row) ``i`` if ``active[i]``: the transition of both environments.
+def _transition_block(b0, w, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale,
+                      max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
+                      truncated):  # fmt: skip
+    """One control interval of the environments (rows) ``b0 .. b0 + LANES - 1`` that are ``active``.
 
-    The single environment runs it for N = 1, the vector environment for N rows, so both execute the
-    same compiled arithmetic.  xs (N, 8), xms (N, 4), ts (N,) s and steps (N,) are advanced in place for
-    the active rows; the others are left untouched and get reward 0, not terminated, not truncated.
+    The rows go through one SIMD block ``w`` (flat, ``kernel.BLOCK_ROWS * kernel.LANES``) of
+    :func:`edt_gym.kernel.rk4_block`; a short last block is padded with copies of row ``b0``.  The
+    single environment runs it for N = 1, the vector environment for N rows, so both execute the same
+    compiled arithmetic.  xs (N, 8), xms (N, 4), ts (N,) s and steps (N,) are advanced in place for the
+    active rows; the others are left untouched and get reward 0, not terminated, not truncated.
     actions (N, 2): normalised, finite (checked by the caller), held over the interval.  prms (N, n):
     each row's packed parameters.  Outputs per row: obs (N, n_obs) float32, currents (N, 2) A,
     codes (N,) status, clipped (N,), rewards (N,), terminated (N,), truncated (N,).  Rows are read and
     written by index -- no array views -- so that threads never share a reference count.
     """
-    if not active[i]:
-        rewards[i] = 0.0
-        terminated[i] = False
-        truncated[i] = False
-        return
-    p = kernel.param_row(prms, i)
-    i1, i2, clip = action_to_currents(actions[i, 0], actions[i, 1], max_current)
-    q0, q1, q2, q3, v0, v1, v2, v3 = kernel.rk4_scalars(
-        xs[i, 0], xs[i, 1], xs[i, 2], xs[i, 3], xs[i, 4], xs[i, 5], xs[i, 6], xs[i, 7], i1, i2, p, h, nsub
-    )
-    xs[i, 0], xs[i, 1], xs[i, 2], xs[i, 3], xs[i, 4], xs[i, 5], xs[i, 6], xs[i, 7] = q0, q1, q2, q3, v0, v1, v2, v3
-    m0, m1, m2, m3 = xms[i, 0], xms[i, 1], xms[i, 2], xms[i, 3]
+    lanes = kernel.LANES
+    m = min(lanes, xs.shape[0] - b0)
+    for i in range(lanes):
+        j = b0 + i if i < m else b0
+        kernel.load_lane(w, i, xs, j, prms)
+        i1, i2, _clip = action_to_currents(actions[j, 0], actions[j, 1], max_current)
+        w[kernel.ROW_U * lanes + i] = i1
+        w[(kernel.ROW_U + 1) * lanes + i] = i2
+        if tracking:
+            for r in range(4):
+                w[(kernel.ROW_M + r) * lanes + i] = xms[j, r]
+            w[kernel.ROW_T * lanes + i] = ts[j]
+    kernel.rk4_block(w, h, nsub)
     if tracking:
-        m0, m1, m2, m3 = kernel.rk4_reference_scalars(m0, m1, m2, m3, ts[i], a_m, 0.0, 0.0, p, h, nsub)
-        xms[i, 0], xms[i, 1], xms[i, 2], xms[i, 3] = m0, m1, m2, m3
-    encode_row(obs, i, q0, q1, q2, q3, v0, v1, v2, v3, m0, m1, m2, m3, tracking, low, high)
+        kernel.rk4_reference_block(w, a_m, h, nsub)
+    for i in range(m):
+        _finish_row(b0 + i, i, w, xs, xms, tracking, actions, max_current, ts, steps, prms, dt, dt_scale, max_steps,
+                    low, high, active, obs, currents, codes, clipped, rewards, terminated, truncated)  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _finish_row(j, i, w, xs, xms, tracking, actions, max_current, ts, steps, prms, dt, dt_scale, max_steps, low,
+                high, active, obs, currents, codes, clipped, rewards, terminated, truncated):  # fmt: skip
+    """Row ``j`` after its lane ``i`` of block ``w`` was integrated: state, observation, reward, status."""
+    if not active[j]:
+        rewards[j] = 0.0
+        terminated[j] = False
+        truncated[j] = False
+        return
+    lanes = kernel.LANES
+    o = kernel.ROW_X * lanes + i
+    q0, q1, q2, q3 = w[o], w[o + lanes], w[o + 2 * lanes], w[o + 3 * lanes]
+    v0, v1, v2, v3 = w[o + 4 * lanes], w[o + 5 * lanes], w[o + 6 * lanes], w[o + 7 * lanes]
+    xs[j, 0], xs[j, 1], xs[j, 2], xs[j, 3], xs[j, 4], xs[j, 5], xs[j, 6], xs[j, 7] = q0, q1, q2, q3, v0, v1, v2, v3
+    if tracking:
+        o = kernel.ROW_M * lanes + i
+        m0, m1, m2, m3 = w[o], w[o + lanes], w[o + 2 * lanes], w[o + 3 * lanes]
+        xms[j, 0], xms[j, 1], xms[j, 2], xms[j, 3] = m0, m1, m2, m3
+    else:
+        m0, m1, m2, m3 = xms[j, 0], xms[j, 1], xms[j, 2], xms[j, 3]
+    i1, i2, clip = action_to_currents(actions[j, 0], actions[j, 1], max_current)
+    encode_row(obs, j, q0, q1, q2, q3, v0, v1, v2, v3, m0, m1, m2, m3, tracking, low, high)
     cost = step_cost(q2, q3, v2, v3, m0, m1, m2, m3, tracking, i1, i2)
-    code = status(q0, q2, q3, v2, v3, p)
-    currents[i, 0] = i1
-    currents[i, 1] = i2
-    clipped[i] = clip
-    codes[i] = code
-    ts[i] += dt
-    steps[i] += 1
+    code = status(q0, q2, q3, v2, v3, kernel.param_row(prms, j))
+    currents[j, 0] = i1
+    currents[j, 1] = i2
+    clipped[j] = clip
+    codes[j] = code
+    ts[j] += dt
+    steps[j] += 1
     reward = -min(cost, COST_CAP) * dt_scale
     term = code != STATUS_OK
     if term:
-        reward -= COST_CAP * dt_scale * (max_steps - steps[i])
-    rewards[i] = reward
-    terminated[i] = term
-    truncated[i] = (not term) and steps[i] >= max_steps
+        reward -= COST_CAP * dt_scale * (max_steps - steps[j])
+    rewards[j] = reward
+    terminated[j] = term
+    truncated[j] = (not term) and steps[j] >= max_steps
 
 
 @nb.njit(cache=True, nogil=True)
 def transition_batch(xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale, max_steps,
                      low, high, active, obs, currents, codes, clipped, rewards, terminated, truncated):  # fmt: skip
-    """:func:`_transition_row` for every row, one after another (arguments as there)."""
-    for i in range(xs.shape[0]):
-        _transition_row(
-            i, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale, max_steps,
+    """:func:`_transition_block` for every block of rows, one after another (arguments as there)."""
+    w = np.empty(kernel.BLOCK_ROWS * kernel.LANES)
+    for b0 in range(0, xs.shape[0], kernel.LANES):
+        _transition_block(
+            b0, w, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale, max_steps,
             low, high, active, obs, currents, codes, clipped, rewards, terminated, truncated,
         )  # fmt: skip
 
@@ -206,11 +235,12 @@ def transition_batch(xs, xms, tracking, actions, max_current, ts, steps, prms, a
 def transition_batch_parallel(xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale,
                               max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
                               truncated):  # fmt: skip
-    """:func:`_transition_row` for every row, the rows shared out over the cores (arguments as there)."""
-    for i in nb.prange(xs.shape[0]):
-        _transition_row(
-            i, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale, max_steps,
-            low, high, active, obs, currents, codes, clipped, rewards, terminated, truncated,
+    """:func:`_transition_block` for every block of rows, the blocks shared out over the threads (args as there)."""
+    for blk in nb.prange((xs.shape[0] + kernel.LANES - 1) // kernel.LANES):
+        w = np.empty(kernel.BLOCK_ROWS * kernel.LANES)  # each block its own work array
+        _transition_block(
+            blk * kernel.LANES, w, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt,
+            dt_scale, max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated, truncated,
         )  # fmt: skip
 
 

@@ -1,5 +1,7 @@
 """The compiled kernel against independent evaluations."""
 
+import math
+
 import numpy as np
 import pytest
 from scipy.integrate import quad
@@ -90,14 +92,80 @@ def test_batch_equals_single():
     assert f.shape == (6, 4) and g.shape == (6, 4, 2)
 
 
-def test_rk4_batch_equals_single():
-    model = EDTModel()
-    prm = model.packed_params
-    xs = _random_states(np.random.default_rng(9), 4)
-    us = np.random.default_rng(1).uniform(-10, 10, (4, 2))
+def _params_rows(n, rng):
+    rows = []
+    for _ in range(n):
+        f = rng.uniform(0.8, 1.2, 5)
+        p = EDTParams(m0=1000 * f[0], m1=200 * f[1], m2=100 * f[2], l1=50_000 * f[3], l2=50_000 * f[4])
+        rows.append(EDTModel(p).packed_params)
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("n", [1, 7, 8, 13])
+def test_rk4_batch_equals_rows_one_at_a_time(n):
+    # each row is one SIMD lane: its result must not depend on the block it shares (padding included)
+    rng = np.random.default_rng(9)
+    xs = _random_states(rng, n)
+    us = rng.uniform(-10, 10, (n, 2))
+    prms = _params_rows(n, rng)
     batch = xs.copy()
-    kernel.rk4_plant_batch(batch, us, prm, 5.0, 6)
-    for i in range(4):
+    kernel.rk4_batch(batch, us, prms, 5.0, 6)
+    for i in range(n):
         one = xs[i].copy()
-        kernel.rk4_plant(one, us[i, 0], us[i, 1], prm, 5.0, 6)
+        kernel.rk4_plant(one, us[i, 0], us[i, 1], prms[i], 5.0, 6)
         np.testing.assert_array_equal(one, batch[i])
+    assert not np.array_equal(batch, xs)
+
+
+def test_rk4_batch_lanes_are_independent():
+    # a NaN state in one lane leaves the other lanes' bits untouched
+    rng = np.random.default_rng(4)
+    xs = _random_states(rng, 8)
+    us = rng.uniform(-10, 10, (8, 2))
+    prms = np.tile(EDTModel().packed_params, (8, 1))
+    clean = xs.copy()
+    kernel.rk4_batch(clean, us, prms, 5.0, 6)
+    dirty = xs.copy()
+    dirty[3] = np.nan
+    kernel.rk4_batch(dirty, us, prms, 5.0, 6)
+    assert np.isnan(dirty[3]).all()
+    np.testing.assert_array_equal(np.delete(dirty, 3, axis=0), np.delete(clean, 3, axis=0))
+
+
+def test_rk4_batch_equals_hand_written_rk4_of_rhs():
+    # the SIMD block against the textbook recursion over EDTModel.rhs (numpy)
+    model = EDTModel()
+    rng = np.random.default_rng(11)
+    xs = _random_states(rng, 5)
+    us = rng.uniform(-10, 10, (5, 2))
+    h, nsub = 5.0, 6
+    ref = xs.copy()
+    for _ in range(nsub):
+        k1 = model.rhs(ref, us)
+        k2 = model.rhs(ref + 0.5 * h * k1, us)
+        k3 = model.rhs(ref + 0.5 * h * k2, us)
+        k4 = model.rhs(ref + h * k3, us)
+        ref = ref + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    got = xs.copy()
+    kernel.rk4_batch(got, us, np.tile(model.packed_params, (5, 1)), h, nsub)
+    np.testing.assert_allclose(got, ref, rtol=1e-13, atol=0)
+
+
+def test_sincos_matches_libm_to_one_ulp():
+    rng = np.random.default_rng(0)
+    k = np.arange(-(2**20), 2**20, 997, dtype=float)
+    xs = np.concatenate(
+        [
+            rng.uniform(-10, 10, 20_000),
+            np.pi + rng.uniform(-0.5, 0.5, 20_000),  # libration angles
+            rng.uniform(-0.9, 0.9, 2_000) * kernel.SINCOS_DOMAIN,
+            k * (np.pi / 2),  # near multiples of pi/2, where the reduction cancels
+            np.nextafter(k * (np.pi / 2), np.inf),
+            [0.0, -0.0, 1e-300, -1e-12, np.pi, np.pi / 2, -np.pi / 4],
+        ]
+    )
+    for x in xs:
+        s, c = kernel.sincos(x)
+        for got, want in ((s, math.sin(x)), (c, math.cos(x))):
+            assert abs(got - want) <= np.spacing(abs(want)), (x, got, want)
+    assert all(math.isnan(v) for v in kernel.sincos(np.nan) + kernel.sincos(np.inf))
