@@ -11,9 +11,10 @@ Compared in one process, interleaved round by round:
   one process per environment is still sensible on this machine).
 
 Then the kernel itself: the time of one RK4 stage (one evaluation of the
-equations of motion plus the RK4 update) against a loop doing the same count of
-bare floating-point operations (sin/cos, sqrt, division, multiply-add) with no
-dependencies between them.
+equations of motion plus the RK4 update) per environment, in full SIMD blocks of
+``kernel.LANES`` environments, against a loop doing the stage's own count of
+vector multiplications, additions, divisions and square roots (read off LLVM's
+IR) with no memory traffic and independent dependency chains.
 
     python benchmarks/bench_vector.py [--rounds 5] [--seconds 1.0] [--async-max 8]
 """
@@ -24,6 +25,8 @@ import argparse
 import math
 import os
 import platform
+import random
+import re
 import statistics
 import time
 
@@ -65,46 +68,85 @@ def _envs(n: int, async_max: int):
 
 
 # ---------------------------------------------------------------- kernel profile
-@nb.njit(cache=False)
-def _stages(x, prm, h, nsub):
-    kernel.rk4_plant(x, 1.0, -1.0, prm, h, nsub)
+_FP_OPS = ("fmul", "fadd", "fsub", "fdiv", "sqrt")
 
 
-@nb.njit(cache=False)
-def _bare(n):
-    # per iteration: 4 sin/cos, 5 sqrt, 9 divisions, 200 multiply/add -- the operation count of one stage
-    acc = np.zeros(8)
-    for i in range(n):
-        x = 1.0 + i * 1e-9
-        acc[0] += math.sin(x) + math.cos(x) + math.sin(x + 0.5) + math.cos(x + 0.5)
-        acc[1] += math.sqrt(x) + math.sqrt(x + 1.0) + math.sqrt(x + 2.0) + math.sqrt(x + 3.0) + math.sqrt(x + 4.0)
-        acc[2] += 1.0 / x + 2.0 / (x + 1.0) + 3.0 / (x + 2.0) + 4.0 / (x + 3.0) + 5.0 / (x + 4.0)
-        acc[3] += 6.0 / (x + 5.0) + 7.0 / (x + 6.0) + 8.0 / (x + 7.0) + 9.0 / (x + 8.0)
-        y = x
-        for _ in range(25):  # 4 independent chains, 2 flops each per round: 200 flops
-            acc[4] = acc[4] * 0.999 + y
-            acc[5] = acc[5] * 0.998 + y
-            acc[6] = acc[6] * 0.997 + y
-            acc[7] = acc[7] * 0.996 + y
-    return acc.sum()
+def stage_op_counts() -> tuple[int, dict[str, int]]:
+    """SIMD width and floating-point operations per vector of one RK4 stage, read off LLVM's IR.
+
+    Compiles an uncached copy of :func:`edt_gym.kernel._plant_stage` (numba does not keep the IR
+    of cached code) and counts the vector instructions of its loop body; width 1 means LLVM did
+    not vectorize it on this machine.
+    """
+    stage = nb.njit(**{**kernel._JIT, "cache": False})(kernel._plant_stage.py_func)
+    w = np.zeros(kernel.BLOCK_ROWS * kernel.LANES)
+    stage(w, 1.0, 1.0)
+    ir = stage.inspect_llvm(stage.signatures[0])
+    counts = dict.fromkeys(_FP_OPS, 0)
+    widths = set()
+    for m in re.finditer(r"= (fmul|fadd|fsub|fdiv) [^<\n]*<(\d+) x double>", ir):
+        counts[m.group(1)] += 1
+        widths.add(int(m.group(2)))
+    for m in re.finditer(r"= (?:tail )?call [^@\n]*@llvm\.sqrt\.v(\d+)f64\(", ir):
+        counts["sqrt"] += 1
+        widths.add(int(m.group(1)))
+    return (max(widths) if widths else 1), counts
 
 
-def kernel_profile(rounds: int) -> tuple[float, float]:
+def _bare_source(width: int, counts: dict[str, int]) -> str:
+    """A loop over the block's lanes doing ``counts`` operations per lane in 8 independent chains."""
+    ops = [op for op in _FP_OPS for _ in range(counts[op])]
+    random.Random(0).shuffle(ops)  # interleaved, as in the kernel
+    expr = {
+        "fmul": "a{j} = a{j} * 0.9999999",
+        "fadd": "a{j} = a{j} + 1e-9",
+        "fsub": "a{j} = a{j} - 1e-9",
+        "fdiv": "a{j} = 1.0000001 / a{j}",
+        "sqrt": "a{j} = math.sqrt(a{j})",
+    }
+    body = "\n".join(f"            {expr[op].format(j=i % 8)}" for i, op in enumerate(ops))
+    load = "\n".join(f"            a{j} = acc[{j} * {width} + i]" for j in range(8))
+    store = "\n".join(f"            acc[{j} * {width} + i] = a{j}" for j in range(8))
+    return f"def bare(acc, n):\n    for _ in range(n):\n        for i in range({width}):\n{load}\n{body}\n{store}\n"
+
+
+def kernel_profile(rounds: int) -> dict[str, float]:
+    """Time of one RK4 stage per environment in full SIMD blocks, and of its bare arithmetic.
+
+    The stage is timed through :func:`edt_gym.kernel.rk4_block` (LANES environments, tiny steps so
+    the state stays put and the work is the same); the bare loop repeats the stage's own count of
+    multiplications, additions, divisions and square roots on the same SIMD width, with no memory
+    traffic, no selects and eight independent dependency chains.
+    """
+    width, counts = stage_op_counts()
+    ns = {"math": math}
+    exec(_bare_source(width, counts), ns)  # the loop generated from the op counts
+    bare = nb.njit(cache=False, error_model="numpy")(ns["bare"])
     prm = EDTModel().packed_params
     x0 = paper_initial_state(False)[0]
-    nsub = 200_000
-    _stages(x0.copy(), prm, 0.01, 10)  # compile
-    _bare(10)
-    stage, bare = [], []
+    w0 = np.zeros(kernel.BLOCK_ROWS * kernel.LANES)
+    for i in range(kernel.LANES):
+        kernel.load_lane(w0, i, x0.reshape(1, 8), 0, prm.reshape(1, -1))
+    nsub = 20_000
+    acc = np.ones(8 * width)
+    kernel.rk4_block(w0.copy(), 1e-3, 1)
+    bare(acc, 1)
+    stage, raw = [], []
     for _ in range(rounds):
-        x = x0.copy()
+        w = w0.copy()
         t0 = time.perf_counter()
-        _stages(x, prm, 1e-3, nsub)  # tiny steps: the state stays put, the work is the same
-        stage.append((time.perf_counter() - t0) / (4 * nsub) * 1e9)
+        kernel.rk4_block(w, 1e-3, nsub)
+        stage.append((time.perf_counter() - t0) / (4 * nsub * kernel.LANES) * 1e9)
         t0 = time.perf_counter()
-        _bare(nsub)
-        bare.append((time.perf_counter() - t0) / nsub * 1e9)
-    return statistics.median(stage), statistics.median(bare)
+        bare(acc, 4 * nsub * kernel.LANES // width)
+        raw.append((time.perf_counter() - t0) / (4 * nsub * kernel.LANES) * 1e9)
+    return {
+        "width": width,
+        "ops": sum(counts.values()),
+        **counts,
+        "stage_ns": statistics.median(stage),
+        "bare_ns": statistics.median(raw),
+    }
 
 
 def main() -> None:
@@ -144,11 +186,15 @@ def main() -> None:
             f"N = {n:5d}: native / sync(ours) = {t['native'] / t['sync (ours)']:6.1f}x   "
             f"native / best Acrobot = {t['native'] / acro:6.1f}x"
         )
-    stage, bare = kernel_profile(args.rounds)
+    prof = kernel_profile(args.rounds)
     nsub = gym.make("EDTDoublePendulum-v0").unwrapped._nsub  # RK4 steps per default control interval
-    per_step = stage * 4 * nsub
-    print(f"kernel: {stage:.1f} ns per RK4 stage (single thread); bare operation count {bare:.1f} ns "
-          f"-> {stage / bare:.2f}x the bare arithmetic; {per_step / 1000:.2f} us of stages per env-step")  # fmt: skip
+    per_step = prof["stage_ns"] * 4 * nsub
+    ops = ", ".join(f"{prof[op]} {op}" for op in _FP_OPS)
+    print(f"kernel: RK4 stage = {prof['ops']} vector ops of width {prof['width']} per block of {kernel.LANES} "
+          f"environments ({ops})")  # fmt: skip
+    print(f"kernel: {prof['stage_ns']:.1f} ns per RK4 stage per environment (single thread, full blocks); "
+          f"bare arithmetic {prof['bare_ns']:.1f} ns -> {prof['stage_ns'] / prof['bare_ns']:.2f}x; "
+          f"{per_step / 1000:.2f} us of stages per env-step")  # fmt: skip
     print("target: native at N = 1024 >= 20x sync(ours), around 1e6 env-steps/s")
 
 

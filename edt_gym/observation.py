@@ -36,6 +36,8 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
+from edt_gym.kernel import sincos
+
 __all__ = [
     "OBS_SIZE_STABILIZE",
     "OBS_SIZE_TRACK",
@@ -88,20 +90,25 @@ def encode_row(obs, i, x0, x1, x2, x3, x4, x5, x6, x7, m0, m1, m2, m3, tracking,
     ns = RATE_SCALE
     obs[i, 0] = x0 / rs - 1.0
     obs[i, 1] = x4 / (rs * ns)
-    obs[i, 2] = math.cos(x1)
-    obs[i, 3] = math.sin(x1)
+    s, c = sincos(x1)
+    obs[i, 2] = c
+    obs[i, 3] = s
     obs[i, 4] = x5 / ns
-    obs[i, 5] = math.cos(x2)
-    obs[i, 6] = math.sin(x2)
-    obs[i, 7] = math.cos(x3)
-    obs[i, 8] = math.sin(x3)
+    s, c = sincos(x2)
+    obs[i, 5] = c
+    obs[i, 6] = s
+    s, c = sincos(x3)
+    obs[i, 7] = c
+    obs[i, 8] = s
     obs[i, 9] = x6 / ns
     obs[i, 10] = x7 / ns
     if tracking:
-        obs[i, 11] = math.cos(m0)
-        obs[i, 12] = math.sin(m0)
-        obs[i, 13] = math.cos(m1)
-        obs[i, 14] = math.sin(m1)
+        s, c = sincos(m0)
+        obs[i, 11] = c
+        obs[i, 12] = s
+        s, c = sincos(m1)
+        obs[i, 13] = c
+        obs[i, 14] = s
         obs[i, 15] = m2 / ns
         obs[i, 16] = m3 / ns
         obs[i, 17] = _wrap(m0 - x2)

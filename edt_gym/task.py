@@ -66,19 +66,17 @@ def min_radius(rc, th1, th2, prm):
     """Smallest distance (m) of the three satellites from Earth's centre (local frame, MODEL.md positions)."""
     m0, m1, m2, l1, l2 = prm[0], prm[1], prm[2], prm[3], prm[4]
     mt = m0 + m1 + m2
-    c1 = math.cos(th1)
-    s1 = math.sin(th1)
-    c2 = math.cos(th1 + th2)
-    s2 = math.sin(th1 + th2)
+    s1, c1 = kernel.sincos(th1)
+    s2, c2 = kernel.sincos(th1 + th2)
     px = rc - ((m1 + m2) * l1 * c1 + m2 * l2 * c2) / mt
     py = -((m1 + m2) * l1 * s1 + m2 * l2 * s2) / mt
-    r = math.hypot(px, py)
+    d = px * px + py * py
     px += l1 * c1
     py += l1 * s1
-    r = min(r, math.hypot(px, py))
+    d = min(d, px * px + py * py)
     px += l2 * c2
     py += l2 * s2
-    return min(r, math.hypot(px, py))
+    return math.sqrt(min(d, px * px + py * py))
 
 
 @nb.njit(cache=True, nogil=True)
