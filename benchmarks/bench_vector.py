@@ -74,11 +74,11 @@ _FP_OPS = ("fmul", "fadd", "fsub", "fdiv", "sqrt")
 def stage_op_counts() -> tuple[int, dict[str, int]]:
     """SIMD width and floating-point operations per vector of one RK4 stage, read off LLVM's IR.
 
-    Compiles an uncached copy of :func:`edt_gym.kernel._plant_stage` (numba does not keep the IR
-    of cached code) and counts the vector instructions of its loop body; width 1 means LLVM did
-    not vectorize it on this machine.
+    Compiles an uncached copy of the plant stage of :func:`edt_gym.kernel.rk4_block` (numba does not
+    keep the IR of cached code) and counts the vector instructions of its loop body; width 1 means
+    LLVM did not vectorize it on this machine.
     """
-    stage = nb.njit(**{**kernel._JIT, "cache": False})(kernel._plant_stage.py_func)
+    stage = kernel.block_integrators(kernel.LANES, cache=False).plant_stage
     w = np.zeros(kernel.BLOCK_ROWS * kernel.LANES)
     stage(w, 1.0, 1.0)
     ir = stage.inspect_llvm(stage.signatures[0])
@@ -126,7 +126,7 @@ def kernel_profile(rounds: int) -> dict[str, float]:
     x0 = paper_initial_state(False)[0]
     w0 = np.zeros(kernel.BLOCK_ROWS * kernel.LANES)
     for i in range(kernel.LANES):
-        kernel.load_lane(w0, i, x0.reshape(1, 8), 0, prm.reshape(1, -1))
+        kernel.load_lane(w0, kernel.LANES, i, x0.reshape(1, 8), 0, prm.reshape(1, -1))
     nsub = 20_000
     acc = np.ones(8 * width)
     kernel.rk4_block(w0.copy(), 1e-3, 1)

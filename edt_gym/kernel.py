@@ -36,6 +36,7 @@ velocity terms give ``f``; the Lorentz forces per ampere give the columns of
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
@@ -357,12 +358,15 @@ def _accel(q0, q1, q2, q3, v0, v1, v2, v3, i1, i2, prm):
 
 # ------------------------------------------------------- SIMD blocks of RK4
 # Environments are integrated LANES at a time, in a block: a flat work array of BLOCK_ROWS rows of
-# LANES values (row r, lane i at r * LANES + i).  Each RK4 stage is one loop over the lanes whose body
-# is the inlined equations of motion; with the row offsets compile-time constants, LLVM can prove the
-# lanes independent and turns the loop into SIMD code (AVX-512: one instruction per 8 lanes).  A lane
-# computes exactly the same operations whatever the other lanes hold, so results do not depend on
-# the batch an environment is in (tests/test_kernel.py checks this bit for bit).
-LANES = 8  # environments per block
+# LANES values (row r, lane i at r * LANES + i).  Each RK4 stage is one loop over the lanes whose
+# body is the inlined equations of motion; with the row offsets compile-time constants, LLVM can
+# prove the lanes independent and turns the loop into SIMD code (AVX-512: one instruction per 8
+# lanes).  A lane computes exactly the same IEEE operations whatever the other lanes hold and
+# whatever the block's width, so results depend neither on the batch an environment is in nor on
+# the width (tests/test_kernel.py checks both bit for bit).  The integrators are compiled for LANES
+# lanes and for one (rk4_single, the same layout with width 1), used where a block would be mostly
+# empty: a single environment costs one scalar evaluation, not LANES.
+LANES = 8  # environments per SIMD block
 ROW_X = 0  # 8 rows: plant state (q0..q3, v0..v3), m, rad, m/s, rad/s
 ROW_U = 8  # 2 rows: currents (A), held over the interval
 ROW_Y = 10  # 8 rows: the current stage point (the reference model uses the first 4)
@@ -373,185 +377,216 @@ ROW_T = ROW_M + 4  # 1 row: time of the reference model (s)
 BLOCK_ROWS = ROW_T + 1
 
 
-@nb.njit(**_INLINE)
-def _lane_params(w, i):
-    """Packed parameters of lane ``i`` of block ``w`` as a tuple."""
-    o = ROW_P * LANES + i
-    return (
-        w[o], w[o + LANES], w[o + 2 * LANES], w[o + 3 * LANES], w[o + 4 * LANES], w[o + 5 * LANES],
-        w[o + 6 * LANES], w[o + 7 * LANES], w[o + 8 * LANES], w[o + 9 * LANES], w[o + 10 * LANES],
-        w[o + 11 * LANES], w[o + 12 * LANES], w[o + 13 * LANES], w[o + 14 * LANES], w[o + 15 * LANES],
-        w[o + 16 * LANES], w[o + 17 * LANES], w[o + 18 * LANES], w[o + 19 * LANES], w[o + 20 * LANES],
-    )  # fmt: skip
+class BlockIntegrators(NamedTuple):
+    """The compiled functions of one block width (see :func:`block_integrators`)."""
+
+    rk4: Any  # rk4(w, h, nsub): the plant
+    rk4_reference: Any  # rk4_reference(w, a_m, h, nsub): the free reference model
+    plant_stage: Any  # plant_stage(w, c, f): one RK4 stage of the plant (for profiling)
 
 
-@nb.njit(**_JIT)
-def _start_substep(w, src, n):
-    """Y = the ``n`` rows from ``src`` (the stage point of stage 1) and K = 0, in every lane."""
-    for r in range(n):
-        for i in range(LANES):
-            w[(ROW_Y + r) * LANES + i] = w[(src + r) * LANES + i]
-            w[(ROW_K + r) * LANES + i] = 0.0
+def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
+    """The RK4 integrators of the plant and of the reference model for blocks of ``lanes`` lanes.
 
-
-@nb.njit(**_JIT)
-def _plant_stage(w, c, f):
-    """RK4 stages 1-3 of the plant in every lane: k = a(Y); K += c k; Y = X + f k.
-
-    With (c, f) = (1, h/2), (2, h/2), (2, h) and K = 0 before stage 1 the sums are the textbook ones.
+    Compiled for that width: ``lanes`` is a compile-time constant of the closures, so the lane
+    loops have a fixed trip count.  ``cache=False`` gives uncached copies (whose LLVM IR numba
+    can show; benchmarks/bench_vector.py counts the operations of a stage in it).
     """
-    L = LANES
-    for i in range(LANES):
-        x = ROW_X * L + i
-        y = ROW_Y * L + i
-        k = ROW_K * L + i
-        v0, v1, v2, v3 = w[y + 4 * L], w[y + 5 * L], w[y + 6 * L], w[y + 7 * L]
-        a0, a1, a2, a3 = _accel(
-            w[y], w[y + L], w[y + 2 * L], w[y + 3 * L], v0, v1, v2, v3,
-            w[ROW_U * L + i], w[(ROW_U + 1) * L + i], _lane_params(w, i),
+    jit = {**_JIT, "cache": cache}
+
+    @nb.njit(**_INLINE)
+    def _lane_params(w, i):
+        """Packed parameters of lane ``i`` of block ``w`` as a tuple."""
+        o = ROW_P * lanes + i
+        return (
+            w[o], w[o + lanes], w[o + 2 * lanes], w[o + 3 * lanes], w[o + 4 * lanes], w[o + 5 * lanes],
+            w[o + 6 * lanes], w[o + 7 * lanes], w[o + 8 * lanes], w[o + 9 * lanes], w[o + 10 * lanes],
+            w[o + 11 * lanes], w[o + 12 * lanes], w[o + 13 * lanes], w[o + 14 * lanes], w[o + 15 * lanes],
+            w[o + 16 * lanes], w[o + 17 * lanes], w[o + 18 * lanes], w[o + 19 * lanes], w[o + 20 * lanes],
         )  # fmt: skip
-        w[k] += c * v0
-        w[k + L] += c * v1
-        w[k + 2 * L] += c * v2
-        w[k + 3 * L] += c * v3
-        w[k + 4 * L] += c * a0
-        w[k + 5 * L] += c * a1
-        w[k + 6 * L] += c * a2
-        w[k + 7 * L] += c * a3
-        w[y] = w[x] + f * v0
-        w[y + L] = w[x + L] + f * v1
-        w[y + 2 * L] = w[x + 2 * L] + f * v2
-        w[y + 3 * L] = w[x + 3 * L] + f * v3
-        w[y + 4 * L] = w[x + 4 * L] + f * a0
-        w[y + 5 * L] = w[x + 5 * L] + f * a1
-        w[y + 6 * L] = w[x + 6 * L] + f * a2
-        w[y + 7 * L] = w[x + 7 * L] + f * a3
+
+    @nb.njit(**jit)
+    def _start_substep(w, src, n):
+        """Y = the ``n`` rows from ``src`` (the stage point of stage 1) and K = 0, in every lane."""
+        for r in range(n):
+            for i in range(lanes):
+                w[(ROW_Y + r) * lanes + i] = w[(src + r) * lanes + i]
+                w[(ROW_K + r) * lanes + i] = 0.0
+
+    @nb.njit(**jit)
+    def _plant_stage(w, c, f):
+        """RK4 stages 1-3 of the plant in every lane: k = a(Y); K += c k; Y = X + f k.
+
+        With (c, f) = (1, h/2), (2, h/2), (2, h) and K = 0 before stage 1 the sums are the textbook ones.
+        """
+        L = lanes
+        for i in range(lanes):
+            x = ROW_X * L + i
+            y = ROW_Y * L + i
+            k = ROW_K * L + i
+            v0, v1, v2, v3 = w[y + 4 * L], w[y + 5 * L], w[y + 6 * L], w[y + 7 * L]
+            a0, a1, a2, a3 = _accel(
+                w[y], w[y + L], w[y + 2 * L], w[y + 3 * L], v0, v1, v2, v3,
+                w[ROW_U * L + i], w[(ROW_U + 1) * L + i], _lane_params(w, i),
+            )  # fmt: skip
+            w[k] += c * v0
+            w[k + L] += c * v1
+            w[k + 2 * L] += c * v2
+            w[k + 3 * L] += c * v3
+            w[k + 4 * L] += c * a0
+            w[k + 5 * L] += c * a1
+            w[k + 6 * L] += c * a2
+            w[k + 7 * L] += c * a3
+            w[y] = w[x] + f * v0
+            w[y + L] = w[x + L] + f * v1
+            w[y + 2 * L] = w[x + 2 * L] + f * v2
+            w[y + 3 * L] = w[x + 3 * L] + f * v3
+            w[y + 4 * L] = w[x + 4 * L] + f * a0
+            w[y + 5 * L] = w[x + 5 * L] + f * a1
+            w[y + 6 * L] = w[x + 6 * L] + f * a2
+            w[y + 7 * L] = w[x + 7 * L] + f * a3
+
+    @nb.njit(**jit)
+    def _plant_last(w, h6):
+        """RK4 stage 4 of the plant and the update in every lane: X += h/6 (K + a(Y))."""
+        L = lanes
+        for i in range(lanes):
+            x = ROW_X * L + i
+            y = ROW_Y * L + i
+            k = ROW_K * L + i
+            v0, v1, v2, v3 = w[y + 4 * L], w[y + 5 * L], w[y + 6 * L], w[y + 7 * L]
+            a0, a1, a2, a3 = _accel(
+                w[y], w[y + L], w[y + 2 * L], w[y + 3 * L], v0, v1, v2, v3,
+                w[ROW_U * L + i], w[(ROW_U + 1) * L + i], _lane_params(w, i),
+            )  # fmt: skip
+            w[x] += h6 * (w[k] + v0)
+            w[x + L] += h6 * (w[k + L] + v1)
+            w[x + 2 * L] += h6 * (w[k + 2 * L] + v2)
+            w[x + 3 * L] += h6 * (w[k + 3 * L] + v3)
+            w[x + 4 * L] += h6 * (w[k + 4 * L] + a0)
+            w[x + 5 * L] += h6 * (w[k + 5 * L] + a1)
+            w[x + 6 * L] += h6 * (w[k + 6 * L] + a2)
+            w[x + 7 * L] += h6 * (w[k + 7 * L] + a3)
+
+    @nb.njit(**jit)
+    def rk4_block(w, h, nsub):
+        """``nsub`` classical RK4 steps of ``h`` s of the plant in every lane of block ``w``, currents held.
+
+        ``w``: flat float64 work array of BLOCK_ROWS * lanes values with the states (rows ROW_X),
+        currents (ROW_U) and packed parameters (ROW_P) filled in; the states are advanced in place
+        (zero-order hold of the currents over the interval).  Rows ROW_Y and ROW_K are overwritten.
+        """
+        for _ in range(nsub):
+            _start_substep(w, ROW_X, 8)
+            _plant_stage(w, 1.0, 0.5 * h)
+            _plant_stage(w, 2.0, 0.5 * h)
+            _plant_stage(w, 2.0, h)
+            _plant_last(w, h / 6.0)
+
+    @nb.njit(**jit)
+    def _reference_stage(w, c, f, dt, a_m):
+        """RK4 stages 1-3 of the free reference model (uM = 0) at time ROW_T + ``dt``; as :func:`_plant_stage`."""
+        L = lanes
+        for i in range(lanes):
+            m = ROW_M * L + i
+            y = ROW_Y * L + i
+            k = ROW_K * L + i
+            r0, r1 = w[y + 2 * L], w[y + 3 * L]
+            f0, f1, _g00, _g01, _g10, _g11 = reference_affine(
+                w[y], w[y + L], r0, r1, w[ROW_T * L + i] + dt, a_m, _lane_params(w, i)
+            )
+            w[k] += c * r0
+            w[k + L] += c * r1
+            w[k + 2 * L] += c * f0
+            w[k + 3 * L] += c * f1
+            w[y] = w[m] + f * r0
+            w[y + L] = w[m + L] + f * r1
+            w[y + 2 * L] = w[m + 2 * L] + f * f0
+            w[y + 3 * L] = w[m + 3 * L] + f * f1
+
+    @nb.njit(**jit)
+    def _reference_last(w, h6, dt, a_m):
+        """RK4 stage 4 of the reference model at time ROW_T + ``dt`` and the update: M += h/6 (K + a(Y))."""
+        L = lanes
+        for i in range(lanes):
+            m = ROW_M * L + i
+            y = ROW_Y * L + i
+            k = ROW_K * L + i
+            r0, r1 = w[y + 2 * L], w[y + 3 * L]
+            f0, f1, _g00, _g01, _g10, _g11 = reference_affine(
+                w[y], w[y + L], r0, r1, w[ROW_T * L + i] + dt, a_m, _lane_params(w, i)
+            )
+            w[m] += h6 * (w[k] + r0)
+            w[m + L] += h6 * (w[k + L] + r1)
+            w[m + 2 * L] += h6 * (w[k + 2 * L] + f0)
+            w[m + 3 * L] += h6 * (w[k + 3 * L] + f1)
+
+    @nb.njit(**jit)
+    def rk4_reference_block(w, a_m, h, nsub):
+        """``nsub`` RK4 steps of ``h`` s of the free reference model (uM = 0) in every lane of block ``w``.
+
+        Reference states in rows ROW_M, their times (s) in ROW_T (advanced too), parameters in ROW_P;
+        ``a_m`` (m) is the reference orbit radius.  Rows ROW_Y and ROW_K are overwritten.
+        """
+        for _ in range(nsub):
+            _start_substep(w, ROW_M, 4)
+            _reference_stage(w, 1.0, 0.5 * h, 0.0, a_m)
+            _reference_stage(w, 2.0, 0.5 * h, 0.5 * h, a_m)
+            _reference_stage(w, 2.0, h, 0.5 * h, a_m)
+            _reference_last(w, h / 6.0, h, a_m)
+            for i in range(lanes):
+                w[ROW_T * lanes + i] += h
+
+    return BlockIntegrators(rk4_block, rk4_reference_block, _plant_stage)
+
+
+#: Integrators for full SIMD blocks of LANES environments: ``rk4_block(w, h, nsub)``,
+#: ``rk4_reference_block(w, a_m, h, nsub)`` (work array of BLOCK_ROWS * LANES values).
+rk4_block, rk4_reference_block, _ = block_integrators(LANES)
+#: The same arithmetic for one environment (work array of BLOCK_ROWS values), for blocks that
+#: would be mostly empty: a lane gives the same bits in either (tests/test_kernel.py).
+rk4_single, rk4_reference_single, _ = block_integrators(1)
 
 
 @nb.njit(**_JIT)
-def _plant_last(w, h6):
-    """RK4 stage 4 of the plant and the update in every lane: X += h/6 (K + a(Y))."""
-    L = LANES
-    for i in range(LANES):
-        x = ROW_X * L + i
-        y = ROW_Y * L + i
-        k = ROW_K * L + i
-        v0, v1, v2, v3 = w[y + 4 * L], w[y + 5 * L], w[y + 6 * L], w[y + 7 * L]
-        a0, a1, a2, a3 = _accel(
-            w[y], w[y + L], w[y + 2 * L], w[y + 3 * L], v0, v1, v2, v3,
-            w[ROW_U * L + i], w[(ROW_U + 1) * L + i], _lane_params(w, i),
-        )  # fmt: skip
-        w[x] += h6 * (w[k] + v0)
-        w[x + L] += h6 * (w[k + L] + v1)
-        w[x + 2 * L] += h6 * (w[k + 2 * L] + v2)
-        w[x + 3 * L] += h6 * (w[k + 3 * L] + v3)
-        w[x + 4 * L] += h6 * (w[k + 4 * L] + a0)
-        w[x + 5 * L] += h6 * (w[k + 5 * L] + a1)
-        w[x + 6 * L] += h6 * (w[k + 6 * L] + a2)
-        w[x + 7 * L] += h6 * (w[k + 7 * L] + a3)
-
-
-@nb.njit(**_JIT)
-def rk4_block(w, h, nsub):
-    """``nsub`` classical RK4 steps of ``h`` s of the plant in every lane of block ``w``, currents held.
-
-    ``w``: flat float64 work array of BLOCK_ROWS * LANES values with the states (rows ROW_X),
-    currents (ROW_U) and packed parameters (ROW_P) filled in; the states are advanced in place
-    (zero-order hold of the currents over the interval).  Rows ROW_Y and ROW_K are overwritten.
-    """
-    for _ in range(nsub):
-        _start_substep(w, ROW_X, 8)
-        _plant_stage(w, 1.0, 0.5 * h)
-        _plant_stage(w, 2.0, 0.5 * h)
-        _plant_stage(w, 2.0, h)
-        _plant_last(w, h / 6.0)
-
-
-@nb.njit(**_JIT)
-def _reference_stage(w, c, f, dt, a_m):
-    """RK4 stages 1-3 of the free reference model (uM = 0) at time ROW_T + ``dt``; as :func:`_plant_stage`."""
-    L = LANES
-    for i in range(LANES):
-        m = ROW_M * L + i
-        y = ROW_Y * L + i
-        k = ROW_K * L + i
-        r0, r1 = w[y + 2 * L], w[y + 3 * L]
-        f0, f1, _g00, _g01, _g10, _g11 = reference_affine(
-            w[y], w[y + L], r0, r1, w[ROW_T * L + i] + dt, a_m, _lane_params(w, i)
-        )
-        w[k] += c * r0
-        w[k + L] += c * r1
-        w[k + 2 * L] += c * f0
-        w[k + 3 * L] += c * f1
-        w[y] = w[m] + f * r0
-        w[y + L] = w[m + L] + f * r1
-        w[y + 2 * L] = w[m + 2 * L] + f * f0
-        w[y + 3 * L] = w[m + 3 * L] + f * f1
-
-
-@nb.njit(**_JIT)
-def _reference_last(w, h6, dt, a_m):
-    """RK4 stage 4 of the reference model at time ROW_T + ``dt`` and the update: M += h/6 (K + a(Y))."""
-    L = LANES
-    for i in range(LANES):
-        m = ROW_M * L + i
-        y = ROW_Y * L + i
-        k = ROW_K * L + i
-        r0, r1 = w[y + 2 * L], w[y + 3 * L]
-        f0, f1, _g00, _g01, _g10, _g11 = reference_affine(
-            w[y], w[y + L], r0, r1, w[ROW_T * L + i] + dt, a_m, _lane_params(w, i)
-        )
-        w[m] += h6 * (w[k] + r0)
-        w[m + L] += h6 * (w[k + L] + r1)
-        w[m + 2 * L] += h6 * (w[k + 2 * L] + f0)
-        w[m + 3 * L] += h6 * (w[k + 3 * L] + f1)
-
-
-@nb.njit(**_JIT)
-def rk4_reference_block(w, a_m, h, nsub):
-    """``nsub`` RK4 steps of ``h`` s of the free reference model (uM = 0) in every lane of block ``w``.
-
-    Reference states in rows ROW_M, their times (s) in ROW_T (advanced too), parameters in ROW_P;
-    ``a_m`` (m) is the reference orbit radius.  Rows ROW_Y and ROW_K are overwritten.
-    """
-    for _ in range(nsub):
-        _start_substep(w, ROW_M, 4)
-        _reference_stage(w, 1.0, 0.5 * h, 0.0, a_m)
-        _reference_stage(w, 2.0, 0.5 * h, 0.5 * h, a_m)
-        _reference_stage(w, 2.0, h, 0.5 * h, a_m)
-        _reference_last(w, h / 6.0, h, a_m)
-        for i in range(LANES):
-            w[ROW_T * LANES + i] += h
-
-
-@nb.njit(**_JIT)
-def load_lane(w, i, xs, j, prms):
-    """Copy state row ``j`` of ``xs`` (N, 8) and parameter row ``j`` of ``prms`` (N, N_PACKED) into lane ``i``."""
+def load_lane(w, lanes, i, xs, j, prms):
+    """Copy state row ``j`` of ``xs`` (N, 8) and parameters ``prms[j]`` into lane ``i`` of a ``lanes``-wide block."""
     for r in range(8):
-        w[(ROW_X + r) * LANES + i] = xs[j, r]
+        w[(ROW_X + r) * lanes + i] = xs[j, r]
     for r in range(N_PACKED):
-        w[(ROW_P + r) * LANES + i] = prms[j, r]
+        w[(ROW_P + r) * lanes + i] = prms[j, r]
+
+
+@nb.njit(**_JIT)
+def _rk4_rows(w, lanes, b0, xs, us, prms, h, nsub):
+    """Rows ``b0 .. b0 + lanes - 1`` of ``xs`` through one block of width ``lanes`` (LANES or 1)."""
+    for i in range(lanes):
+        load_lane(w, lanes, i, xs, b0 + i, prms)
+        w[ROW_U * lanes + i] = us[b0 + i, 0]
+        w[(ROW_U + 1) * lanes + i] = us[b0 + i, 1]
+    if lanes == LANES:
+        rk4_block(w, h, nsub)
+    else:
+        rk4_single(w, h, nsub)
+    for i in range(lanes):
+        for r in range(8):
+            xs[b0 + i, r] = w[(ROW_X + r) * lanes + i]
 
 
 @nb.njit(**_JIT)
 def rk4_batch(xs, us, prms, h, nsub):
     """Advance every row of ``xs`` (N, 8) in place by ``nsub`` RK4 steps of ``h`` s, currents ``us`` (N, 2) A.
 
-    ``prms`` (N, N_PACKED): each row's packed parameters.  Rows go through :func:`rk4_block`
-    LANES at a time (a short last block is padded with copies of its first row).
+    ``prms`` (N, N_PACKED): each row's packed parameters.  Full blocks of LANES rows go through
+    :func:`rk4_block`, the remaining rows one at a time through :func:`rk4_single`.
     """
     n = xs.shape[0]
     w = np.empty(BLOCK_ROWS * LANES)
-    for b0 in range(0, n, LANES):
-        for i in range(LANES):
-            j = b0 + i if b0 + i < n else b0
-            load_lane(w, i, xs, j, prms)
-            w[ROW_U * LANES + i] = us[j, 0]
-            w[(ROW_U + 1) * LANES + i] = us[j, 1]
-        rk4_block(w, h, nsub)
-        for i in range(min(LANES, n - b0)):
-            for r in range(8):
-                xs[b0 + i, r] = w[(ROW_X + r) * LANES + i]
+    full = n - n % LANES
+    for b0 in range(0, full, LANES):
+        _rk4_rows(w, LANES, b0, xs, us, prms, h, nsub)
+    for j in range(full, n):
+        _rk4_rows(w, 1, j, xs, us, prms, h, nsub)
 
 
 @nb.njit(**_JIT)

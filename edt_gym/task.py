@@ -146,23 +146,38 @@ def actions_finite(actions):
 def _transition_block(b0, w, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt, dt_scale,
                       max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
                       truncated):  # fmt: skip
-    """One control interval of the environments (rows) ``b0 .. b0 + LANES - 1`` that are ``active``.
+    """One control interval of the environments (rows) ``b0 .. b0 + LANES - 1`` (fewer at the end) that are active.
 
-    The rows go through one SIMD block ``w`` (flat, ``kernel.BLOCK_ROWS * kernel.LANES``) of
-    :func:`edt_gym.kernel.rk4_block`; a short last block is padded with copies of row ``b0``.  The
-    single environment runs it for N = 1, the vector environment for N rows, so both execute the same
-    compiled arithmetic.  xs (N, 8), xms (N, 4), ts (N,) s and steps (N,) are advanced in place for the
-    active rows; the others are left untouched and get reward 0, not terminated, not truncated.
-    actions (N, 2): normalised, finite (checked by the caller), held over the interval.  prms (N, n):
-    each row's packed parameters.  Outputs per row: obs (N, n_obs) float32, currents (N, 2) A,
-    codes (N,) status, clipped (N,), rewards (N,), terminated (N,), truncated (N,).  Rows are read and
-    written by index -- no array views -- so that threads never share a reference count.
+    A full block of rows goes through one SIMD block of :func:`edt_gym.kernel.rk4_block`, the rows of
+    a short last block one at a time through :func:`edt_gym.kernel.rk4_single` (same bits).  ``w`` is
+    a flat work array of ``kernel.BLOCK_ROWS * kernel.LANES`` values.  The single environment runs this
+    for N = 1, the vector environment for N rows, so both execute the same compiled arithmetic.
+    xs (N, 8), xms (N, 4), ts (N,) s and steps (N,) are advanced in place for the active rows; the
+    others are left untouched and get reward 0, not terminated, not truncated.  actions (N, 2):
+    normalised, finite (checked by the caller), held over the interval.  prms (N, n): each row's
+    packed parameters.  Outputs per row: obs (N, n_obs) float32, currents (N, 2) A, codes (N,) status,
+    clipped (N,), rewards (N,), terminated (N,), truncated (N,).  Rows are read and written by index
+    -- no array views -- so that threads never share a reference count.
     """
-    lanes = kernel.LANES
-    m = min(lanes, xs.shape[0] - b0)
+    if xs.shape[0] - b0 >= kernel.LANES:
+        _advance_rows(b0, kernel.LANES, w, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub,
+                      dt, dt_scale, max_steps, low, high, active, obs, currents, codes, clipped, rewards,
+                      terminated, truncated)  # fmt: skip
+    else:
+        for j in range(b0, xs.shape[0]):
+            _advance_rows(j, 1, w, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt,
+                          dt_scale, max_steps, low, high, active, obs, currents, codes, clipped, rewards,
+                          terminated, truncated)  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _advance_rows(b0, lanes, w, xs, xms, tracking, actions, max_current, ts, steps, prms, a_m, h, nsub, dt,
+                  dt_scale, max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
+                  truncated):  # fmt: skip
+    """Rows ``b0 .. b0 + lanes - 1`` through one block of width ``lanes`` (kernel.LANES or 1)."""
     for i in range(lanes):
-        j = b0 + i if i < m else b0
-        kernel.load_lane(w, i, xs, j, prms)
+        j = b0 + i
+        kernel.load_lane(w, lanes, i, xs, j, prms)
         i1, i2, _clip = action_to_currents(actions[j, 0], actions[j, 1], max_current)
         w[kernel.ROW_U * lanes + i] = i1
         w[(kernel.ROW_U + 1) * lanes + i] = i2
@@ -170,24 +185,29 @@ def _transition_block(b0, w, xs, xms, tracking, actions, max_current, ts, steps,
             for r in range(4):
                 w[(kernel.ROW_M + r) * lanes + i] = xms[j, r]
             w[kernel.ROW_T * lanes + i] = ts[j]
-    kernel.rk4_block(w, h, nsub)
-    if tracking:
-        kernel.rk4_reference_block(w, a_m, h, nsub)
-    for i in range(m):
-        _finish_row(b0 + i, i, w, xs, xms, tracking, actions, max_current, ts, steps, prms, dt, dt_scale, max_steps,
-                    low, high, active, obs, currents, codes, clipped, rewards, terminated, truncated)  # fmt: skip
+    if lanes == kernel.LANES:
+        kernel.rk4_block(w, h, nsub)
+        if tracking:
+            kernel.rk4_reference_block(w, a_m, h, nsub)
+    else:
+        kernel.rk4_single(w, h, nsub)
+        if tracking:
+            kernel.rk4_reference_single(w, a_m, h, nsub)
+    for i in range(lanes):
+        _finish_row(b0 + i, lanes, i, w, xs, xms, tracking, actions, max_current, ts, steps, prms, dt, dt_scale,
+                    max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
+                    truncated)  # fmt: skip
 
 
 @nb.njit(cache=True, nogil=True)
-def _finish_row(j, i, w, xs, xms, tracking, actions, max_current, ts, steps, prms, dt, dt_scale, max_steps, low,
-                high, active, obs, currents, codes, clipped, rewards, terminated, truncated):  # fmt: skip
-    """Row ``j`` after its lane ``i`` of block ``w`` was integrated: state, observation, reward, status."""
+def _finish_row(j, lanes, i, w, xs, xms, tracking, actions, max_current, ts, steps, prms, dt, dt_scale, max_steps,
+                low, high, active, obs, currents, codes, clipped, rewards, terminated, truncated):  # fmt: skip
+    """Row ``j`` after its lane ``i`` of block ``w`` (width ``lanes``) was integrated: state, observation, reward."""
     if not active[j]:
         rewards[j] = 0.0
         terminated[j] = False
         truncated[j] = False
         return
-    lanes = kernel.LANES
     o = kernel.ROW_X * lanes + i
     q0, q1, q2, q3 = w[o], w[o + lanes], w[o + 2 * lanes], w[o + 3 * lanes]
     v0, v1, v2, v3 = w[o + 4 * lanes], w[o + 5 * lanes], w[o + 6 * lanes], w[o + 7 * lanes]
