@@ -4,7 +4,10 @@ Every consumer -- :class:`edt_gym.dynamics.EDTModel`, the environment, the
 vector environment, the controllers and the continuous-time simulator -- ends
 up in the functions of this module.  They are plain ``numba.njit`` functions
 on float64 scalars and arrays in fixed SI units (m, rad, s, A); conversion and
-validation happen at the edges (``dynamics.py``, ``env.py``).
+validation happen at the edges (``dynamics.py``, ``env.py``).  The equations
+are written on scalars and inlined into the loops that use them; the RK4
+integrator runs them over SIMD blocks of environments (section "SIMD blocks of
+RK4" below), with sin/cos from :func:`sincos` so that the loops vectorize.
 
 Model (``../shared/MODEL.md``; paper Eqs. 1-4).  The kinetic energy separates
 because C is the centre of mass.  In the coordinates

@@ -4,8 +4,9 @@
 vectorization_mode="vector_entry_point", **kwargs)`` returns
 :class:`EDTDoublePendulumVectorEnv`.  Physics, observation, cost and
 termination of all N environments run in one call of
-:func:`edt_gym.task.transition_batch` (multi-threaded over the cores from
-``parallel_threshold`` environments on); every argument of the single
+:func:`edt_gym.task.transition_batch` (the plant integrated in SIMD blocks of
+``edt_gym.kernel.LANES`` environments, the blocks multi-threaded over the cores
+from ``parallel_threshold`` environments on); every argument of the single
 environment is accepted, so every scenario of :mod:`edt_gym.scenarios` works.
 
 Seeding rule (the same as ``SyncVectorEnv``): ``reset(seed=s)`` seeds
