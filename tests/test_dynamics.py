@@ -143,6 +143,28 @@ def test_env_trajectory_matches_dop853_over_one_orbit(held):
     assert np.ptp(refs[:, 3]) > 0.1
 
 
+def test_env_reference_trajectory_matches_dop853_over_one_orbit():
+    # the "track" env integrates the reference model in its own SIMD block: check it independently
+    env = EDTDoublePendulumEnv(task="track", initial_state="random")
+    _, info = env.reset(seed=3)
+    model = env.model
+    xm, t = info["reference"].copy(), 0.0
+    n = int(np.ceil(NOMINAL_PERIOD / env.dt))
+    worst = 0.0
+    moved = []
+    for _ in range(n):
+        _, _, terminated, _, info = env.step(np.zeros(2, dtype=np.float32))
+        sol = solve_ivp(
+            lambda tt, y: model.reference_rhs(y, tt), (t, t + env.dt), xm, method="DOP853", rtol=1e-12, atol=1e-15
+        )
+        xm, t = sol.y[:, -1], t + env.dt
+        worst = max(worst, np.abs(wrap_angle(info["reference"][:2] - xm[:2])).max())
+        moved.append(xm[1])
+        assert not terminated
+    assert worst < 1e-8, worst  # RK4 at h = 5 s: ~2e-9 rad
+    assert np.ptp(moved) > 0.01  # the reference librates: not trivially equal
+
+
 def test_reference_model_equals_symbolic_theta_rows():
     model = EDTModel()
     rng = np.random.default_rng(4)
