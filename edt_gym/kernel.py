@@ -408,6 +408,29 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
             w[o + 16 * lanes], w[o + 17 * lanes], w[o + 18 * lanes], w[o + 19 * lanes], w[o + 20 * lanes],
         )  # fmt: skip
 
+    @nb.njit(**_INLINE)
+    def _plant_derivative(w, i):
+        """dx/dt of the plant at lane ``i``'s stage point Y, currents ROW_U: (v0..v3, a0..a3)."""
+        L = lanes
+        y = ROW_Y * L + i
+        v0, v1, v2, v3 = w[y + 4 * L], w[y + 5 * L], w[y + 6 * L], w[y + 7 * L]
+        a0, a1, a2, a3 = _accel(
+            w[y], w[y + L], w[y + 2 * L], w[y + 3 * L], v0, v1, v2, v3,
+            w[ROW_U * L + i], w[(ROW_U + 1) * L + i], _lane_params(w, i),
+        )  # fmt: skip
+        return v0, v1, v2, v3, a0, a1, a2, a3
+
+    @nb.njit(**_INLINE)
+    def _reference_derivative(w, i, dt, a_m):
+        """dxM/dt of the free reference model (uM = 0) at lane ``i``'s Y, time ROW_T + ``dt`` (s)."""
+        L = lanes
+        y = ROW_Y * L + i
+        r0, r1 = w[y + 2 * L], w[y + 3 * L]
+        f0, f1, _g00, _g01, _g10, _g11 = reference_affine(
+            w[y], w[y + L], r0, r1, w[ROW_T * L + i] + dt, a_m, _lane_params(w, i)
+        )
+        return r0, r1, f0, f1
+
     @nb.njit(**jit)
     def _start_substep(w, src, n):
         """Y = the ``n`` rows from ``src`` (the stage point of stage 1) and K = 0, in every lane."""
@@ -427,11 +450,7 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
             x = ROW_X * L + i
             y = ROW_Y * L + i
             k = ROW_K * L + i
-            v0, v1, v2, v3 = w[y + 4 * L], w[y + 5 * L], w[y + 6 * L], w[y + 7 * L]
-            a0, a1, a2, a3 = _accel(
-                w[y], w[y + L], w[y + 2 * L], w[y + 3 * L], v0, v1, v2, v3,
-                w[ROW_U * L + i], w[(ROW_U + 1) * L + i], _lane_params(w, i),
-            )  # fmt: skip
+            v0, v1, v2, v3, a0, a1, a2, a3 = _plant_derivative(w, i)
             w[k] += c * v0
             w[k + L] += c * v1
             w[k + 2 * L] += c * v2
@@ -455,13 +474,8 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
         L = lanes
         for i in range(lanes):
             x = ROW_X * L + i
-            y = ROW_Y * L + i
             k = ROW_K * L + i
-            v0, v1, v2, v3 = w[y + 4 * L], w[y + 5 * L], w[y + 6 * L], w[y + 7 * L]
-            a0, a1, a2, a3 = _accel(
-                w[y], w[y + L], w[y + 2 * L], w[y + 3 * L], v0, v1, v2, v3,
-                w[ROW_U * L + i], w[(ROW_U + 1) * L + i], _lane_params(w, i),
-            )  # fmt: skip
+            v0, v1, v2, v3, a0, a1, a2, a3 = _plant_derivative(w, i)
             w[x] += h6 * (w[k] + v0)
             w[x + L] += h6 * (w[k + L] + v1)
             w[x + 2 * L] += h6 * (w[k + 2 * L] + v2)
@@ -494,10 +508,7 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
             m = ROW_M * L + i
             y = ROW_Y * L + i
             k = ROW_K * L + i
-            r0, r1 = w[y + 2 * L], w[y + 3 * L]
-            f0, f1, _g00, _g01, _g10, _g11 = reference_affine(
-                w[y], w[y + L], r0, r1, w[ROW_T * L + i] + dt, a_m, _lane_params(w, i)
-            )
+            r0, r1, f0, f1 = _reference_derivative(w, i, dt, a_m)
             w[k] += c * r0
             w[k + L] += c * r1
             w[k + 2 * L] += c * f0
@@ -513,12 +524,8 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
         L = lanes
         for i in range(lanes):
             m = ROW_M * L + i
-            y = ROW_Y * L + i
             k = ROW_K * L + i
-            r0, r1 = w[y + 2 * L], w[y + 3 * L]
-            f0, f1, _g00, _g01, _g10, _g11 = reference_affine(
-                w[y], w[y + L], r0, r1, w[ROW_T * L + i] + dt, a_m, _lane_params(w, i)
-            )
+            r0, r1, f0, f1 = _reference_derivative(w, i, dt, a_m)
             w[m] += h6 * (w[k] + r0)
             w[m + L] += h6 * (w[k + L] + r1)
             w[m + 2 * L] += h6 * (w[k + 2 * L] + f0)
