@@ -87,9 +87,10 @@ def stage_op_counts() -> tuple[int, dict[str, int]]:
     for m in re.finditer(r"= (fmul|fadd|fsub|fdiv) [^<\n]*<(\d+) x double>", ir):
         counts[m.group(1)] += 1
         widths.add(int(m.group(2)))
-    for m in re.finditer(r"= (?:tail )?call [^@\n]*@llvm\.sqrt\.v(\d+)f64\(", ir):
-        counts["sqrt"] += 1
-        widths.add(int(m.group(1)))
+    for m in re.finditer(r"= (?:tail )?call [^@\n]*@llvm\.sqrt\.(?:v(\d+))?f64\(", ir):
+        counts["sqrt"] += 1  # a scalar sqrt (where LLVM kept it scalar) counts as one too
+        if m.group(1):
+            widths.add(int(m.group(1)))
     return (max(widths) if widths else 1), counts
 
 
