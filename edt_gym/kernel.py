@@ -375,7 +375,7 @@ ROW_U = 8  # 2 rows: currents (A), held over the interval
 ROW_Y = 10  # 8 rows: the current stage point (the reference model uses the first 4)
 ROW_K = 18  # 8 rows: the running RK4 sums (the reference model uses the first 4)
 ROW_P = 26  # N_PACKED rows: packed parameters
-ROW_M = ROW_P + 21  # 4 rows: reference state (thetaM1, thetaM2, dthetaM1, dthetaM2)
+ROW_M = ROW_P + N_PACKED  # 4 rows: reference state (thetaM1, thetaM2, dthetaM1, dthetaM2)
 ROW_T = ROW_M + 4  # 1 row: time of the reference model (s)
 BLOCK_ROWS = ROW_T + 1
 
