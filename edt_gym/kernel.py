@@ -558,7 +558,7 @@ rk4_block, rk4_reference_block, _ = block_integrators(LANES)
 rk4_single, rk4_reference_single, _ = block_integrators(1)
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_INLINE)
 def load_lane(w, lanes, i, xs, j, prms):
     """Copy state row ``j`` of ``xs`` (N, 8) and parameters ``prms[j]`` into lane ``i`` of a ``lanes``-wide block."""
     for r in range(8):
@@ -611,7 +611,7 @@ def rk4_plant(x, i1, i2, prm, h, nsub):
     rk4_batch(x.reshape(1, 8), us, prm.reshape(1, N_PACKED), h, nsub)
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_INLINE)
 def param_row(prms, i):
     """Row ``i`` of a (N, N_PACKED) parameter array as a tuple (no array view is created)."""
     return (

@@ -80,7 +80,7 @@ def _wrap(a):
     return math.pi - ((math.pi - a) % (2.0 * math.pi))
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, inline="always")
 def encode_row(obs, i, x0, x1, x2, x3, x4, x5, x6, x7, m0, m1, m2, m3, tracking, low, high):
     """Write the observation of plant state x0..x7 and reference m0..m3 into row ``i`` of ``obs`` (float32).
 

@@ -199,7 +199,7 @@ def _advance_rows(b0, lanes, w, xs, xms, tracking, actions, max_current, ts, ste
                     truncated)  # fmt: skip
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, inline="always")
 def _finish_row(j, lanes, i, w, xs, xms, tracking, actions, max_current, ts, steps, prms, dt, dt_scale, max_steps,
                 low, high, active, obs, currents, codes, clipped, rewards, terminated, truncated):  # fmt: skip
     """Row ``j`` after its lane ``i`` of block ``w`` (width ``lanes``) was integrated: state, observation, reward."""
