@@ -3,11 +3,17 @@
 Importing the package registers ``EDTDoublePendulum-v0``.
 """
 
+from pathlib import Path
+
 from gymnasium.envs.registration import register
 
-from edt_gym.dynamics import EDTModel
-from edt_gym.env import EDTDoublePendulumEnv
-from edt_gym.params import EDTParams
+from edt_gym._cache import drop_stale_caches
+
+drop_stale_caches(Path(__file__).parent)  # before anything compiled is loaded
+
+from edt_gym.dynamics import EDTModel  # noqa: E402
+from edt_gym.env import EDTDoublePendulumEnv  # noqa: E402
+from edt_gym.params import EDTParams  # noqa: E402
 
 __all__ = ["EDTDoublePendulumEnv", "EDTModel", "EDTParams", "__version__"]
 __version__ = "0.1.0"
