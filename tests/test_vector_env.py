@@ -58,9 +58,11 @@ def _compare_with_single(n, kwargs, n_steps, seed, parallel_threshold):
 @pytest.mark.parametrize("parallel_threshold", [10**9, 1])  # serial and multi-threaded kernels
 @pytest.mark.parametrize("scenario", ["nominal", "track-mismatch", "noisy", "track-saturated"])
 def test_bit_for_bit_equivalence_with_the_single_env_including_autoreset(scenario, parallel_threshold):
+    # 11 environments: one full SIMD block of kernel.LANES and three rows integrated one at a time
+    assert edt_gym.kernel.LANES == 8
     kwargs = scenarios.get(scenario).env_kwargs(episode_orbits=0.2)
-    resets = _compare_with_single(3, kwargs, 200, seed=17, parallel_threshold=parallel_threshold)
-    assert resets >= 3  # every environment went through at least one autoreset
+    resets = _compare_with_single(11, kwargs, 200, seed=17, parallel_threshold=parallel_threshold)
+    assert resets >= 11  # every environment went through at least one autoreset
 
 
 def test_terminations_match_too():
