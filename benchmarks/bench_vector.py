@@ -127,7 +127,7 @@ def kernel_profile(rounds: int) -> dict[str, float]:
     x0 = paper_initial_state(False)[0]
     w0 = np.zeros(kernel.BLOCK_ROWS * kernel.LANES)
     for i in range(kernel.LANES):
-        kernel.load_lane(w0, kernel.LANES, i, x0.reshape(1, 8), 0, prm.reshape(1, -1))
+        kernel.load_lane(w0, kernel.LANES, i, x0.reshape(1, 8), 0, prm.reshape(1, -1), 1.0, -1.0)
     nsub = 20_000
     acc = np.ones(8 * width)
     kernel.rk4_block(w0.copy(), 1e-3, 1)

@@ -559,25 +559,40 @@ rk4_single, rk4_reference_single, _ = block_integrators(1)
 
 
 @nb.njit(**_INLINE)
-def load_lane(w, lanes, i, xs, j, prms):
-    """Copy state row ``j`` of ``xs`` (N, 8) and parameters ``prms[j]`` into lane ``i`` of a ``lanes``-wide block."""
+def load_lane(w, lanes, i, xs, j, prms, i1, i2):
+    """Lane ``i`` of a ``lanes``-wide block: state row ``j`` of ``xs`` (N, 8), ``prms[j]`` and currents i1, i2 (A)."""
     for r in range(8):
         w[(ROW_X + r) * lanes + i] = xs[j, r]
     for r in range(N_PACKED):
         w[(ROW_P + r) * lanes + i] = prms[j, r]
+    w[ROW_U * lanes + i] = i1
+    w[(ROW_U + 1) * lanes + i] = i2
+
+
+@nb.njit(**_JIT)
+def integrate(w, lanes, h, nsub):
+    """The plant in block ``w`` of width ``lanes`` (LANES: :func:`rk4_block`, 1: :func:`rk4_single`)."""
+    if lanes == LANES:
+        rk4_block(w, h, nsub)
+    else:
+        rk4_single(w, h, nsub)
+
+
+@nb.njit(**_JIT)
+def integrate_reference(w, lanes, a_m, h, nsub):
+    """The reference model in block ``w`` of width ``lanes`` (as :func:`integrate`)."""
+    if lanes == LANES:
+        rk4_reference_block(w, a_m, h, nsub)
+    else:
+        rk4_reference_single(w, a_m, h, nsub)
 
 
 @nb.njit(**_JIT)
 def _rk4_rows(w, lanes, b0, xs, us, prms, h, nsub):
     """Rows ``b0 .. b0 + lanes - 1`` of ``xs`` through one block of width ``lanes`` (LANES or 1)."""
     for i in range(lanes):
-        load_lane(w, lanes, i, xs, b0 + i, prms)
-        w[ROW_U * lanes + i] = us[b0 + i, 0]
-        w[(ROW_U + 1) * lanes + i] = us[b0 + i, 1]
-    if lanes == LANES:
-        rk4_block(w, h, nsub)
-    else:
-        rk4_single(w, h, nsub)
+        load_lane(w, lanes, i, xs, b0 + i, prms, us[b0 + i, 0], us[b0 + i, 1])
+    integrate(w, lanes, h, nsub)
     for i in range(lanes):
         for r in range(8):
             xs[b0 + i, r] = w[(ROW_X + r) * lanes + i]

@@ -177,22 +177,15 @@ def _advance_rows(b0, lanes, w, xs, xms, tracking, actions, max_current, ts, ste
     """Rows ``b0 .. b0 + lanes - 1`` through one block of width ``lanes`` (kernel.LANES or 1)."""
     for i in range(lanes):
         j = b0 + i
-        kernel.load_lane(w, lanes, i, xs, j, prms)
         i1, i2, _clip = action_to_currents(actions[j, 0], actions[j, 1], max_current)
-        w[kernel.ROW_U * lanes + i] = i1
-        w[(kernel.ROW_U + 1) * lanes + i] = i2
+        kernel.load_lane(w, lanes, i, xs, j, prms, i1, i2)
         if tracking:
             for r in range(4):
                 w[(kernel.ROW_M + r) * lanes + i] = xms[j, r]
             w[kernel.ROW_T * lanes + i] = ts[j]
-    if lanes == kernel.LANES:
-        kernel.rk4_block(w, h, nsub)
-        if tracking:
-            kernel.rk4_reference_block(w, a_m, h, nsub)
-    else:
-        kernel.rk4_single(w, h, nsub)
-        if tracking:
-            kernel.rk4_reference_single(w, a_m, h, nsub)
+    kernel.integrate(w, lanes, h, nsub)
+    if tracking:
+        kernel.integrate_reference(w, lanes, a_m, h, nsub)
     for i in range(lanes):
         _finish_row(b0 + i, lanes, i, w, xs, xms, tracking, actions, max_current, ts, steps, prms, dt, dt_scale,
                     max_steps, low, high, active, obs, currents, codes, clipped, rewards, terminated,
