@@ -28,15 +28,17 @@ held-out evaluation here uses ``--episodes`` seeds from ``--test-seed`` (default
 must lie in [90000, 1_000_000), so they are disjoint from all the others.
 
 **Evaluation and aggregation.**  Each final model (``model.zip``, not the best-on-evaluation one) and the
-baselines -- every residual base of :mod:`baselines.registry` valid for the scenario's task, and ``mppi`` if
-the registry has it (``--no-mppi`` skips it, ``--mppi-option`` sets its constructor options, ``--mppi-episodes``
-evaluates it on the first N held-out episodes only: it costs about 10^4 env-steps per decision) -- are rolled
-out on the same held-out episodes with :func:`baselines.evaluate.evaluate_batched` (per-episode results cached
-in ``OUT/eval/``, reused while the model file, the episodes and the options are unchanged).  The model to
-ship per scenario and trained policy is chosen on 50 validation episodes from ``VALIDATION_SEED``
-(:func:`select_models`: the most of return, final error and success won against its base, then the return;
-``selection`` in the summary).  Per scenario and policy, over all episodes x training seeds: the mean, the
-interquartile mean (IQM, the 25 % trimmed mean of
+baselines -- every residual base of :mod:`baselines.registry` valid for the scenario's task, on a realistic
+scenario (one with a field or circuit, docs/model.md E1-E3) also the registry's laws for that plant (the
+field-informed and constrained ones), and ``mppi`` if the registry has it (``--no-mppi`` skips it,
+``--mppi-option`` sets its constructor options, ``--mppi-episodes`` evaluates it on the first N held-out
+episodes only: it costs about 10^4 env-steps per decision) -- are rolled out on the same held-out episodes
+with :func:`baselines.evaluate.evaluate_batched` (per-episode results cached in ``OUT/eval/``, reused while
+the model file, the episodes and the options are unchanged).  The model to ship per scenario and trained
+policy is chosen on 50 validation episodes from ``VALIDATION_SEED`` (:func:`select_models`: the most of
+return, final error and success won against its base -- on a realistic scenario the best paper-based law on
+validation -- then the return; ``selection`` in the summary).  Per scenario and policy, over all episodes x
+training seeds: the mean, the interquartile mean (IQM, the 25 % trimmed mean of
 rliable's ``metrics.aggregate_iqm``) and 95 % percentile-bootstrap confidence intervals of both, stratified by
 training seed (``scipy.stats.bootstrap`` with one sample per seed: episodes are resampled within each seed), of
 the return, the final angle error (rad), success (settled and not terminated; its mean is the success rate) and
@@ -542,11 +544,14 @@ def evaluate_cached(
     return values
 
 
-def baseline_names(task: str, include_mppi: bool) -> list[str]:
-    """The registry's residual bases valid for ``task``, plus "mppi" if registered and wanted."""
-    from baselines.registry import POLICIES, residual_base_names
+def baseline_names(task: str, include_mppi: bool, realistic: bool = False) -> list[str]:
+    """The registry's residual bases valid for ``task``, with ``realistic`` (a scenario with a field or circuit,
+    docs/model.md E1-E3) also its laws for the realistic plant, plus "mppi" if registered and wanted."""
+    from baselines.registry import POLICIES, realistic_law_names, residual_base_names
 
     names = [n for n in residual_base_names() if task == "track" or not POLICIES[n].needs_reference]
+    if realistic:
+        names += realistic_law_names(task)
     if include_mppi and "mppi" in POLICIES:
         names.append("mppi")
     return names
@@ -613,7 +618,8 @@ def evaluate_sweep(complete: list[Run], args: argparse.Namespace, out: Path) -> 
         max_current = scenario.max_current
         policies: dict[str, Any] = {}
         eval_key = {"episodes": args.episodes, "test_seed": args.test_seed}
-        for base in baseline_names(scenario.task, not args.no_mppi):
+        realistic = env_kwargs.get("field") is not None or env_kwargs.get("circuit") is not None
+        for base in baseline_names(scenario.task, not args.no_mppi, realistic):
             t0 = time.perf_counter()
             options = args.mppi_options if base == "mppi" else {}
             episodes = args.mppi_episodes if base == "mppi" else args.episodes  # the planner is costly
@@ -661,6 +667,26 @@ def _reference_base(run: Run, task: str) -> str:
     return "model-following" if task == "track" else "decoupling"
 
 
+def _validation_means(
+    folder: Path, env_kwargs: dict[str, Any], max_current: float, task: str, base: str
+) -> dict[str, float]:
+    """Mean metrics of the baseline ``base`` on the validation episodes (cached in ``folder``)."""
+    values = evaluate_cached(
+        folder / f"{base}.json",
+        {"episodes": VALIDATION_EPISODES, "validation_seed": VALIDATION_SEED, "policy": base},
+        functools.partial(_make_baseline, base, env_kwargs, max_current, task, VALIDATION_SEED, {}),
+        env_kwargs,
+        VALIDATION_EPISODES,
+        VALIDATION_SEED,
+    )
+    return {m: float(np.mean(v)) for m, v in values.items()}
+
+
+def best_base(names: list[str], validate: Callable[[str], dict[str, float]]) -> str:
+    """The name in ``names`` whose validation means (``validate(name)``) have the highest return (first on ties)."""
+    return max(names, key=lambda n: (validate(n)["return"], -names.index(n)))
+
+
 def _wins(agent: dict[str, float], base: dict[str, float]) -> int:
     """How many of the issue's three criteria (return, final error, success rate) ``agent`` wins over ``base``."""
     return (
@@ -681,7 +707,9 @@ def select_models(complete: list[Run], args: argparse.Namespace, out: Path) -> d
     Every complete run and its reference base (:func:`_reference_base`) are evaluated on
     ``VALIDATION_EPISODES`` episodes from ``VALIDATION_SEED`` (disjoint from training and from the held-out
     test seeds; cached in ``OUT/eval/<scenario>/validation/``).  The chosen run wins the most of return,
-    final error and success rate against the base on these episodes, ties broken by mean return.
+    final error and success rate against the base on these episodes, ties broken by mean return.  On a
+    realistic scenario the base is the best paper-based law on these episodes (:func:`best_base` over the
+    reference base and the registry's laws for the realistic plant), as the shipped agent must beat it.
 
     Returns {scenario: {label: {"chosen": run name, "base": name, "base_validation": means,
     "validation": {run name: means}, "wins": {run name: n}}}}.
@@ -698,37 +726,31 @@ def select_models(complete: list[Run], args: argparse.Namespace, out: Path) -> d
         env_kwargs = scenario.env_kwargs()
         max_current = scenario.max_current
         folder = out / "eval" / name / "validation"
-        base_means: dict[str, dict[str, float]] = {}
+        realistic = env_kwargs.get("field") is not None or env_kwargs.get("circuit") is not None
+        validate = functools.partial(_validation_means, folder, env_kwargs, max_current, scenario.task)
         groups: dict[str, list[Run]] = {}
         for run in runs:
             groups.setdefault(run.label, []).append(run)
         for label, group in groups.items():
             base = _reference_base(group[0], scenario.task)
-            if base not in base_means:
-                values = evaluate_cached(
-                    folder / f"{base}.json",
-                    {**key, "policy": base},
-                    functools.partial(
-                        _make_baseline, base, env_kwargs, max_current, scenario.task, VALIDATION_SEED, {}
-                    ),
-                    env_kwargs,
-                    VALIDATION_EPISODES,
-                    VALIDATION_SEED,
-                )
-                base_means[base] = {m: float(np.mean(v)) for m, v in values.items()}
+            if realistic:  # measured against the best paper-based law on validation, e.g. the constrained one
+                from baselines.registry import realistic_law_names
+
+                base = best_base([base, *realistic_law_names(scenario.task)], validate)
+            base_means = validate(base)
             validation, wins = {}, {}
             for run in group:
                 values = evaluate_run(
                     out, run, folder / f"{run.name}.json", key, env_kwargs, VALIDATION_EPISODES, VALIDATION_SEED
                 )
                 validation[run.name] = {m: float(np.mean(v)) for m, v in values.items()}
-                wins[run.name] = _wins(validation[run.name], base_means[base])
+                wins[run.name] = _wins(validation[run.name], base_means)
             best = choose_run(group, wins, validation)
             chosen.setdefault(name, {})[label] = {
                 "chosen": best.name,
                 "seed": best.seed,
                 "base": base,
-                "base_validation": base_means[base],
+                "base_validation": base_means,
                 "validation": validation,
                 "wins": wins,
             }

@@ -10,7 +10,12 @@ batch:
    (``eps_0 = 0``);
 2. roll all B x K candidates out for H control intervals in one batched call per interval of the
    compiled transition, starting from the decoded observation with the **nominal** parameters (the
-   planner never sees an episode's drawn plant parameters or its noise-free state).  The action
+   planner never sees an episode's drawn plant parameters or its noise-free state).  On the
+   realistic plant (docs/model.md E1-E3) the rollouts are the env's own steps too: the commanded
+   currents projected onto the feasible intervals of each step's start (computed for the start
+   states by :func:`edt_gym.task.refresh_rows`), the supplies' energy as the actuation cost, and the
+   episode's field, reconstructed from the observed field phase (cos/sin of a(t) - node) at each
+   decision -- a pole phase drawn per episode is observed, not known.  The action
    applied at rollout step t is ``clip(base(x_t) + v_k,t, -a_max, a_max)`` with the paper law as
    ``base`` (batched over the B x K rollout states) or ``clip(v_k,t)`` without one;
 3. cost ``S_k`` = minus the environment's own rewards over the horizon (so the planner optimises
@@ -48,8 +53,11 @@ import numpy as np
 from baselines.decoupling import DecouplingController
 from baselines.model_following import ModelFollowingController
 from edt_gym import task as _task
+from edt_gym.circuit import field_terms, pack_field
 from edt_gym.env import EDTDoublePendulumEnv
+from edt_gym.kernel import pack_params
 from edt_gym.observation import DecodedObservation, decode_observation
+from edt_gym.params import EARTH_ROTATION_RATE
 
 __all__ = ["BASES", "MPPIPolicy"]
 
@@ -59,33 +67,16 @@ BASES = ("decoupling", "model-following")
 
 
 def _rollout_step(
-    env: EDTDoublePendulumEnv,
-    kernel: Any,
-    xs: np.ndarray,
-    xms: np.ndarray,
-    actions: np.ndarray,
-    ts: np.ndarray,
-    steps: np.ndarray,
-    prms: np.ndarray,
-    max_steps: int,
-    active: np.ndarray,
-    out: dict[str, np.ndarray],
+    kernel: Any, cfg: _task.TransitionConfig, st: _task.TransitionState, actions: np.ndarray, active: np.ndarray
 ) -> None:
     """One control interval of every rollout row through the env's compiled transition (in place).
 
     The one place that calls :func:`edt_gym.task.transition_batch` (or its ``_parallel`` twin,
-    ``kernel``): adapt here if its signature changes.  ``env`` supplies the constants (task,
-    max_current, substeps, dt, reward scale, observation bounds, reference radius).  Shapes (N rows):
-    xs (N, 8), xms (N, 4), actions (N, 2) normalised and finite, ts (N,) s, steps (N,) int64,
-    prms (N, n) packed parameters, active (N,) bool.  ``out`` holds the outputs ``obs`` (N, n_obs)
-    float32, ``currents`` (N, 2), ``codes`` (N,), ``clipped`` (N,), ``rewards`` (N,),
-    ``terminated`` (N,), ``truncated`` (N,).
+    ``kernel``): adapt here if its signature changes.  ``cfg``: the evaluated env's transition constants
+    (task, max_current, substeps, dt, reward weights, observation bounds, circuit); ``st``: the N
+    rollout rows (:func:`edt_gym.task.make_transition_state`), advanced in place; actions (N, 2)
+    normalised and finite; active (N,) bool.
     """
-    cfg = env.transition_config._replace(max_steps=max_steps)
-    st = _task.TransitionState(
-        xs, xms, ts, steps, prms, out["obs"], out["currents"], out["codes"], out["clipped"], out["rewards"],
-        out["terminated"], out["truncated"], out["reward_terms"],
-    )  # fmt: skip
     kernel(cfg, st, actions, active)
 
 
@@ -190,6 +181,7 @@ class MPPIPolicy:
         self.episode_steps = env.max_episode_steps
         self.n_obs = env.observation_space.shape[0]
         self._nominal_prm = env.model.packed_params.copy()
+        self._nominal_fld = pack_field(env.field)
         self._batch = -1
         self.reset()
 
@@ -221,18 +213,9 @@ class MPPIPolicy:
         self._plans = np.zeros((b, h, 2))
         self._count = np.zeros(b, dtype=np.int64)
         self._rngs: list[np.random.Generator | None] = [None] * b
-        self._prms = np.tile(self._nominal_prm, (n, 1))
         self._kernel = _task.transition_batch_parallel if self.parallel else _task.transition_batch
-        self._out = {
-            "obs": np.zeros((n, self.n_obs), dtype=np.float32),
-            "currents": np.zeros((n, 2)),
-            "codes": np.zeros(n, dtype=np.int64),
-            "clipped": np.zeros(n, dtype=np.bool_),
-            "rewards": np.zeros(n),
-            "terminated": np.zeros(n, dtype=np.bool_),
-            "truncated": np.zeros(n, dtype=np.bool_),
-            "reward_terms": np.zeros((n, len(_task.REWARD_TERMS))),
-        }
+        self._cfg = self._env.transition_config._replace(max_steps=self.episode_steps)
+        self._st = _task.make_transition_state(n, self.n_obs, self._nominal_prm, self._nominal_fld)
 
     def _start_row(self, i: int, obs_row: np.ndarray) -> None:
         self._plans[i] = 0.0
@@ -253,32 +236,47 @@ class MPPIPolicy:
             u = self._law.currents_from_decoded(DecodedObservation(xs, reference)) / self._env.max_current
         return np.nan_to_num(u, nan=0.0, posinf=0.0, neginf=0.0)
 
+    def _set_field_phase(self, phase: np.ndarray) -> None:
+        """Give the K rollout rows of episode b the field whose phase at the episode's time is ``phase[b]`` (rad).
+
+        kappa(t) and the EMFs depend on the time only through the field phase a(t) - node, which the
+        observation carries when kappa varies (e.g. a pole phase drawn per episode): the planner's
+        field is the nominal one with the pole phase that puts the phase at ``phase[b]`` now.
+        """
+        k, field, st = self.samples, self._env.field, self._st
+        base = self._env.nominal_params.as_array()
+        for i, (ph, t) in enumerate(zip(phase, self._count * self.dt, strict=True)):
+            f = field.replace(pole_phase=field.node + float(ph) - EARTH_ROTATION_RATE * float(t))
+            st.prm[i * k : (i + 1) * k] = pack_params(base, field_terms(f))
+            st.fld[i * k : (i + 1) * k] = pack_field(f)
+
     def _costs(self, x0: np.ndarray, xm0: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Horizon costs (B, K) of candidate sequences v (B, K, H, 2) from states x0 (B, 8), xm0 (B, 4)."""
         b, k, h = v.shape[0], self.samples, self.horizon
         n = b * k
-        env = self._env
-        xs = np.repeat(x0, k, axis=0)
-        xms = np.repeat(xm0, k, axis=0)
-        ts = np.repeat(self._count * self.dt, k).astype(np.float64)
-        steps = np.repeat(self._count, k).astype(np.int64)
+        st, cfg = self._st, self._cfg
+        st.x[:] = np.repeat(x0, k, axis=0)
+        st.xm[:] = np.repeat(xm0, k, axis=0)
+        st.t[:] = np.repeat(self._count * self.dt, k)
+        st.steps[:] = np.repeat(self._count, k)
+        if cfg.circuit or cfg.obs_phase:
+            _task.refresh_rows(cfg, st)  # the feasible currents of the first step, at the start states
         left = np.repeat(self.episode_steps - self._count, k)  # steps the episode has left (>= 1 while it runs)
         active = np.ones(n, dtype=np.bool_)
         ret = np.zeros(n)
         last = np.zeros(n)
         flat = v.reshape(n, h, 2)
         lim = self.action_limit
-        out = self._out
         for t in range(h):
             live = active & (left > t)
             if not live.any():
                 break
-            a = np.clip(self._base_actions(xs, xms) + flat[:, t], -lim, lim)
-            _rollout_step(env, self._kernel, xs, xms, a, ts, steps, self._prms, self.episode_steps, live, out)
-            r = out["rewards"]
+            a = np.clip(self._base_actions(st.x, st.xm) + flat[:, t], -lim, lim)
+            _rollout_step(self._kernel, cfg, st, a, live)
+            r = st.reward
             ret += r  # 0 on rows that are not live; the terminal lump on the step a row terminates
-            last = np.where(live & ~out["terminated"], r, last)
-            active &= ~out["terminated"]
+            last = np.where(live & ~st.terminated, r, last)
+            active &= ~st.terminated
         cost = -ret
         if self.terminal_weight > 0.0:
             cost -= self.terminal_weight * np.where(active, last, 0.0)
@@ -338,6 +336,8 @@ class MPPIPolicy:
         for i in np.nonzero(starts | np.array([r is None for r in self._rngs]))[0]:
             self._start_row(int(i), obs2[i])
         decoded = decode_observation(obs2)
+        if self._cfg.obs_phase:
+            self._set_field_phase(np.asarray(decoded.field_phase))
         x0 = decoded.state
         xm0 = decoded.reference if self.tracking else np.zeros((b, 4))
         self._plan(x0, xm0)

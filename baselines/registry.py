@@ -41,6 +41,7 @@ __all__ = [
     "make_policy",
     "policy_names",
     "policy_options",
+    "realistic_law_names",
     "residual_base_names",
 ]
 
@@ -56,6 +57,8 @@ class PolicySpec:
         needs_reference: it acts on "track" observations only (21 entries).
         residual_base: usable as the base of a residual agent (``train.py --residual``).
         description: one line for ``--help``.
+        realistic: a law for the realistic plant (docs/model.md E1-E3) that knows the evaluated
+            environment's field and circuit; compared beside the paper laws where a scenario has them.
     """
 
     name: str
@@ -63,6 +66,7 @@ class PolicySpec:
     needs_reference: bool
     residual_base: bool
     description: str
+    realistic: bool = False
 
 
 def _zero(max_current: float, seed: int | None = None, **options: Any) -> ZeroPolicy:
@@ -140,18 +144,22 @@ _SPECS = (
     PolicySpec(
         "informed-decoupling", _informed_decoupling, False, False,
         "the decoupling law knowing the field kappa(t) (docs/model.md E1; the evaluated env's field)",
+        realistic=True,
     ),
     PolicySpec(
         "constrained-decoupling", _constrained_decoupling, False, False,
         "decoupling with the currents chosen in the feasible box (box least squares; docs/model.md E1-E3)",
+        realistic=True,
     ),
     PolicySpec(
         "informed-model-following", _informed_model_following, True, False,
         "the model-following law knowing the field kappa(t) (docs/model.md E1; the evaluated env's field)",
+        realistic=True,
     ),
     PolicySpec(
         "constrained-model-following", _constrained_model_following, True, False,
         "model-following with the currents chosen in the feasible box (docs/model.md E1-E3)",
+        realistic=True,
     ),
 )  # fmt: skip
 
@@ -162,6 +170,11 @@ POLICIES: MappingProxyType[str, PolicySpec] = MappingProxyType({s.name: s for s 
 def policy_names(task: str | None = None) -> tuple[str, ...]:
     """Names of the policies usable on ``task`` ("stabilize" or "track"; None: all)."""
     return tuple(n for n, s in POLICIES.items() if task != "stabilize" or not s.needs_reference)
+
+
+def realistic_law_names(task: str | None = None) -> tuple[str, ...]:
+    """Names of the laws for the realistic plant (:attr:`PolicySpec.realistic`) usable on ``task`` (None: all)."""
+    return tuple(n for n in policy_names(task) if POLICIES[n].realistic)
 
 
 def residual_base_names() -> tuple[str, ...]:

@@ -1,10 +1,11 @@
-"""Baselines on the realistic scenarios (docs/model.md E1-E3): paper law, field-informed law, constrained law, zero.
+"""Baselines on the realistic scenarios (docs/model.md E1-E3): paper, field-informed, constrained laws, MPPI, zero.
 
     python benchmarks/realistic_baselines.py [--episodes 20] [--first-seed 90000] [--out docs/realistic-baselines.json]
 
 Each policy runs ``--episodes`` episodes of ``realistic`` (the decoupling laws)
 and ``track-realistic`` (the model-following laws) from the held-out seeds
-``first-seed``, ``first-seed + 1``, ...  Per policy: the mean and standard
+``first-seed``, ``first-seed + 1``, ...; MPPI (registry defaults, planned around the task's paper law,
+seed 0) plans through the same projection onto the feasible currents.  Per policy: the mean and standard
 deviation of the return, the share of episodes that terminated early, the
 final angle error (RMS of the two task errors over the last tenth of the
 episode, rad), the energy the supplies delivered (sum over the steps of
@@ -30,8 +31,8 @@ from edt_gym import scenarios
 from edt_gym.dynamics import wrap_angle
 
 POLICIES = {
-    "realistic": ("zero", "decoupling", "informed-decoupling", "constrained-decoupling"),
-    "track-realistic": ("zero", "model-following", "informed-model-following", "constrained-model-following"),
+    "realistic": ("zero", "decoupling", "informed-decoupling", "constrained-decoupling", "mppi"),
+    "track-realistic": ("zero", "model-following", "informed-model-following", "constrained-model-following", "mppi"),
 }
 
 

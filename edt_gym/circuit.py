@@ -47,7 +47,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from edt_gym.kernel import sincos
+from edt_gym.kernel import kappa_at, sincos
 from edt_gym.params import EARTH_ROTATION_RATE, Circuit, EDTParams, Field, plant_arguments
 from edt_gym.validation import real
 
@@ -143,10 +143,9 @@ def field_factor(t: float, fld: np.ndarray, j: int) -> float:
     """kappa(t) = N(t).h = cos b cos i - sin b sin i sin(a(t) - node) (docs/model.md E1); exactly 1.0 for Field().
 
     ``t`` in s; ``fld`` packed fields, one per row (R, N_FIELD) (:func:`pack_field`), ``j`` the row.
-    (kernel.sincos: accurate for |omega_E t| < 1.6e6 rad, t < 700 years.)
+    The formula is the kernel's (:func:`edt_gym.kernel.kappa_at`), shared with the Lorentz force.
     """
-    s, _c = sincos(fld[j, F_PHASE0] + fld[j, F_OMEGA] * t)
-    return fld[j, F_KAPPA0] + fld[j, F_KAPPA1] * s
+    return kappa_at(t, fld[j, F_KAPPA0], fld[j, F_KAPPA1], fld[j, F_PHASE0], fld[j, F_OMEGA])
 
 
 @nb.njit(**_INLINE)

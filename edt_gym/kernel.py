@@ -205,6 +205,18 @@ param_row = _tuple_builder("param_row", "prms, i", "prms[i, {k}]", {})
 
 
 @nb.njit(**_INLINE)
+def kappa_at(t, kappa0, kappa1, phase0, omega):
+    """kappa(t) = kappa0 + kappa1 sin(phase0 + omega t) (docs/model.md E1): the field's one formula.
+
+    The Lorentz force (:func:`field_factor`, from the packed parameters) and the circuit's EMF
+    (:func:`edt_gym.circuit.field_factor`, from the packed field) both evaluate it here, so they give
+    the same bits.  (sincos: accurate for |omega t| < 1.6e6 rad, t < 700 years.)
+    """
+    s, _c = sincos(phase0 + omega * t)
+    return kappa0 + kappa1 * s
+
+
+@nb.njit(**_INLINE)
 def field_factor(t, prm):
     """kappa(t): the factor of the field component along the orbit normal, B.h = kappa mu_m / r^3 (docs/model.md E1).
 
@@ -213,11 +225,10 @@ def field_factor(t, prm):
     sin(field_phase0 + omega_e t) for a dipole of tilt b whose pole has right ascension
     a(t) = pole_phase + omega_e t and an orbit of inclination i and node (docs/model.md E1).  The
     paper's aligned dipole (kappa0 = 1, kappa1 = 0) gives 1.0 exactly, so the Lorentz forces
-    ``kappa * g(x)`` keep their bits.  This is the one place of the field: the Lorentz force
-    (:func:`_core`) calls it, and :mod:`edt_gym.circuit` evaluates the same terms.
+    ``kappa * g(x)`` keep their bits.  The Lorentz force (:func:`_core`) calls it; its formula is
+    :func:`kappa_at`, which :mod:`edt_gym.circuit` shares.
     """
-    s, _c = sincos(prm[P.P_FIELD_PHASE0] + prm[P.P_OMEGA_E] * t)
-    return prm[P.P_KAPPA0] + prm[P.P_KAPPA1] * s
+    return kappa_at(t, prm[P.P_KAPPA0], prm[P.P_KAPPA1], prm[P.P_FIELD_PHASE0], prm[P.P_OMEGA_E])
 
 
 @nb.njit(**_INLINE)

@@ -52,6 +52,7 @@ __all__ = [
     "make_transition_state",
     "paper_initial_state",
     "refresh_row",
+    "refresh_rows",
     "sample_initial_state",
 ]
 
@@ -386,6 +387,18 @@ def _refresh(cfg, st, j):
 def refresh_row(cfg: TransitionConfig, st: TransitionState, j: int) -> None:
     """Row ``j``'s EMFs, bounds and observation extras (:func:`_refresh_row`), after a reset wrote its state."""
     _refresh(tuple(cfg), tuple(st), j)
+
+
+@nb.njit(cache=True, nogil=True)
+def _refresh_all(cfg, st):
+    for j in range(st[S_X].shape[0]):
+        _refresh_row(cfg, st, j)
+
+
+def refresh_rows(cfg: TransitionConfig, st: TransitionState) -> None:
+    """:func:`refresh_row` of every row, in one compiled loop (e.g. after a planner wrote N start states)."""
+    _check_rows(cfg, st)
+    _refresh_all(tuple(cfg), tuple(st))
 
 
 @nb.njit(cache=True, nogil=True, inline="always")

@@ -15,8 +15,10 @@ from baselines.mppi import MPPIPolicy
 from baselines.policy import ZeroPolicy
 from baselines.registry import make_policy
 from edt_gym import scenarios
+from edt_gym.circuit import F_PHASE0, pack_field
 from edt_gym.dynamics import EDTModel
 from edt_gym.env import EDTDoublePendulumEnv
+from edt_gym.observation import decode_observation
 from edt_gym.params import EDTParams
 
 SMALL = {"samples": 32, "horizon": 8}
@@ -153,7 +155,7 @@ def test_plans_with_nominal_params_under_mismatch():
     policy = MPPIPolicy(kw, samples=8, horizon=3)
     policy.predict(obs)
     np.testing.assert_array_equal(policy.packed_params, nominal)
-    np.testing.assert_array_equal(policy._prms, np.tile(nominal, (8, 1)))
+    np.testing.assert_array_equal(policy._st.prm, np.tile(nominal, (8, 1)))
 
 
 def test_horizon_cost_is_minus_env_return_with_one_terminal_lump():
@@ -215,3 +217,46 @@ def test_edt_eval_env_runs_mppi_on_the_scenario(tmp_path):
     assert main(argv) == 0
     report = json.loads(out.read_text())
     assert report["policies"]["mppi"]["mean_peak_current"] <= 3.0 + 1e-9
+
+
+@pytest.mark.parametrize(("scenario", "law"), [("realistic", "decoupling"), ("track-realistic", "model-following")])
+def test_beats_the_paper_law_on_the_realistic_plant(scenario, law):
+    """Planning through the feasible-current projection and the field's phase pays on the realistic plant."""
+    kw = _kwargs(scenario)
+    paper, _ = evaluate_batched(kw, make_policy(law, scenarios.get(scenario).max_current), 3, 90000)
+    mppi, _ = evaluate_batched(kw, MPPIPolicy(kw, **SMALL, seed=1), 3, 90000)
+    assert mppi["mean_return"] > paper["mean_return"]
+
+
+def test_horizon_cost_is_minus_env_return_on_the_realistic_plant():
+    """With a circuit and a pole phase drawn per episode the rollout is the env's own step: projected currents,
+    supply-energy cost and the episode's field, which the planner reads off the observed field phase."""
+    kw = scenarios.get("realistic").env_kwargs(episode_orbits=0.1)
+    env = EDTDoublePendulumEnv(**kw)
+    obs, _ = env.reset(seed=4)
+    for _ in range(3):  # start mid-episode: the field phase has moved on
+        obs, *_ = env.step(np.zeros(2))
+    x0, phase = env.state.copy(), decode_observation(obs).field_phase
+    assert env.model.field.pole_phase != 0.0  # the episode's own field, unknown to the planner's nominal one
+    horizon = 6
+    seq = np.random.default_rng(3).uniform(-1, 1, (horizon, 2))
+    expect, projected = 0.0, False
+    for k in range(horizon):
+        _, r, _, _, info = env.step(seq[k])
+        expect += r
+        projected |= not np.allclose(info["commanded_currents"], info["currents"])
+    assert projected  # the sequence meets the feasible-current bounds
+    policy = MPPIPolicy(kw, samples=2, horizon=horizon, base=None)
+    policy._allocate(1)
+    policy._count[:] = 3
+    policy._set_field_phase(np.array([phase]))
+    cost = policy._costs(x0[None], np.zeros((1, 4)), np.stack([seq, 0 * seq])[None])
+    # the observed phase is float32: the planner's field phase is within ~1e-7 rad of the episode's
+    assert cost[0, 0] == pytest.approx(-expect, rel=1e-6)
+    episode_field = pack_field(env.model.field)
+    np.testing.assert_allclose(policy._st.fld[:, F_PHASE0], episode_field[F_PHASE0], atol=1e-6)
+    # without the phase the planner would plan with the nominal field, a different cost
+    policy._allocate(1)
+    policy._count[:] = 3
+    nominal = policy._costs(x0[None], np.zeros((1, 4)), np.stack([seq, 0 * seq])[None])
+    assert nominal[0, 0] != pytest.approx(-expect, rel=1e-4)

@@ -341,3 +341,27 @@ def test_choose_run_takes_the_most_wins_then_the_return():
     validation = {names[0]: {"return": -333.7}, names[1]: {"return": -300.0}, names[2]: {"return": -330.1}}
     assert sweep.choose_run(runs, dict(zip(names, (3, 2, 3), strict=True)), validation) is runs[2]  # tie: return
     assert sweep.choose_run(runs, dict(zip(names, (3, 2, 2), strict=True)), validation) is runs[0]  # wins first
+
+
+def test_baselines_of_a_realistic_scenario_add_the_laws_for_that_plant():
+    assert sweep.baseline_names("stabilize", False) == ["decoupling"]
+    assert sweep.baseline_names("stabilize", True, realistic=True) == [
+        "decoupling", "informed-decoupling", "constrained-decoupling", "mppi",
+    ]  # fmt: skip
+    track = sweep.baseline_names("track", False, realistic=True)
+    assert track[:2] == ["decoupling", "model-following"]
+    assert {"constrained-model-following", "informed-model-following"} <= set(track)
+
+
+def test_best_base_is_the_highest_validation_return_first_on_ties():
+    means = {"decoupling": -5.0, "informed-decoupling": -4.0, "constrained-decoupling": -4.0}
+    calls = []
+
+    def validate(name):
+        calls.append(name)
+        return {"return": means[name]}
+
+    assert sweep.best_base(list(means), validate) == "informed-decoupling"
+    assert set(calls) == set(means)
+    means["constrained-decoupling"] = -3.0
+    assert sweep.best_base(list(means), validate) == "constrained-decoupling"
