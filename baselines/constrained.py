@@ -154,12 +154,19 @@ class _FieldInformed:
         return 0.0  # kappa and the EMF do not depend on t (docs/model.md E1: kappa constant)
 
     def decoded_bounds(self, decoded: DecodedObservation, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Feasible currents (A) (N, 2) each: the observed bounds if any, else the controller's circuit model's."""
+        """Feasible currents (A) (N, 2) each: the observed bounds if any, else the controller's circuit model's.
+
+        Zero current is always feasible (the supply then delivers no power: lo <= 0 <= hi, docs/model.md
+        E2, E3), so observed bounds are held to lo <= 0 <= hi: observation noise can push both across zero
+        where the interval is nearly empty (high altitude), and they must not cross.
+        """
         bounds = getattr(decoded, "bounds", None)
         xs = np.asarray(decoded.state, dtype=np.float64).reshape(-1, 8)
         if bounds is not None:
             lo, hi = (np.asarray(v, dtype=np.float64).reshape(-1, 2) * self.action_scale for v in bounds)
-            return np.maximum(lo, -self.max_current), np.minimum(hi, self.max_current)
+            lo = np.clip(lo, -self.max_current, 0.0)
+            hi = np.clip(hi, 0.0, self.max_current)
+            return lo, hi
         return self.model_bounds(xs, t)
 
     def model_bounds(self, xs: np.ndarray, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:

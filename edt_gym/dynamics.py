@@ -42,6 +42,8 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
 def _times(t: object, n: int) -> np.ndarray:
     """Coerce a time (s), scalar or (n,), to a contiguous float64 (n,) array."""
     ts = np.asarray(t, dtype=np.float64)
+    if not np.isfinite(ts).all():
+        raise ValueError(f"t must be finite (s), got {t!r}")
     if ts.ndim == 0:
         return np.full(n, float(ts))
     if ts.shape != (n,):

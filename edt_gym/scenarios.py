@@ -2,8 +2,9 @@
 
 Used by ``train.py --scenario NAME`` and ``edt-eval env --scenario NAME``.
 Every scenario is a set of keyword arguments of ``EDTDoublePendulum-v0``;
-:func:`make` builds it through ``gymnasium.make``.  The baselines always keep
-the nominal (paper) model, whatever the plant is.
+:func:`make` builds it through ``gymnasium.make``.  The paper's laws always keep
+the nominal (paper) model, whatever the plant is; the field-informed and constrained
+laws of ``baselines.constrained`` know the scenario's field and circuit.
 
 | name | task | what changes | purpose |
 |---|---|---|---|

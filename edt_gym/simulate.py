@@ -20,6 +20,7 @@ import numpy as np
 
 from edt_gym import layout as L
 from edt_gym.dynamics import EDTModel
+from edt_gym.validation import real
 
 __all__ = ["SimulationResult", "simulate"]
 
@@ -32,7 +33,8 @@ class SimulationResult(NamedTuple):
     Attributes:
         t: sample times, s, shape (K,).
         x: plant states, shape (K, 8), SI.
-        u: currents (A) that the feedback commands at the samples, shape (K, 2).
+        u: currents (A) applied at the samples, shape (K, 2): the feedback's, limited by ``max_current``
+            and, with a circuit, projected onto the feasible intervals.
         xm: reference states, shape (K, 4), or None when no reference was simulated.
     """
 
@@ -51,6 +53,7 @@ def simulate(
     xm0: np.ndarray | None = None,
     step: float = 1.0,
     sample_interval: float = 10.0,
+    max_current: float = math.inf,
 ) -> SimulationResult:
     """Integrate the closed loop from ``x0`` (8,) over ``[0, t_final]`` s with RK4 steps of ``step`` s.
 
@@ -63,6 +66,10 @@ def simulate(
         xm0: initial state (4,) of the unforced circular reference model, integrated alongside.
         step: RK4 step, s.
         sample_interval: spacing of the returned samples, s (a multiple of ``step``; rounded).
+        max_current: current limit, A (default: none, the paper's ideal law).  The feedback's currents are
+            clipped to +-max_current and, when the model has a circuit (docs/model.md E2, E3), projected
+            onto the feasible intervals at each stage's own state and time -- the continuous-time
+            counterpart of the environment's projection at the start of each step.
     Raises:
         ValueError: bad shapes, non-positive times, or a non-finite feedback output.
     """
@@ -75,6 +82,8 @@ def simulate(
         raise ValueError(f"step must be finite and positive, got {step!r}")
     if not (math.isfinite(sample_interval) and sample_interval >= step):
         raise ValueError(f"sample_interval must be at least step, got {sample_interval!r}")
+    max_current = real("max_current", max_current, gt=0.0, unit="A", why="math.inf: no limit", finite=False)
+    limited = math.isfinite(max_current)
     tracking = xm0 is not None
     xm = np.array(xm0, dtype=np.float64) if tracking else None
     if tracking and (xm.shape != (4,) or not np.isfinite(xm).all()):
@@ -89,6 +98,11 @@ def simulate(
         u = np.asarray(u, dtype=np.float64)
         if u.shape != (2,) or not np.isfinite(u).all():
             raise ValueError(f"feedback must return a finite vector of shape (2,), got {u!r} at t = {t} s")
+        if model.circuit is not None:
+            lo, hi = model.current_bounds(y[: L.N_STATE], t, max_current)
+            return np.minimum(np.maximum(u, lo), hi)
+        if limited:
+            return np.clip(u, -max_current, max_current)
         return u
 
     def deriv(t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:

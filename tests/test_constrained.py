@@ -18,6 +18,7 @@ from baselines.constrained import (
 )
 from baselines.decoupling import DecouplingController
 from baselines.model_following import ModelFollowingController
+from baselines.registry import make_policy
 from edt_gym.circuit import CircuitModel
 from edt_gym.dynamics import EDTModel, wrap_angle
 from edt_gym.observation import decode_observation
@@ -231,3 +232,27 @@ def test_predict_on_paper_observations():
     assert np.all((action >= lo / 10.0 - 1e-6) & (action <= hi / 10.0 + 1e-6))
     assert np.allclose(action, ctrl.currents(state) / 10.0, rtol=1e-6, atol=1e-7)
     env.close()
+
+
+def test_noisy_observed_bounds_that_cross_zero_are_held_to_contain_it():
+    """Observation noise can put an observed lower bound above an upper one where the interval is nearly
+    empty; zero current is always feasible, so the law works on lo <= 0 <= hi and stays in the true box."""
+    rng = np.random.default_rng(11)
+    x = _states(rng, 4)
+    t = rng.uniform(0.0, 2e5, 4)
+    ctrl = ConstrainedDecouplingController(field=FIELD, circuit=POWER)
+    phase = CircuitModel(field=FIELD, circuit=POWER).field_phase(t)
+    lo, hi = np.full((4, 2), 0.004), np.full((4, 2), -0.003)  # crossed: both noisy readings of ~0
+    u = ctrl.currents_from_decoded(_Decoded(x, None, phase, (lo, hi)))
+    np.testing.assert_array_equal(u, np.zeros((4, 2)))
+
+
+def test_constrained_laws_run_on_the_noisy_realistic_plant():
+    from baselines.evaluate import evaluate_batched
+    from edt_gym import scenarios
+
+    for name, law in (("realistic", "constrained-decoupling"), ("track-realistic", "constrained-model-following")):
+        kw = scenarios.get(name).env_kwargs(observation_noise=0.01, episode_orbits=1.0)
+        policy = make_policy(law, scenarios.get(name).max_current, env_kwargs=kw)
+        summary, _ = evaluate_batched(kw, policy, 8, 90000)
+        assert np.isfinite(summary["mean_return"])

@@ -221,3 +221,34 @@ def test_realistic_scenarios_exist():
         assert env.unwrapped.field == scenarios.REALISTIC_FIELD and env.unwrapped.random_pole_phase
         env.close()
     assert scenarios.get("nominal").env_kwargs() == {"task": "stabilize"}  # the others unchanged
+
+
+def test_simulator_projects_the_feedback_onto_the_feasible_currents():
+    """simulate() with a circuit applies the law's currents projected onto the bounds at each stage's state and
+    time (the continuous-time counterpart of the env's projection); without one it keeps the paper's law."""
+    from baselines.decoupling import DecouplingController
+    from edt_gym.simulate import simulate
+
+    law = DecouplingController(max_current=10.0)
+    model = EDTModel(field=FIELD, circuit=CIRCUIT)
+    sim = simulate(model, PAPER_X0, 600.0, lambda t, x: law.currents(x), step=1.0, sample_interval=10.0,
+                   max_current=10.0)  # fmt: skip
+    lo, hi = model.current_bounds(sim.x, sim.t, 10.0)
+    assert np.all((sim.u >= lo) & (sim.u <= hi))
+    asked = law.currents(sim.x)
+    assert np.any(asked > hi + 1e-3)  # the paper law asks for currents the supplies cannot drive
+    np.testing.assert_array_equal(sim.u, np.minimum(np.maximum(asked, lo), hi))
+    paper = simulate(EDTModel(), PAPER_X0, 600.0, lambda t, x: law.currents(x), step=1.0, sample_interval=10.0)
+    np.testing.assert_array_equal(paper.u, law.currents(paper.x))  # unlimited: the ideal law
+    clipped = simulate(EDTModel(), PAPER_X0, 600.0, lambda t, x: 20.0 * law.currents(x), max_current=10.0)
+    assert np.abs(clipped.u).max() == 10.0
+    with pytest.raises(ValueError, match="max_current"):
+        simulate(model, PAPER_X0, 60.0, lambda t, x: law.currents(x), max_current=0.0)
+
+
+def test_model_functions_refuse_a_non_finite_time():
+    model = EDTModel(field=FIELD)
+    with pytest.raises(ValueError, match="t must be finite"):
+        model.affine(PAPER_X0, math.nan)
+    with pytest.raises(ValueError, match="t must be finite"):
+        model.rhs(PAPER_X0, np.zeros(2), math.inf)
