@@ -43,3 +43,17 @@ default:
 # (model-following base), 5: -5997, 0.0373 rad, 30 % vs 0: -5786, 0.0346 rad, 38 %.
 noisy:
   residual_cost: 5.0
+
+# realistic: the paper's law asks for currents outside the feasible intervals on 98 % of the steps, and a
+# residual of at most half the current range cannot undo that; with residual_scale 2 the residual can
+# command any current from any base action.  Seed 0, validation seeds 50000-50049 (decoupling base:
+# return -19870, final error 0.209 rad, success 0 %): residual_scale 0.5 -> -15636, 0.187 rad, 6 %;
+# 1.0 -> -12414, 0.173 rad, 2 %; 2.0 -> -10803, 0.158 rad, 8 % (pure PPO, seeds 0-2: -11232, -11246, -10907).
+realistic:
+  residual_scale: 2.0
+
+# track-realistic: the same (seed 0, validation seeds 50000-50049; model-following base: -22463, 0.246 rad,
+# 0 %): residual_scale 0.5 -> -19042, 0.220 rad, 8 %; 1.0 -> -16047, 0.208 rad, 6 %; 2.0 -> -14452, 0.195 rad,
+# 4 % (pure PPO, seeds 0-2: -13976, -13274, -13592).
+track-realistic:
+  residual_scale: 2.0
