@@ -1,14 +1,17 @@
 """Baselines on the realistic scenarios (docs/model.md E1-E3): paper, field-informed, constrained laws, MPPI, zero.
 
-    python benchmarks/realistic_baselines.py [--episodes 20] [--first-seed 90000] [--out docs/realistic-baselines.json]
+    python benchmarks/realistic_baselines.py [--episodes 100] [--mppi-episodes 20] [--first-seed 90000]
+                                             [--out docs/realistic-baselines.json]
 
 Each policy runs ``--episodes`` episodes of ``realistic`` (the decoupling laws)
 and ``track-realistic`` (the model-following laws) from the held-out seeds
 ``first-seed``, ``first-seed + 1``, ...; MPPI (registry defaults, planned around the task's paper law,
-seed 0) plans through the same projection onto the feasible currents.  Per policy: the mean and standard
+seed 0; it plans through the same projection onto the feasible currents) on the first ``--mppi-episodes``
+of them, as it costs ~10^4 env-steps per decision.  Per policy: the mean and standard
 deviation of the return, the share of episodes that terminated early, the
-final angle error (RMS of the two task errors over the last tenth of the
-episode, rad), the energy the supplies delivered (sum over the steps of
+tail error (RMS of the two task angle errors over the last tenth of the
+episode, rad; ``edt-eval``'s and the sweep's "final error" is the norm of the
+two at the last step), the energy the supplies delivered (sum over the steps of
 max(P_k, 0) dt, both tethers, kJ) and the share of steps whose commanded
 currents lay outside the feasible intervals (and were projected).  Prints a
 Markdown table and writes the numbers as JSON.
@@ -17,8 +20,11 @@ Markdown table and writes the numbers as JSON.
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import json
 import math
+import os
+import platform
 import statistics
 import sys
 import time
@@ -65,7 +71,7 @@ def run_episode(env, policy, seed: int) -> dict[str, float]:
     return {
         "return": ret,
         "terminated": float(terminated),
-        "final_error_rad": float(np.sqrt(np.mean(tail**2))),
+        "tail_error_rad": float(np.sqrt(np.mean(tail**2))),
         "supply_energy_kJ": energy / 1e3,
         "projected_share": outside / steps,
     }
@@ -86,27 +92,45 @@ def evaluate(scenario: str, name: str, seeds: list[int]) -> dict[str, float]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--mppi-episodes", type=int, default=20)
     parser.add_argument("--first-seed", type=int, default=90000)
     parser.add_argument("--out", type=Path, default=Path("docs/realistic-baselines.json"))
     args = parser.parse_args(argv)
     if args.episodes < 1:
         print("error: --episodes must be >= 1", file=sys.stderr)
         return 2
+    if not 1 <= args.mppi_episodes <= args.episodes:
+        print("error: --mppi-episodes must be in [1, --episodes]", file=sys.stderr)
+        return 2
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
     results: dict[str, dict[str, dict[str, float]]] = {}
     start = time.perf_counter()
     for scenario, names in POLICIES.items():
-        results[scenario] = {name: evaluate(scenario, name, seeds) for name in names}
-    print("| scenario | policy | return | terminated | final error [rad] | supply energy [kJ] | projected steps |")
-    print("|---|---|---|---|---|---|---|")
+        results[scenario] = {
+            name: evaluate(scenario, name, seeds[: args.mppi_episodes] if name == "mppi" else seeds) for name in names
+        }
+    columns = ("scenario", "policy", "episodes", "return", "terminated", "tail error [rad]", "supply energy [kJ]")
+    print("| " + " | ".join((*columns, "projected steps")) + " |")
+    print("|---|---|---|---|---|---|---|---|")
     for scenario, rows in results.items():
         for name, m in rows.items():
             print(
-                f"| {scenario} | {name} | {m['return']:.1f} +- {m['return_std']:.1f} | {100 * m['terminated']:.0f} % "
-                f"| {m['final_error_rad']:.3f} | {m['supply_energy_kJ']:.0f} | {100 * m['projected_share']:.0f} % |"
+                f"| {scenario} | {name} | {m['episodes']} | {m['return']:.1f} +- {m['return_std']:.1f} "
+                f"| {100 * m['terminated']:.0f} % "
+                f"| {m['tail_error_rad']:.3f} | {m['supply_energy_kJ']:.0f} | {100 * m['projected_share']:.0f} % |"
             )
-    meta = {"seeds": [seeds[0], seeds[-1]], "episodes": args.episodes, "wall_clock_s": time.perf_counter() - start}
+    meta = {
+        "seeds": [seeds[0], seeds[-1]],
+        "episodes": args.episodes,
+        "mppi_episodes": args.mppi_episodes,
+        "command": " ".join(
+            ["python", "benchmarks/realistic_baselines.py", *(argv if argv is not None else sys.argv[1:])]
+        ),
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
+        "wall_clock_s": time.perf_counter() - start,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"meta": meta, "results": results}, indent=2) + "\n")
     print(f"wrote {args.out} ({meta['wall_clock_s']:.0f} s)")
