@@ -9,6 +9,7 @@ episodes) each better than the base's.
 """
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,9 @@ from baselines.agent import load_agent
 from baselines.evaluate import evaluate_batched
 from baselines.registry import make_policy
 from edt_gym import scenarios
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from benchmarks.realistic_agents import paper_based_laws  # the benchmark's own list of laws
 
 MODELS = Path(__file__).parents[1] / "models"
 HELD_OUT_SEED = 90_000  # seeds 90000-90099: used neither in training (seeds 0-2 + rank) nor in selection (50000-)
@@ -84,15 +88,28 @@ def test_data_loader_acts_exactly_like_sb3_load(name, algo):
     assert agent.model.observation_space == reference.observation_space
 
 
-def test_realistic_residual_agent_beats_the_best_paper_based_law_on_return_and_final_error():
-    kwargs = scenarios.get("realistic").env_kwargs()
+@pytest.mark.parametrize(
+    ("model", "scenario"),
+    [
+        ("residual-decoupling-realistic.zip", "realistic"),
+        ("ppo-realistic.zip", "realistic"),
+    ],
+)
+def test_realistic_agent_beats_the_best_paper_based_law_on_return_and_final_error(model, scenario):
+    """On the realistic plant (docs/model.md E1-E3) every paper-based law -- the paper's, the field-informed
+    and the constrained ones -- is the bar, on the same held-out episodes."""
+    spec = scenarios.get(scenario)
+    kwargs = spec.env_kwargs()
     laws = {}
-    for name in ("decoupling", "informed-decoupling", "constrained-decoupling"):
-        policy = make_policy(name, scenarios.get("realistic").max_current, task="stabilize", env_kwargs=kwargs)
+    for name in paper_based_laws(scenario):
+        policy = make_policy(name, spec.max_current, task=spec.task, env_kwargs=kwargs)
         laws[name], _ = evaluate_batched(kwargs, policy, EPISODES, HELD_OUT_SEED)
-    agent = load_agent(MODELS / "residual-decoupling-realistic.zip")
-    assert agent.config["env_kwargs"]["circuit"]["max_power"] == 5000.0  # rebuilt on the realistic plant
-    residual, _ = evaluate_batched(kwargs, agent, EPISODES, HELD_OUT_SEED)
-    assert residual["mean_return"] > max(s["mean_return"] for s in laws.values())
-    assert residual["mean_final_error"] < min(s["mean_final_error"] for s in laws.values())
-    assert residual["mean_supply_energy"] is not None  # the realistic plant's supplies are charged
+    assert {"constrained-decoupling", "informed-decoupling"} <= set(laws)
+    agent = load_agent(MODELS / model)
+    assert agent.config["scenario"] == scenario and agent.config["seed"] in (0, 1, 2)
+    assert "50000-50049" in agent.config["selection"]
+    assert agent.config["env_kwargs"]["circuit"]["max_power"] == 5000.0  # trained on the realistic plant
+    ours, _ = evaluate_batched(kwargs, agent, EPISODES, HELD_OUT_SEED)
+    assert ours["mean_return"] > max(s["mean_return"] for s in laws.values())
+    assert ours["mean_final_error"] < min(s["mean_final_error"] for s in laws.values())
+    assert ours["mean_supply_energy"] is not None  # the realistic plant's supplies are charged
