@@ -93,6 +93,8 @@ def test_data_loader_acts_exactly_like_sb3_load(name, algo):
     [
         ("residual-decoupling-realistic.zip", "realistic"),
         ("ppo-realistic.zip", "realistic"),
+        ("residual-model-following-track-realistic.zip", "track-realistic"),
+        ("ppo-track-realistic.zip", "track-realistic"),
     ],
 )
 def test_realistic_agent_beats_the_best_paper_based_law_on_return_and_final_error(model, scenario):
@@ -104,7 +106,7 @@ def test_realistic_agent_beats_the_best_paper_based_law_on_return_and_final_erro
     for name in paper_based_laws(scenario):
         policy = make_policy(name, spec.max_current, task=spec.task, env_kwargs=kwargs)
         laws[name], _ = evaluate_batched(kwargs, policy, EPISODES, HELD_OUT_SEED)
-    assert {"constrained-decoupling", "informed-decoupling"} <= set(laws)
+    assert {"constrained-decoupling", "informed-decoupling"} <= set(laws)  # and the model-following ones for "track"
     agent = load_agent(MODELS / model)
     assert agent.config["scenario"] == scenario and agent.config["seed"] in (0, 1, 2)
     assert "50000-50049" in agent.config["selection"]
