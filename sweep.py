@@ -864,8 +864,10 @@ def summary_figure(summary: dict[str, Any], path: Path) -> None:
 
     colours = {"base": "0.55", "mppi": "C4", "rl": "C0", "residual": "C1"}
     scen = summary["scenarios"]
+    most = max(len(sc["policies"]) for sc in scen.values())
+    width = max(4.2, 0.5 * most)  # per panel: room for the tick labels of many policies
     fig, axes = plt.subplots(
-        len(scen), len(METRICS), figsize=(4.2 * len(METRICS), 2.9 * len(scen)), squeeze=False, constrained_layout=True
+        len(scen), len(METRICS), figsize=(width * len(METRICS), 3.3 * len(scen)), squeeze=False, constrained_layout=True
     )
     for row, (name, sc) in enumerate(scen.items()):
         labels = list(sc["policies"])
@@ -877,7 +879,7 @@ def summary_figure(summary: dict[str, Any], path: Path) -> None:
             yerr = np.stack([vals - cis[:, 0], cis[:, 1] - vals]).clip(min=0.0)
             kinds = [sc["policies"][lb]["kind"] for lb in labels]
             ax.bar(range(len(labels)), vals, yerr=yerr, capsize=4, color=[colours[k] for k in kinds])
-            ax.set_xticks(range(len(labels)), labels, rotation=20, fontsize=8)
+            ax.set_xticks(range(len(labels)), labels, rotation=35, ha="right", rotation_mode="anchor", fontsize=8)
             ax.set_title(f"{name}: {METRIC_TITLES[metric]} ({'mean' if which == 'mean' else 'IQM'})", fontsize=9)
             ax.grid(axis="y", alpha=0.3)
     fig.suptitle("Held-out evaluation, 95 % bootstrap CIs (grey: paper law, purple: MPPI, blue: RL, orange: residual)")
