@@ -1,0 +1,76 @@
+"""How far the supply power drifts within a step from the start-of-step value the environment charges and limits.
+
+    python benchmarks/power_drift.py [--scenario realistic] [--policy decoupling] [--episodes 5] [--first-seed 90000]
+
+The environment takes each step's feasible currents and supply power at the EMF of the step's start
+(docs/model.md E2) and holds the current over the step.  This rolls out ``--policy`` on ``--episodes``
+held-out episodes and, on every step where a supply was at its power limit (start-of-step power within
+1 % of ``max_power``), evaluates the power of the same current at the step's end, with the EMF of the new
+state and time.  Prints the median, 90th and 99th percentiles and the maximum of
+(P_end - max_power) / max_power.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from baselines.registry import make_policy
+from edt_gym import scenarios
+
+
+def drift(scenario: str, policy_name: str, episodes: int, first_seed: int) -> np.ndarray:
+    """(P_end - max_power) / max_power of every supply at its limit at a step's start (1-D array)."""
+    spec = scenarios.get(scenario)
+    kwargs = spec.env_kwargs()
+    max_power = kwargs["circuit"].max_power
+    env = scenarios.make(scenario)
+    base = env.unwrapped
+    policy = make_policy(policy_name, spec.max_current, task=spec.task, env_kwargs=kwargs)
+    out = []
+    for seed in range(first_seed, first_seed + episodes):
+        obs, _ = env.reset(seed=seed)
+        policy.reset()
+        done, t = False, 0.0
+        while not done:
+            action, _ = policy.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            t += base.dt
+            at_limit = info["supply_power"] > 0.99 * max_power
+            if at_limit.any():
+                end = base.model.supply_power(info["state"], t, info["currents"])
+                out.extend((end[at_limit] - max_power) / max_power)
+            done = terminated or truncated
+    env.close()
+    return np.array(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="realistic")
+    parser.add_argument("--policy", default="decoupling")
+    parser.add_argument("--episodes", type=int, default=5)
+    parser.add_argument("--first-seed", type=int, default=90_000)
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error("--episodes must be >= 1")
+    kwargs = scenarios.get(args.scenario).env_kwargs()
+    if kwargs.get("circuit") is None or not np.isfinite(kwargs["circuit"].max_power):
+        parser.error(f"scenario {args.scenario!r} has no power-limited circuit")
+    d = drift(args.scenario, args.policy, args.episodes, args.first_seed)
+    if d.size == 0:
+        print("no step had a supply at its power limit")
+        return 0
+    q50, q90, q99 = np.percentile(d, [50, 90, 99])
+    print(
+        f"{args.scenario} / {args.policy}, {args.episodes} episodes from seed {args.first_seed}: {d.size} supply-steps "
+        f"at the power limit; (P_end - Pmax) / Pmax median {q50:+.4f}, 90 % {q90:+.4f}, 99 % {q99:+.4f}, "
+        f"max {d.max():+.4f}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
