@@ -547,11 +547,9 @@ def evaluate_cached(
 def baseline_names(task: str, include_mppi: bool, realistic: bool = False) -> list[str]:
     """The registry's residual bases valid for ``task``, with ``realistic`` (a scenario with a field or circuit,
     docs/model.md E1-E3) also its laws for the realistic plant, plus "mppi" if registered and wanted."""
-    from baselines.registry import POLICIES, realistic_law_names, residual_base_names
+    from baselines.registry import POLICIES, paper_based_names
 
-    names = [n for n in residual_base_names() if task == "track" or not POLICIES[n].needs_reference]
-    if realistic:
-        names += realistic_law_names(task)
+    names = list(paper_based_names(task, realistic))
     if include_mppi and "mppi" in POLICIES:
         names.append("mppi")
     return names
@@ -709,7 +707,7 @@ def select_models(complete: list[Run], args: argparse.Namespace, out: Path) -> d
     test seeds; cached in ``OUT/eval/<scenario>/validation/``).  The chosen run wins the most of return,
     final error and success rate against the base on these episodes, ties broken by mean return.  On a
     realistic scenario the base is the best paper-based law on these episodes (:func:`best_base` over the
-    reference base and the registry's laws for the realistic plant), as the shipped agent must beat it.
+    scenario's paper-based baselines, :func:`baseline_names`), as the shipped agent must beat it.
 
     Returns {scenario: {label: {"chosen": run name, "base": name, "base_validation": means,
     "validation": {run name: means}, "wins": {run name: n}}}}.
@@ -734,9 +732,7 @@ def select_models(complete: list[Run], args: argparse.Namespace, out: Path) -> d
         for label, group in groups.items():
             base = _reference_base(group[0], scenario.task)
             if realistic:  # measured against the best paper-based law on validation, e.g. the constrained one
-                from baselines.registry import realistic_law_names
-
-                base = best_base([base, *realistic_law_names(scenario.task)], validate)
+                base = best_base(baseline_names(scenario.task, False, realistic=True), validate)
             base_means = validate(base)
             validation, wins = {}, {}
             for run in group:
@@ -775,6 +771,17 @@ def summarise(table: dict[str, dict[str, Any]], args: argparse.Namespace) -> dic
                 "train_wall_time_s": float(np.mean(walls)) if walls else None,
                 "metrics": {m: aggregate(p["per_seed"][m], **boot) for m in METRICS},
             }
+        fewer = [p.get("episodes", args.episodes) for p in sc["policies"].values() if p["kind"] == "mppi"]
+        if fewer and fewer[0] < args.episodes:  # the costly planner ran on the first n episodes only
+            n = fewer[0]
+            for label, p in sc["policies"].items():
+                policies[label]["on_mppi_episodes"] = {
+                    "episodes": n,
+                    **{
+                        m: float(np.mean([v[:n] for v in p["per_seed"][m]]))
+                        for m in ("return", "final_error", "success")
+                    },
+                }
         out[name] = {"task": sc["task"], "policies": policies}
     return {
         "config": {
@@ -839,6 +846,14 @@ def summary_markdown(summary: dict[str, Any]) -> str:
                 f"| {_ci_text(m['success'], 'mean', 3, percent=True)} | {_ci_text(m['current_sq_integral'], 'iqm', 3)} "
                 f"| {f'{wall:.0f} s' if wall is not None else '—'} |"
             )
+        same = {label: p["on_mppi_episodes"] for label, p in sc["policies"].items() if "on_mppi_episodes" in p}
+        if same:
+            n = next(iter(same.values()))["episodes"]
+            lines += ["", f"On MPPI's episodes (the first {n} of each seed's), means: return / final error / success:"]
+            lines += [
+                f"- {label}: {v['return']:.4g} / {v['final_error']:.3g} rad / {100 * v['success']:.0f} %"
+                for label, v in same.items()
+            ]
         picks = summary.get("selection", {}).get(name, {})
         if picks:
             lines += [
@@ -864,6 +879,7 @@ def summary_figure(summary: dict[str, Any], path: Path) -> None:
 
     colours = {"base": "0.55", "mppi": "C4", "rl": "C0", "residual": "C1"}
     scen = summary["scenarios"]
+    c_episodes = summary["config"]["episodes"]
     most = max(len(sc["policies"]) for sc in scen.values())
     width = max(4.2, 0.5 * most)  # per panel: room for the tick labels of many policies
     fig, axes = plt.subplots(
@@ -879,10 +895,16 @@ def summary_figure(summary: dict[str, Any], path: Path) -> None:
             yerr = np.stack([vals - cis[:, 0], cis[:, 1] - vals]).clip(min=0.0)
             kinds = [sc["policies"][lb]["kind"] for lb in labels]
             ax.bar(range(len(labels)), vals, yerr=yerr, capsize=4, color=[colours[k] for k in kinds])
-            ax.set_xticks(range(len(labels)), labels, rotation=35, ha="right", rotation_mode="anchor", fontsize=8)
+            ticks = [
+                lb if sc["policies"][lb]["episodes"] == c_episodes else f"{lb} (first {sc['policies'][lb]['episodes']})"
+                for lb in labels
+            ]
+            ax.set_xticks(range(len(labels)), ticks, rotation=35, ha="right", rotation_mode="anchor", fontsize=8)
             ax.set_title(f"{name}: {METRIC_TITLES[metric]} ({'mean' if which == 'mean' else 'IQM'})", fontsize=9)
             ax.grid(axis="y", alpha=0.3)
-    fig.suptitle("Held-out evaluation, 95 % bootstrap CIs (grey: paper law, purple: MPPI, blue: RL, orange: residual)")
+    fig.suptitle(
+        "Held-out evaluation, 95 % bootstrap CIs (grey: paper-based laws, purple: MPPI, blue: RL, orange: residual)"
+    )
     fig.savefig(path, dpi=100)
     plt.close(fig)
 

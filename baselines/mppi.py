@@ -96,7 +96,8 @@ def _check_float(name: str, value: object, positive: bool = True) -> float:
 
 
 class MPPIPolicy:
-    """MPPI planner on the nominal model, batched over episodes, with SB3's ``predict`` (module docstring).
+    """MPPI planner on the nominal model (with, on the realistic plant, each episode's observed field), batched
+    over episodes, with SB3's ``predict`` (module docstring).
 
     Args:
         env_kwargs: keyword arguments of the evaluated ``EDTDoublePendulum-v0`` (e.g. a scenario's
@@ -193,7 +194,8 @@ class MPPIPolicy:
 
     @property
     def packed_params(self) -> np.ndarray:
-        """The packed parameters (n,) the planner rolls out with: always the nominal model's."""
+        """The nominal model's packed parameters (n,); on the realistic plant the rollout rows carry each
+        episode's field terms on top of them (:meth:`_set_field_phase`)."""
         return self._nominal_prm.copy()
 
     @property

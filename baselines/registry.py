@@ -39,6 +39,7 @@ __all__ = [
     "PolicySpec",
     "get_policy_spec",
     "make_policy",
+    "paper_based_names",
     "policy_names",
     "policy_options",
     "realistic_law_names",
@@ -175,6 +176,13 @@ def policy_names(task: str | None = None) -> tuple[str, ...]:
 def realistic_law_names(task: str | None = None) -> tuple[str, ...]:
     """Names of the laws for the realistic plant (:attr:`PolicySpec.realistic`) usable on ``task`` (None: all)."""
     return tuple(n for n in policy_names(task) if POLICIES[n].realistic)
+
+
+def paper_based_names(task: str, realistic: bool = False) -> tuple[str, ...]:
+    """The paper-based laws to compare on ``task``: the residual bases valid for it (the paper's laws) and, on a
+    realistic plant (``realistic``: a field or circuit, docs/model.md E1-E3), the laws for that plant."""
+    names = tuple(n for n in residual_base_names() if task != "stabilize" or not POLICIES[n].needs_reference)
+    return names + (realistic_law_names(task) if realistic else ())
 
 
 def residual_base_names() -> tuple[str, ...]:

@@ -17,7 +17,7 @@ import sys
 
 import numpy as np
 
-from baselines.registry import make_policy
+from baselines.registry import make_policy, policy_names
 from edt_gym import scenarios
 
 
@@ -33,14 +33,13 @@ def drift(scenario: str, policy_name: str, episodes: int, first_seed: int) -> np
     for seed in range(first_seed, first_seed + episodes):
         obs, _ = env.reset(seed=seed)
         policy.reset()
-        done, t = False, 0.0
+        done = False
         while not done:
             action, _ = policy.predict(obs, deterministic=True)
             obs, _, terminated, truncated, info = env.step(action)
-            t += base.dt
             at_limit = info["supply_power"] > 0.99 * max_power
-            if at_limit.any():
-                end = base.model.supply_power(info["state"], t, info["currents"])
+            if at_limit.any():  # the same currents at the step's end: its state and time info["t"]
+                end = base.model.supply_power(info["state"], info["t"], info["currents"])
                 out.extend((end[at_limit] - max_power) / max_power)
             done = terminated or truncated
     env.close()
@@ -49,10 +48,12 @@ def drift(scenario: str, policy_name: str, episodes: int, first_seed: int) -> np
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default="realistic")
-    parser.add_argument("--policy", default="decoupling")
-    parser.add_argument("--episodes", type=int, default=5)
-    parser.add_argument("--first-seed", type=int, default=90_000)
+    parser.add_argument(
+        "--scenario", default="realistic", choices=sorted(scenarios.SCENARIOS), help="a scenario with a circuit"
+    )
+    parser.add_argument("--policy", default="decoupling", choices=policy_names(), help="a policy of the registry")
+    parser.add_argument("--episodes", type=int, default=5, help="held-out episodes")
+    parser.add_argument("--first-seed", type=int, default=90_000, help="seed of the first episode")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")

@@ -21,10 +21,11 @@ import json
 import platform
 import sys
 from pathlib import Path
+from typing import Any
 
 from baselines.agent import load_agent
 from baselines.evaluate import evaluate_batched
-from baselines.registry import make_policy, realistic_law_names
+from baselines.registry import make_policy, paper_based_names
 from edt_gym import scenarios
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,9 +33,9 @@ SCENARIOS = ("realistic", "track-realistic")
 
 
 def paper_based_laws(scenario: str) -> tuple[str, ...]:
-    """The paper's laws valid for the scenario's task, then the registry's laws for the realistic plant."""
-    task = scenarios.get(scenario).task
-    return (("decoupling", "model-following") if task == "track" else ("decoupling",)) + realistic_law_names(task)
+    """The paper's laws valid for the scenario's task, then the registry's laws for the realistic plant (the same
+    list as ``sweep.py``'s baselines and selection)."""
+    return paper_based_names(scenarios.get(scenario).task, realistic=True)
 
 
 def realistic_models(models: Path) -> dict[str, list[Path]]:
@@ -47,7 +48,7 @@ def realistic_models(models: Path) -> dict[str, list[Path]]:
     return out
 
 
-def compare(scenario: str, paths: list[Path], episodes: int, first_seed: int) -> dict:
+def compare(scenario: str, paths: list[Path], episodes: int, first_seed: int) -> dict[str, Any]:
     """Every paper-based law and every agent of ``paths`` on the same held-out episodes of ``scenario``."""
     spec = scenarios.get(scenario)
     kwargs = spec.env_kwargs()
@@ -64,7 +65,7 @@ def compare(scenario: str, paths: list[Path], episodes: int, first_seed: int) ->
     return {"laws": laws, "best_law": best, "agents": agents}
 
 
-def markdown(results: dict[str, dict]) -> str:
+def markdown(results: dict[str, dict[str, Any]]) -> str:
     lines = [
         "| scenario | policy | return | final error [rad] | success | supply energy [MJ] |",
         "|---|---|---:|---:|---:|---:|",
@@ -74,8 +75,9 @@ def markdown(results: dict[str, dict]) -> str:
         rows += [(f"`{name}` (seed {m['seed']})", m) for name, m in r["agents"].items()]
         for name, m in rows:
             label = f"{name} (best law)" if name == r["best_law"] else name
+            ret = f"{m['mean_return']:,.0f}".replace(",", " ").replace("-", "−")
             lines.append(
-                f"| {scenario} | {label} | {m['mean_return']:.0f} | {m['mean_final_error']:.3f} "
+                f"| {scenario} | {label} | {ret} | {m['mean_final_error']:.3f} "
                 f"| {100 * m['success_rate']:.0f} % | {m['mean_supply_energy'] / 1e6:.1f} |"
             )
     return "\n".join(lines)
@@ -87,7 +89,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--first-seed", type=int, default=90_000)
     parser.add_argument("--models", type=Path, default=ROOT / "models")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results-realistic-agents.json")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     args = parser.parse_args(argv)
+    if args.out.exists() and not args.overwrite:
+        parser.error(f"--out {str(args.out)!r} exists; pass --overwrite to replace it")
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
     if not 90_000 <= args.first_seed <= 1_000_000 - args.episodes:
@@ -103,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     results = {scenario: compare(scenario, paths, args.episodes, args.first_seed) for scenario, paths in found.items()}
     print(markdown(results))
     meta = {
-        "command": "python benchmarks/realistic_agents.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": " ".join(["python", "benchmarks/realistic_agents.py", *(sys.argv[1:] if argv is None else argv)]),
         "date": f"{dt.datetime.now(dt.timezone.utc):%Y-%m-%dT%H:%M:%SZ}",
         "machine": f"{platform.machine()}, {platform.processor() or platform.platform()}",
         "episodes": args.episodes,

@@ -4,7 +4,7 @@
                                              [--out docs/realistic-baselines.json]
 
 Each policy runs ``--episodes`` episodes of ``realistic`` (the decoupling laws)
-and ``track-realistic`` (the model-following laws) from the held-out seeds
+and ``track-realistic`` (the model-following and the decoupling laws) from the held-out seeds
 ``first-seed``, ``first-seed + 1``, ...; MPPI (registry defaults, planned around the task's paper law,
 seed 0; it plans through the same projection onto the feasible currents) on the first ``--mppi-episodes``
 of them, as it costs ~10^4 env-steps per decision.  Per policy: the mean and standard
@@ -32,13 +32,15 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.registry import make_policy
+from baselines.registry import make_policy, paper_based_names
 from edt_gym import scenarios
 from edt_gym.dynamics import wrap_angle
 
+#: Per scenario: no current, every paper-based law (the paper's laws valid for the task, the field-informed and
+#: constrained ones; the list sweep.py compares), MPPI.
 POLICIES = {
-    "realistic": ("zero", "decoupling", "informed-decoupling", "constrained-decoupling", "mppi"),
-    "track-realistic": ("zero", "model-following", "informed-model-following", "constrained-model-following", "mppi"),
+    name: ("zero", *paper_based_names(scenarios.get(name).task, realistic=True), "mppi")
+    for name in ("realistic", "track-realistic")
 }
 
 
@@ -78,10 +80,14 @@ def run_episode(env, policy, seed: int) -> dict[str, float]:
 
 
 def evaluate(scenario: str, name: str, seeds: list[int]) -> dict[str, float]:
-    """Mean metrics of policy ``name`` on ``scenario`` over ``seeds``."""
+    """Mean metrics of policy ``name`` on ``scenario`` over ``seeds``.
+
+    A stochastic policy (MPPI) is seeded with the first episode seed, as ``sweep.py`` seeds it with its first
+    held-out seed, so both give the same episodes (MPPI's draws are keyed per episode, batched or not).
+    """
     sc = scenarios.get(scenario)
     env = scenarios.make(scenario)
-    policy = make_policy(name, env.unwrapped.max_current, task=sc.task, seed=0, env_kwargs=sc.env_kwargs())
+    policy = make_policy(name, env.unwrapped.max_current, task=sc.task, seed=seeds[0], env_kwargs=sc.env_kwargs())
     runs = [run_episode(env, policy, s) for s in seeds]
     env.close()
     out = {k: statistics.fmean(r[k] for r in runs) for k in runs[0]}
@@ -96,7 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mppi-episodes", type=int, default=20)
     parser.add_argument("--first-seed", type=int, default=90000)
     parser.add_argument("--out", type=Path, default=Path("docs/realistic-baselines.json"))
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     args = parser.parse_args(argv)
+    if args.out.exists() and not args.overwrite:
+        parser.error(f"--out {str(args.out)!r} exists; pass --overwrite to replace it")
     if args.episodes < 1:
         print("error: --episodes must be >= 1", file=sys.stderr)
         return 2

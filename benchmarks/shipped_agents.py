@@ -2,8 +2,8 @@
 
     python benchmarks/shipped_agents.py [--episodes 100] [--first-seed 90000] [--out docs/results-residual-ppo.json]
 
-For every ``models/residual-<base>-<scenario>.zip`` (the realistic agent is compared with the paper-based
-laws in ``benchmarks/realistic_baselines.py`` and ``tests/test_models.py`` instead), the agent and its base
+For every ``models/residual-<base>-<scenario>.zip`` (the realistic scenarios' agents are compared with every
+paper-based law in ``benchmarks/realistic_agents.py`` and ``tests/test_models.py`` instead), the agent and its base
 law (``config["residual"]``) are rolled out on the same ``--episodes`` episodes of the agent's scenario,
 seeded ``first-seed``, ``first-seed + 1``, ... (batched, ``baselines.evaluate.evaluate_batched``).  These
 seeds were used neither in training (seeds 0-2 plus rank) nor in selection (50000-50049).  Prints a
@@ -92,7 +92,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--first-seed", type=int, default=90_000)
     parser.add_argument("--models", type=Path, default=ROOT / "models")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results-residual-ppo.json")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     args = parser.parse_args(argv)
+    if args.out.exists() and not args.overwrite:
+        parser.error(f"--out {str(args.out)!r} exists; pass --overwrite to replace it")
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
     if not 90_000 <= args.first_seed <= 1_000_000 - args.episodes:
@@ -110,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         results[scenario] = compare(path, args.episodes, args.first_seed)
     print(markdown(results))
     meta = {
-        "command": "python benchmarks/shipped_agents.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": " ".join(["python", "benchmarks/shipped_agents.py", *(sys.argv[1:] if argv is None else argv)]),
         "date": f"{dt.datetime.now(dt.timezone.utc):%Y-%m-%dT%H:%M:%SZ}",
         "machine": f"{platform.machine()}, {platform.processor() or platform.platform()}",
         "episodes": args.episodes,

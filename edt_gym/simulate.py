@@ -71,7 +71,9 @@ def simulate(
             onto the feasible intervals at each stage's own state and time -- the continuous-time
             counterpart of the environment's projection at the start of each step.
     Raises:
-        ValueError: bad shapes, non-positive times, or a non-finite feedback output.
+        ValueError: bad shapes, non-positive times, a non-positive ``max_current``, or a non-finite feedback
+            output.
+        TypeError: ``max_current`` is not a real number.
     """
     x = np.array(x0, dtype=np.float64)
     if x.shape != (8,) or not np.isfinite(x).all():

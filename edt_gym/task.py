@@ -391,6 +391,7 @@ def refresh_row(cfg: TransitionConfig, st: TransitionState, j: int) -> None:
 
 @nb.njit(cache=True, nogil=True)
 def _refresh_all(cfg, st):
+    """:func:`_refresh_row` of every row of ``st`` (plain tuples, as in :func:`_transition_serial`)."""
     for j in range(st[S_X].shape[0]):
         _refresh_row(cfg, st, j)
 

@@ -255,4 +255,5 @@ def test_constrained_laws_run_on_the_noisy_realistic_plant():
         kw = scenarios.get(name).env_kwargs(observation_noise=0.01, episode_orbits=1.0)
         policy = make_policy(law, scenarios.get(name).max_current, env_kwargs=kw)
         summary, _ = evaluate_batched(kw, policy, 8, 90000)
-        assert np.isfinite(summary["mean_return"])
+        zero, _ = evaluate_batched(kw, make_policy("zero", scenarios.get(name).max_current), 8, 90000)
+        assert np.isfinite(summary["mean_return"]) and summary["mean_return"] > zero["mean_return"]

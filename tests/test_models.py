@@ -5,9 +5,13 @@ Each ``models/residual-<base>-<scenario>.zip`` was trained with the fast PPO rec
 final model that wins most of the three criteria against its base on validation seeds 50000-50049
 (``sweep.py``'s selection), and is tested here on seeds 90000-90099, used neither in training nor in
 selection.  The assertions are the issue's criteria: return, final error and success rate (settled
-episodes) each better than the base's.
+episodes) each better than the base's.  The agents of the realistic scenarios (residual and pure PPO,
+chosen against the best paper-based law on validation) must beat every paper-based law of their scenario
+-- the paper's, the field-informed and the constrained ones -- on return and final error
+(``benchmarks/realistic_agents.py`` prints the same comparison).
 """
 
+import functools
 import json
 import sys
 from pathlib import Path
@@ -97,15 +101,23 @@ def test_data_loader_acts_exactly_like_sb3_load(name, algo):
         ("ppo-track-realistic.zip", "track-realistic"),
     ],
 )
-def test_realistic_agent_beats_the_best_paper_based_law_on_return_and_final_error(model, scenario):
-    """On the realistic plant (docs/model.md E1-E3) every paper-based law -- the paper's, the field-informed
-    and the constrained ones -- is the bar, on the same held-out episodes."""
+@functools.cache
+def _laws_on_held_out(scenario: str) -> dict[str, dict]:
+    """Every paper-based law's summary on the held-out episodes of ``scenario`` (once per scenario)."""
     spec = scenarios.get(scenario)
     kwargs = spec.env_kwargs()
     laws = {}
     for name in paper_based_laws(scenario):
         policy = make_policy(name, spec.max_current, task=spec.task, env_kwargs=kwargs)
         laws[name], _ = evaluate_batched(kwargs, policy, EPISODES, HELD_OUT_SEED)
+    return laws
+
+
+def test_realistic_agent_beats_the_best_paper_based_law_on_return_and_final_error(model, scenario):
+    """On the realistic plant (docs/model.md E1-E3) every paper-based law -- the paper's, the field-informed
+    and the constrained ones -- is the bar, on the same held-out episodes."""
+    kwargs = scenarios.get(scenario).env_kwargs()
+    laws = _laws_on_held_out(scenario)
     assert {"constrained-decoupling", "informed-decoupling"} <= set(laws)  # and the model-following ones for "track"
     agent = load_agent(MODELS / model)
     assert agent.config["scenario"] == scenario and agent.config["seed"] in (0, 1, 2)

@@ -228,15 +228,17 @@ def test_beats_the_paper_law_on_the_realistic_plant(scenario, law):
     assert mppi["mean_return"] > paper["mean_return"]
 
 
-def test_horizon_cost_is_minus_env_return_on_the_realistic_plant():
+@pytest.mark.parametrize("scenario", ["realistic", "track-realistic"])
+def test_horizon_cost_is_minus_env_return_on_the_realistic_plant(scenario):
     """With a circuit and a pole phase drawn per episode the rollout is the env's own step: projected currents,
     supply-energy cost and the episode's field, which the planner reads off the observed field phase."""
-    kw = scenarios.get("realistic").env_kwargs(episode_orbits=0.1)
+    kw = scenarios.get(scenario).env_kwargs(episode_orbits=0.1)
     env = EDTDoublePendulumEnv(**kw)
     obs, _ = env.reset(seed=4)
     for _ in range(3):  # start mid-episode: the field phase has moved on
         obs, *_ = env.step(np.zeros(2))
     x0, phase = env.state.copy(), decode_observation(obs).field_phase
+    xm0 = env.reference_state.copy() if env.tracking else np.zeros(4)
     assert env.model.field.pole_phase != 0.0  # the episode's own field, unknown to the planner's nominal one
     horizon = 6
     seq = np.random.default_rng(3).uniform(-1, 1, (horizon, 2))
@@ -250,7 +252,7 @@ def test_horizon_cost_is_minus_env_return_on_the_realistic_plant():
     policy._allocate(1)
     policy._count[:] = 3
     policy._set_field_phase(np.array([phase]))
-    cost = policy._costs(x0[None], np.zeros((1, 4)), np.stack([seq, 0 * seq])[None])
+    cost = policy._costs(x0[None], xm0[None], np.stack([seq, 0 * seq])[None])
     # the observed phase is float32: the planner's field phase is within ~1e-7 rad of the episode's
     assert cost[0, 0] == pytest.approx(-expect, rel=1e-6)
     episode_field = pack_field(env.model.field)
@@ -258,5 +260,5 @@ def test_horizon_cost_is_minus_env_return_on_the_realistic_plant():
     # without the phase the planner would plan with the nominal field, a different cost
     policy._allocate(1)
     policy._count[:] = 3
-    nominal = policy._costs(x0[None], np.zeros((1, 4)), np.stack([seq, 0 * seq])[None])
+    nominal = policy._costs(x0[None], xm0[None], np.stack([seq, 0 * seq])[None])
     assert nominal[0, 0] != pytest.approx(-expect, rel=1e-4)

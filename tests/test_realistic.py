@@ -252,3 +252,25 @@ def test_model_functions_refuse_a_non_finite_time():
         model.affine(PAPER_X0, math.nan)
     with pytest.raises(ValueError, match="t must be finite"):
         model.rhs(PAPER_X0, np.zeros(2), math.inf)
+
+
+def test_refresh_rows_equals_refresh_row_of_every_row():
+    """task.refresh_rows (one compiled loop, for planners) gives each row the bits task.refresh_row gives it."""
+    from edt_gym import task
+    from edt_gym.circuit import pack_field
+
+    env = gym.make(ENV_ID, field=FIELD, circuit=CIRCUIT).unwrapped
+    cfg = env.transition_config
+    rng = np.random.default_rng(12)
+    n = 11
+    a = task.make_transition_state(n, cfg.low.shape[0], env.model.packed_params, pack_field(FIELD))
+    a.x[:] = _states(rng, n)
+    a.t[:] = rng.uniform(0.0, 2e5, n)
+    b = task.make_transition_state(n, cfg.low.shape[0], env.model.packed_params, pack_field(FIELD))
+    b.x[:], b.t[:] = a.x, a.t
+    task.refresh_rows(cfg, a)
+    for j in range(n):
+        task.refresh_row(cfg, b, j)
+    for name in ("emf", "bounds", "obs"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert np.all(a.bounds[:, 0] <= a.bounds[:, 1]) and np.any(a.bounds[:, 1] < 10.0)  # the circuit acted

@@ -298,6 +298,13 @@ def test_smoke_mppi_is_evaluated_on_the_first_mppi_episodes(smoke, tmp_path):
     assert policies["mppi"]["kind"] == "mppi" and policies["mppi"]["episodes"] == 2
     assert policies["mppi"]["metrics"]["return"]["n"] == 2 and policies["decoupling"]["metrics"]["return"]["n"] == 3
     assert "| mppi (first 2 episodes) |" in (out / "summary.md").read_text()
+    # every policy is also summarised on MPPI's episodes, for a like-for-like comparison
+    first = json.loads((out / "eval" / "nominal" / "decoupling.json").read_text())["episodes"]["return"][:2]
+    assert policies["decoupling"]["on_mppi_episodes"]["episodes"] == 2
+    assert policies["decoupling"]["on_mppi_episodes"]["return"] == pytest.approx(np.mean(first), rel=1e-12)
+    mppi_mean = policies["mppi"]["metrics"]["return"]["mean"]
+    assert policies["mppi"]["on_mppi_episodes"]["return"] == pytest.approx(mppi_mean)
+    assert "On MPPI's episodes (the first 2 of each seed's)" in (out / "summary.md").read_text()
 
 
 def test_recipe_is_the_yaml_default_then_the_scenario_section_then_the_overrides(tmp_path, monkeypatch):
