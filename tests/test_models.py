@@ -92,15 +92,6 @@ def test_data_loader_acts_exactly_like_sb3_load(name, algo):
     assert agent.model.observation_space == reference.observation_space
 
 
-@pytest.mark.parametrize(
-    ("model", "scenario"),
-    [
-        ("residual-decoupling-realistic.zip", "realistic"),
-        ("ppo-realistic.zip", "realistic"),
-        ("residual-model-following-track-realistic.zip", "track-realistic"),
-        ("ppo-track-realistic.zip", "track-realistic"),
-    ],
-)
 @functools.cache
 def _laws_on_held_out(scenario: str) -> dict[str, dict]:
     """Every paper-based law's summary on the held-out episodes of ``scenario`` (once per scenario)."""
@@ -113,6 +104,15 @@ def _laws_on_held_out(scenario: str) -> dict[str, dict]:
     return laws
 
 
+@pytest.mark.parametrize(
+    ("model", "scenario"),
+    [
+        ("residual-decoupling-realistic.zip", "realistic"),
+        ("ppo-realistic.zip", "realistic"),
+        ("residual-model-following-track-realistic.zip", "track-realistic"),
+        ("ppo-track-realistic.zip", "track-realistic"),
+    ],
+)
 def test_realistic_agent_beats_the_best_paper_based_law_on_return_and_final_error(model, scenario):
     """On the realistic plant (docs/model.md E1-E3) every paper-based law -- the paper's, the field-informed
     and the constrained ones -- is the bar, on the same held-out episodes."""
