@@ -17,6 +17,7 @@ import sys
 
 import numpy as np
 
+from baselines import held_out
 from baselines.registry import make_policy, policy_names
 from edt_gym import scenarios
 
@@ -53,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--policy", default="decoupling", choices=policy_names(), help="a policy of the registry")
     parser.add_argument("--episodes", type=int, default=5, help="held-out episodes")
-    parser.add_argument("--first-seed", type=int, default=90_000, help="seed of the first episode")
+    parser.add_argument("--first-seed", type=int, default=held_out.HELD_OUT_SEED, help="seed of the first episode")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")

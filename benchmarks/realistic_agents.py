@@ -16,13 +16,12 @@ Markdown table (return, final error, success, the supplies' energy) and writes t
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
-import platform
 import sys
 from pathlib import Path
 from typing import Any
 
+from baselines import held_out
 from baselines.agent import load_agent
 from baselines.evaluate import evaluate_batched
 from baselines.registry import make_policy, paper_based_names
@@ -85,37 +84,17 @@ def markdown(results: dict[str, dict[str, Any]]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--first-seed", type=int, default=90_000)
-    parser.add_argument("--models", type=Path, default=ROOT / "models")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results-realistic-agents.json")
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    held_out.add_arguments(parser, ROOT / "models", ROOT / "docs" / "results-realistic-agents.json")
     args = parser.parse_args(argv)
-    if args.out.exists() and not args.overwrite:
-        parser.error(f"--out {str(args.out)!r} exists; pass --overwrite to replace it")
-    if args.episodes < 1:
-        parser.error("--episodes must be >= 1")
-    if not 90_000 <= args.first_seed <= 1_000_000 - args.episodes:
-        parser.error(
-            "--first-seed must keep the episodes in [90000, 1000000): lower seeds are training or validation "
-            f"seeds, higher ones train.py's evaluation seeds; got {args.first_seed}"
-        )
-    if args.out.is_dir():
-        parser.error(f"--out {str(args.out)!r} is a directory")
+    held_out.check_arguments(parser, args)
     found = realistic_models(args.models)
     if not found:
         parser.error(f"no shipped model of {' or '.join(SCENARIOS)} in {args.models}")
     results = {scenario: compare(scenario, paths, args.episodes, args.first_seed) for scenario, paths in found.items()}
     print(markdown(results))
-    meta = {
-        "command": " ".join(["python", "benchmarks/realistic_agents.py", *(sys.argv[1:] if argv is None else argv)]),
-        "date": f"{dt.datetime.now(dt.timezone.utc):%Y-%m-%dT%H:%M:%SZ}",
-        "machine": f"{platform.machine()}, {platform.processor() or platform.platform()}",
-        "episodes": args.episodes,
-        "seeds": [args.first_seed, args.first_seed + args.episodes - 1],
-    }
-    args.out.write_text(json.dumps({"meta": meta, **results}, indent=2))
-    print(f"wrote {args.out}")
+    held_out.write_results(
+        args, ["python", "benchmarks/realistic_agents.py", *(sys.argv[1:] if argv is None else argv)], results
+    )
     return 0
 
 

@@ -13,7 +13,6 @@ chosen against the best paper-based law on validation) must beat every paper-bas
 
 import functools
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,11 +20,8 @@ import pytest
 
 from baselines.agent import load_agent
 from baselines.evaluate import evaluate_batched
-from baselines.registry import make_policy
+from baselines.registry import make_policy, paper_based_names
 from edt_gym import scenarios
-
-sys.path.insert(0, str(Path(__file__).parents[1]))
-from benchmarks.realistic_agents import paper_based_laws  # the benchmark's own list of laws
 
 MODELS = Path(__file__).parents[1] / "models"
 HELD_OUT_SEED = 90_000  # seeds 90000-90099: used neither in training (seeds 0-2 + rank) nor in selection (50000-)
@@ -98,7 +94,7 @@ def _laws_on_held_out(scenario: str) -> dict[str, dict]:
     spec = scenarios.get(scenario)
     kwargs = spec.env_kwargs()
     laws = {}
-    for name in paper_based_laws(scenario):
+    for name in paper_based_names(spec.task, realistic=True):  # the list sweep.py and the benchmarks compare
         policy = make_policy(name, spec.max_current, task=spec.task, env_kwargs=kwargs)
         laws[name], _ = evaluate_batched(kwargs, policy, EPISODES, HELD_OUT_SEED)
     return laws
