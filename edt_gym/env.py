@@ -215,7 +215,7 @@ from edt_gym.observation import (
     encode_observation,
 )
 from edt_gym.params import FIELD_BOUNDS, Circuit, EDTParams, Field, plant_arguments
-from edt_gym.validation import real, seed_value
+from edt_gym.validation import action_array, real, seed_value
 
 __all__ = ["DEFAULT_MAX_CURRENT", "NOMINAL_PERIOD", "TASKS", "EDTDoublePendulumEnv", "episode_steps"]
 
@@ -470,12 +470,7 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
                 "the episode has ended (terminated or truncated); call reset() before step() "
                 "(stepping on would score a finished episode)"
             )
-        a = action
-        if not (isinstance(a, np.ndarray) and a.dtype in (np.float32, np.float64)):
-            a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,), got {a.shape}")
-        a = a.reshape(1, 2)
+        a = action_array("action", action, (2,)).reshape(1, 2)
         if not _task.actions_finite(a):
             raise ValueError(f"action must be finite, got {a[0]}")
         st = self._state

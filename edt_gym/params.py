@@ -160,6 +160,14 @@ REFERENCE_MAX_POWER = 5_000.0
 #: Reference altitude of the plasma-density bound, m (docs/model.md E3: h_ref = 400 km).
 REFERENCE_PLASMA_ALTITUDE = 400_000.0
 
+#: Allowed closed range of a tether's resistance per metre, resistivity / area (ohm/m).  The reference
+#: aluminium tape has 0.0226 ohm/m; the range spans every metal conductor from a 1 cm^2 bar (~1e-4) to a
+#: 1 um^2 wire (~3e4).  Outside it the circuit's arithmetic degenerates (R = 0 divides by zero; R = inf
+#: gives inf * 0 = NaN in the power interval), so such a circuit is refused at construction.
+RESISTANCE_PER_METRE_BOUNDS = (1.0e-9, 1.0e6)
+#: Largest finite supply power limit, W (math.inf is allowed: no limit).  4 R max_power stays finite.
+MAX_SUPPLY_POWER = 1.0e12
+
 
 def _real(owner: str, name: str, value: object) -> float:
     """``value`` as a float, or TypeError naming ``owner.name`` (bools and non-numbers refused)."""
@@ -236,8 +244,10 @@ class Circuit:
 
     Attributes:
         resistivity: of the tether's conductor, ohm m (aluminium: 2.82e-8).
-        area: conductor cross-section, m^2 (a 25 mm x 50 um tape: 1.25e-6).
-        max_power: power each supply can deliver, W (``math.inf``: no limit; reference REFERENCE_MAX_POWER).
+        area: conductor cross-section, m^2 (a 25 mm x 50 um tape: 1.25e-6).  resistivity / area must lie in
+            RESISTANCE_PER_METRE_BOUNDS (1e-9 .. 1e6 ohm/m).
+        max_power: power each supply can deliver, W, in [0, MAX_SUPPLY_POWER = 1e12] (``math.inf``: no limit;
+            reference REFERENCE_MAX_POWER; 0: the supplies never deliver power, only the EMF drives current).
         corotation: the plasma co-rotates with the Earth (v_pl = omega_E Z x r in the EMF); False: v_pl = 0.
         plasma: E3, scale each tether's current limit by min(1, N_e(h_k) / N_e(reference_altitude)), h_k the
             altitude of the tether's midpoint and N_e the shipped electron-density profile (an engineering bound,
@@ -266,9 +276,18 @@ class Circuit:
                 raise ValueError(f"Circuit.{name} must be finite and positive, got {value!r}")
             object.__setattr__(self, name, value)
         power = _real("Circuit", "max_power", self.max_power)
-        if math.isnan(power) or power < 0.0:
-            raise ValueError(f"Circuit.max_power must be >= 0 W (math.inf: unlimited), got {power!r}")
+        if math.isnan(power) or power < 0.0 or (math.isfinite(power) and power > MAX_SUPPLY_POWER):
+            raise ValueError(
+                f"Circuit.max_power must be in [0, {MAX_SUPPLY_POWER:g}] W or math.inf (unlimited), got {power!r}"
+            )
         object.__setattr__(self, "max_power", power)
+        low, high = RESISTANCE_PER_METRE_BOUNDS
+        per_metre = self.resistivity / self.area
+        if not (low <= per_metre <= high):  # also catches an overflow to inf and an underflow to 0
+            raise ValueError(
+                f"Circuit: the resistance per metre resistivity / area = {self.resistivity!r} / {self.area!r} "
+                f"= {per_metre:g} ohm/m is outside [{low:g}, {high:g}] (a degenerate circuit: R = 0 or R = inf)"
+            )
 
     @property
     def limits_power(self) -> bool:
@@ -322,10 +341,12 @@ def plant_arguments(
 __all__ += [
     "EARTH_ROTATION_RATE",
     "IGRF14_DIPOLE_2025",
+    "MAX_SUPPLY_POWER",
     "REFERENCE_MAX_POWER",
     "REFERENCE_PLASMA_ALTITUDE",
     "REFERENCE_POLE_LONGITUDE",
     "REFERENCE_TILT",
+    "RESISTANCE_PER_METRE_BOUNDS",
     "Circuit",
     "Field",
     "dipole_tilt",

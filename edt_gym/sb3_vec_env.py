@@ -138,6 +138,10 @@ class ResidualVecEnv(VecEnvWrapper):
         return self._observe(obs, self._base), rewards, dones, infos
 
 
+#: Largest weight of :class:`VecActionCost` (per squared normalised action; reward units per step).
+MAX_ACTION_COST_WEIGHT = 1.0e6
+
+
 class VecActionCost(VecEnvWrapper):
     """Training-only shaping: subtract ``weight * sum(clip(action, -1, 1) ** 2)`` from every reward.
 
@@ -148,7 +152,14 @@ class VecActionCost(VecEnvWrapper):
     """
 
     def __init__(self, venv: VecEnv, weight: float) -> None:
-        weight = real("weight", weight, ge=0.0, why="penalty per squared normalised action")
+        weight = real(
+            "weight",
+            weight,
+            ge=0.0,
+            le=MAX_ACTION_COST_WEIGHT,
+            why="penalty per squared normalised action (the environment's per-step cost is capped at 100; "
+            "larger weights only swamp it, and 1e308 overflowed the reward to -inf)",
+        )
         super().__init__(venv)
         self.weight = weight
         self._cost = np.zeros(venv.num_envs)

@@ -16,7 +16,7 @@ import numbers
 
 import numpy as np
 
-__all__ = ["is_real", "range_text", "real", "seed_value"]
+__all__ = ["action_array", "is_real", "range_text", "real", "seed_value"]
 
 
 def is_real(value: object) -> bool:
@@ -94,3 +94,23 @@ def seed_value(name: str, seed: object) -> int | None:
     if seed < 0:
         raise ValueError(f"{name} must be None or a non-negative integer, got {seed!r}")
     return int(seed)
+
+
+def action_array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a C-contiguous, writeable, aligned float64 array of ``shape``, copied only when needed.
+
+    The compiled transition is specialised on its argument types, so a float32, Fortran-order,
+    strided or read-only action would compile a second copy of the kernel on first use (minutes);
+    one canonical array type avoids that.  float32 -> float64 is exact, so the results are the same.
+    Non-finite values are left to the caller's check.
+
+    Raises:
+        TypeError: a non-numeric value (strings, objects, booleans).
+        ValueError: the wrong shape.
+    """
+    a = value if isinstance(value, np.ndarray) else np.asarray(value)
+    if a.dtype.kind not in "fiu":
+        raise TypeError(f"{name} must be an array of real numbers, got dtype {a.dtype}")
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    return np.require(a, dtype=np.float64, requirements=("C_CONTIGUOUS", "ALIGNED", "WRITEABLE"))

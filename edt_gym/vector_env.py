@@ -67,6 +67,7 @@ from typing import Any
 import gymnasium as gym
 import numba
 import numpy as np
+from gymnasium.error import ClosedEnvironmentError, ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
@@ -76,7 +77,7 @@ from edt_gym.circuit import field_factor_rows, field_terms, pack_field
 from edt_gym.env import EDTDoublePendulumEnv
 from edt_gym.kernel import pack_params
 from edt_gym.observation import encode_observation
-from edt_gym.validation import seed_value
+from edt_gym.validation import action_array, seed_value
 
 __all__ = ["EDTDoublePendulumVectorEnv", "ThreadPolicy", "prefer_sleeping_threads"]
 
@@ -238,6 +239,7 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         self._mask = np.ones(n, dtype=np.bool_)  # the `_key` masks of info: every env has every key
         self._all = np.ones(n, dtype=np.bool_)
         self._renderer = None
+        self._was_reset = False  # step() before the first reset() is refused (gymnasium's ResetNeeded)
 
     # --------------------------------------------------------------- helpers
     @property
@@ -328,6 +330,10 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
             info["field_factor"], info["_field_factor"] = kappa, m
         return info
 
+    def _check_open(self) -> None:
+        if self.closed:
+            raise ClosedEnvironmentError("EDTDoublePendulumVectorEnv: the environment is closed")
+
     # ------------------------------------------------------------------- API
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         """Reset all (or, with ``options={"reset_mask": mask}``, some) environments.
@@ -358,16 +364,27 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
                 raise ValueError(
                     f"options['reset_mask'] must be a boolean numpy array of shape ({self.num_envs},), got {got}"
                 )
+        self._check_open()
+        if not self._was_reset and not mask.all():
+            raise ResetNeeded("EDTDoublePendulumVectorEnv: the first reset() must reset every environment")
         for i in np.nonzero(mask)[0]:
             self._reset_one(int(i), seeds[i])
+        self._was_reset = True
         return self._obs.copy(), self._infos()
 
     def step(self, actions: np.ndarray):
-        a = actions
-        if not (isinstance(a, np.ndarray) and a.dtype in (np.float32, np.float64)):
-            a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, 2):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
+        """One control interval of every environment with the normalised currents ``actions`` (N, 2).
+
+        Raises ``gymnasium.error.ResetNeeded`` before the first :meth:`reset`,
+        ``gymnasium.error.ClosedEnvironmentError`` after :meth:`close`, ``TypeError`` / ``ValueError``
+        for non-numeric, wrongly shaped or non-finite actions (the state is left as it was).  Any real
+        array is accepted (float32, strided, Fortran-order, read-only); it reaches the compiled
+        transition as a C-contiguous float64 copy, so no layout compiles a second kernel.
+        """
+        self._check_open()
+        if not self._was_reset:
+            raise ResetNeeded("EDTDoublePendulumVectorEnv: call reset() before step()")
+        a = action_array("actions", actions, (self.num_envs, 2))
         if not _task.actions_finite(a):
             raise ValueError("actions must be finite")
         t = self._template

@@ -38,3 +38,46 @@ def test_frozen_and_replace():
         p.m1 = 1.0  # type: ignore[misc]
     q = p.replace(m1=65.0)
     assert q.m1 == 65.0 and p.m1 == 50.0 and q.m2 == p.m2
+
+
+# ----------------------------------------------------------------- degenerate circuits (issue 17's probe)
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"resistivity": 1e300, "max_power": 5e3},  # R = inf: inf * 0 = NaN in the power interval
+        {"resistivity": 1e300, "max_power": 0.0},
+        {"area": 1e-320},  # subnormal area: R = inf
+        {"resistivity": 1e-300, "area": 1e300},  # R = 0: division by zero in the kernel
+        {"max_power": 1e300},  # 4 R max_power overflows
+    ],
+)
+def test_degenerate_circuit_is_refused_at_construction(kwargs):
+    from edt_gym.params import Circuit
+
+    with pytest.raises(ValueError, match="Circuit"):
+        Circuit(**kwargs)
+
+
+@pytest.mark.parametrize("per_metre", ["low", "high"])
+@pytest.mark.parametrize("max_power", [0.0, 5e3, 1e12, math.inf])
+def test_accepted_circuit_extremes_give_finite_outputs(per_metre, max_power):
+    """At the corners of the accepted circuit ranges, reset and steps give finite observations, rewards, info."""
+    import gymnasium as gym
+
+    import edt_gym  # noqa: F401  (registers the env)
+    from edt_gym.params import RESISTANCE_PER_METRE_BOUNDS, Circuit
+
+    low, high = RESISTANCE_PER_METRE_BOUNDS
+    area = 1.25e-6
+    circuit = Circuit(resistivity=(low if per_metre == "low" else high) * area, area=area, max_power=max_power)
+    env = gym.make("EDTDoublePendulum-v0", circuit=circuit)
+    obs, info = env.reset(seed=3)
+    values = [obs, info["current_bounds"], info["emf"]]
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 2))
+        values += [obs, np.array([reward]), info["current_bounds"], info["emf"], info["supply_power"]]
+        if terminated or truncated:
+            break
+    for v in values:
+        assert np.isfinite(np.asarray(v, dtype=np.float64)).all()

@@ -85,7 +85,13 @@ def test_action_cost_subtracts_the_squared_clipped_action_and_leaves_the_monitor
         np.testing.assert_allclose(r0 - r1, 2.5 * (c**2).sum(axis=1), rtol=1e-6)
         assert np.all(r1 < r0)
     assert shaped.venv.episode_returns.tolist() == plain.episode_returns.tolist()  # the env's own returns
-    for bad, err in ((-1.0, ValueError), (float("nan"), ValueError), (True, TypeError), ("1", TypeError)):
+    for bad, err in (
+        (-1.0, ValueError),
+        (float("nan"), ValueError),
+        (1e308, ValueError),  # gave reward -inf
+        (True, TypeError),
+        ("1", TypeError),
+    ):
         with pytest.raises(err, match="weight"):
             VecActionCost(plain, bad)
 

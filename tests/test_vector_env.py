@@ -209,3 +209,62 @@ def test_vector_env_reports_divergence_with_finite_outputs():
         if diverged.all():
             break
     assert diverged.all() and v.observation_space.contains(obs)
+
+
+def test_any_real_action_layout_reuses_the_one_compiled_kernel():
+    """float32, Fortran-order, strided and read-only actions give the same steps and no new kernel signature.
+
+    (Before, each such layout compiled a second copy of the transition on first use: minutes.)
+    """
+    from edt_gym import task
+
+    ref, v = EDTDoublePendulumVectorEnv(4), EDTDoublePendulumVectorEnv(4)
+    ref.reset(seed=5)
+    v.reset(seed=5)
+    rng = np.random.default_rng(1)
+    ref.step(np.zeros((4, 2)))
+    v.step(np.zeros((4, 2)))
+    compiled = len(task._transition_serial.signatures)
+    wide = rng.uniform(-1, 1, (4, 4))
+    readonly = rng.uniform(-1, 1, (4, 2))
+    readonly.flags.writeable = False
+    layouts = [
+        rng.uniform(-1, 1, (4, 2)).astype(np.float32),
+        np.asfortranarray(rng.uniform(-1, 1, (4, 2))),
+        wide[:, ::2],
+        readonly,
+        rng.integers(-1, 2, (4, 2)),
+    ]
+    for a in layouts:
+        r_ref = ref.step(np.array(a, dtype=np.float64, order="C"))
+        r_v = v.step(a)
+        for x, y in zip(r_ref[:4], r_v[:4], strict=True):
+            np.testing.assert_array_equal(x, y)
+    assert len(task._transition_serial.signatures) == compiled
+
+
+def test_step_before_reset_and_after_close_are_refused():
+    from gymnasium.error import ClosedEnvironmentError, ResetNeeded
+
+    v = EDTDoublePendulumVectorEnv(2)
+    with pytest.raises(ResetNeeded):
+        v.step(np.zeros((2, 2)))
+    with pytest.raises(ResetNeeded):  # a partial first reset would leave an environment without a state
+        v.reset(seed=0, options={"reset_mask": np.array([True, False])})
+    v.reset(seed=0)
+    v.step(np.zeros((2, 2)))
+    v.close()
+    with pytest.raises(ClosedEnvironmentError):
+        v.step(np.zeros((2, 2)))
+    with pytest.raises(ClosedEnvironmentError):
+        v.reset(seed=0)
+
+
+@pytest.mark.parametrize("bad", [np.array([["a", "b"], ["c", "d"]]), np.array([[True, False], [False, True]])])
+def test_non_numeric_actions_are_a_type_error_naming_them(bad):
+    v = EDTDoublePendulumVectorEnv(2)
+    v.reset(seed=0)
+    before = v.state
+    with pytest.raises(TypeError, match="actions"):
+        v.step(bad)
+    np.testing.assert_array_equal(v.state, before)
