@@ -25,3 +25,19 @@ def test_quickstart_block_runs_and_prints_what_the_readme_shows():
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == shown.group(1)
+
+
+def test_ci_runs_the_readme_install_block_and_commands_line_for_line():
+    """.ci/run executes the README's install block and its two commands, in order and as written."""
+    readme = (ROOT / "README.md").read_text()
+    install = re.search(r"```bash\n(.*?)```", _section(readme, "Install"), re.S)
+    commands = re.search(r"```bash\n(.*?)```", _section(readme, "The two commands"), re.S)
+    assert install and commands
+    wanted = [line.strip() for line in install.group(1).splitlines() if line.strip()]
+    wanted += [line.split("#")[0].strip() for line in commands.group(1).splitlines() if line.strip()]
+    assert any(line.startswith("python3 -m venv") for line in wanted), "the install block starts a venv"
+    ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
+    position = -1
+    for line in wanted:
+        assert line in ci[position + 1 :], f".ci/run does not run the README's {line!r} (in order)"
+        position = ci.index(line, position + 1)
