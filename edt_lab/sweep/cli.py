@@ -74,7 +74,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[2]  # the checkout: train.py, hyperparams/ (trials run there)
 TRAIN_SCRIPT = HERE / "train.py"
 ALGOS = ("sac", "td3", "ppo")
 RESIDUALS = ("none", "decoupling", "model-following")
