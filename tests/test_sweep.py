@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).parents[1]
 sys.path.insert(0, str(ROOT))
 
-import sweep  # noqa: E402
+from edt_lab.sweep import cli as sweep  # noqa: E402
 
 TINY = [
     "--algo",
@@ -291,7 +291,8 @@ def test_smoke_mppi_is_evaluated_on_the_first_mppi_episodes(smoke, tmp_path):
     shutil.copytree(smoke[0], out)
     tiny = [a for a in TINY if a != "--no-mppi"]
     tiny[tiny.index("--episodes") + 1] = "3"
-    argv = [*tiny, "--out", str(out), "--eval-only", "--mppi-episodes", "2", "--mppi-option", "samples=8", "horizon=3"]
+    argv = [*tiny, "--out", str(out), "--eval-only", "--overwrite", "--mppi-episodes", "2"]
+    argv += ["--mppi-option", "samples=8", "horizon=3"]  # other settings than the copied summary's: --overwrite
     rc, stdout, stderr = run_main(argv)
     assert rc == 0, stdout + stderr
     policies = json.loads((out / "summary.json").read_text())["scenarios"]["nominal"]["policies"]

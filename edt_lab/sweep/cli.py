@@ -1,9 +1,11 @@
 """Sweep train.py's recipe over scenarios x residual bases x training seeds on Ray Tune, then evaluate and aggregate.
 
+The console script ``edt-sweep`` and ``python sweep.py`` (a thin script at the checkout's root) run :func:`main`:
+
     python sweep.py [--algo {sac,td3,ppo}] [--scenario NAME ...] [--residual {none,decoupling,model-following} ...]
                     [--seeds N] [--timesteps N] [--episodes N] [--out DIR] [--address ADDR]
                     [--hyperparams KEY=VALUE ...] [--eval-only] [--no-mppi] [--mppi-option KEY=VALUE ...]
-                    [--mppi-episodes N]
+                    [--mppi-episodes N] [--overwrite]
 
 **Training.**  Every valid (scenario, residual, seed) triple is one Ray Tune trial (``ray.tune.Tuner`` over a
 function trainable, ``tune.grid_search``, ``--cpus-per-trial`` CPUs each).  ``model-following`` needs a tracking
@@ -12,7 +14,9 @@ OUT/runs/<scenario>-<residual>-<algo>-s<seed> --no-progress --torch-threads C`` 
 ``NUMBA_NUM_THREADS = OMP_NUM_THREADS = MKL_NUM_THREADS = C`` (C = CPUs per trial, default 1), so each trial
 writes train.py's usual run folder; its output goes to ``OUT/logs/<run>.log``.  Locally (default) Ray starts on
 this machine's cores (``--cpus``), one trial per core; ``--address`` joins an existing Ray cluster (every node
-needs this checkout at the same path and ``--out`` on a shared filesystem).
+needs this checkout at the same path and ``--out`` on a shared filesystem), which must answer within
+``ADDRESS_TIMEOUT_S`` (:func:`check_address`).  Every argument, and train.py's own check of the recipe with
+``--hyperparams`` (:func:`check_recipes`), is checked before Ray starts: a bad one is one line and exit status 2.
 
 **Resuming.**  A run folder holding a complete run (``model.zip`` and ``model.json``, the config not
 ``"interrupted"``) is not trained again; a complete run whose config contradicts the sweep (algorithm, scenario,
@@ -33,10 +37,11 @@ scenario (one with a field or circuit, docs/model.md E1-E3) also the registry's 
 field-informed and constrained ones), and ``mppi`` if the registry has it (``--no-mppi`` skips it,
 ``--mppi-option`` sets its constructor options, ``--mppi-episodes`` evaluates it on the first N held-out
 episodes only: it costs about 10^4 env-steps per decision) -- are rolled out on the same held-out episodes
-with :func:`baselines.evaluate.evaluate_batched` (per-episode results cached in ``OUT/eval/``, reused while
-the model file, the episodes and the options are unchanged).  The model to ship per scenario and trained
-policy is chosen on 50 validation episodes from ``VALIDATION_SEED`` (:func:`select_models`: the most of
-return, final error and success won against its base -- on a realistic scenario the best paper-based law on
+with :func:`baselines.evaluate.evaluate_batched` (per-episode results cached in ``OUT/eval/``, keyed by the
+episodes, the options, a digest of the scenario's env arguments and, for a run, the SHA-256 of its ``model.zip``,
+``model.json`` and statistics file: an edited file is evaluated again, with a note).  The model to ship per
+scenario and trained policy is chosen on 50 validation episodes from ``VALIDATION_SEED`` (:func:`select_models`:
+the most of return, final error and success won against its base -- on a realistic scenario the best paper-based law on
 validation -- then the return; ``selection`` in the summary).  Per scenario and policy, over all episodes x
 training seeds: the mean, the interquartile mean (IQM, the 25 % trimmed mean of
 rliable's ``metrics.aggregate_iqm``) and 95 % percentile-bootstrap confidence intervals of both, stratified by
@@ -44,9 +49,12 @@ training seed (``scipy.stats.bootstrap`` with one sample per seed: episodes are 
 the return, the final angle error (rad), success (settled and not terminated; its mean is the success rate) and
 the integral of I1^2 + I2^2 dt (A^2 s; metrics as in :mod:`baselines.evaluate`).  The CI is the uncertainty over
 held-out initial conditions given the trained seeds; the spread between seeds is reported beside it as the
-per-seed means.  Written to ``OUT/summary.json``, ``OUT/summary.md`` (Markdown table) and ``OUT/summary.png``.
+per-seed means.  Written to ``OUT/summary.json``, ``OUT/summary.md`` (Markdown table) and ``OUT/summary.png``;
+a summary of a sweep with other settings (:data:`SUMMARY_SETTINGS`) is refused unless ``--overwrite``.
 
-Nothing here imports train.py; the physics is only touched through :mod:`baselines` and :mod:`edt_gym`.
+train.py (at the checkout's root, ``TRAIN_SCRIPT``) runs every trial as a subprocess; this process loads it only
+for its recipe check (:func:`_train_module`).  The physics is only touched through :mod:`baselines` and
+:mod:`edt_gym`.
 """
 
 from __future__ import annotations
@@ -55,6 +63,8 @@ import argparse
 import ctypes
 import datetime as dt
 import functools
+import hashlib
+import importlib.util
 import inspect
 import json
 import logging
@@ -62,12 +72,13 @@ import os
 import platform
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -91,6 +102,12 @@ METRIC_TITLES = {
 }
 EVAL_CHUNK = 256  # episodes per batched rollout (bounded memory)
 VALIDATION_EPISODES = 50  # model selection: seeds VALIDATION_SEED .. + 49
+ADDRESS_TIMEOUT_S = 5.0  # --address must answer (TCP) within this; ray.init retries an unreachable one for minutes
+MIN_BOOTSTRAP = 100  # resamples: a 95 % percentile interval from fewer is mostly the sample's extremes
+RAY_CLIENT_PORT = 10001  # ray://HOST without a port
+#: The summary's settings that must agree with an existing OUT/summary.json (else --overwrite).
+SUMMARY_SETTINGS = ("algo", "scenarios", "residuals", "seeds", "timesteps", "hyperparams", "episodes", "test_seeds")
+SUMMARY_SETTINGS += ("bootstrap", "mppi")
 
 
 class SweepError(Exception):
@@ -276,6 +293,101 @@ def recipe(algo: str, scenario: str, overrides: dict[str, Any]) -> dict[str, Any
     return {**(table.get("default") or {}), **(table.get(scenario) or {}), **overrides}
 
 
+def _train_module() -> Any:
+    """The module holding train.py's recipe code (``load_hyperparams``, ``TrainError``).
+
+    train.py is loaded from its path (``TRAIN_SCRIPT``) under a private module name, so its ``main`` does not
+    run; if it is a thin script that imports ``main`` from elsewhere, the module ``main`` comes from.  Only the
+    recipe check is used here: the trials still run train.py as a subprocess.
+    """
+    name = "_edt_sweep_train"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, TRAIN_SCRIPT)
+        if spec is None or spec.loader is None:
+            raise SweepError(f"cannot load {TRAIN_SCRIPT}")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module  # dataclasses look their module up while the file runs
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[name]
+            raise
+    module = sys.modules[name]
+    return sys.modules.get(getattr(getattr(module, "main", None), "__module__", None) or name, module)
+
+
+def check_recipes(algo: str, scenarios: Sequence[str], hyperparams: Sequence[str]) -> list[dict[str, Any]]:
+    """train.py's own check of each scenario's recipe, first as the YAML has it, then with ``--hyperparams``.
+
+    Unknown keys and bad values (a negative ``n_steps``, a malformed ``policy_kwargs``) are a SweepError naming
+    the culprit (``hyperparams/<algo>.yml`` or ``--hyperparams``), before Ray starts.  Returns the checked
+    hyperparameters per scenario (train.py's parse: ``1e-4`` is a float).
+    """
+    train = _train_module()
+    checked = []
+    for scenario in scenarios:
+        for overrides, where in (([], f"hyperparams/{algo}.yml ({scenario})"), (list(hyperparams), "--hyperparams")):
+            if where == "--hyperparams" and not overrides:
+                continue
+            try:
+                hp = train.load_hyperparams(algo, scenario, overrides)
+            except train.TrainError as e:
+                raise SweepError(f"{where}: {e}") from None
+            except (OSError, ValueError, TypeError, AttributeError, yaml.YAMLError) as e:
+                raise SweepError(f"{where}: train.py cannot read the recipe: {str(e).splitlines()[0]}") from None
+        checked.append(hp)
+    return checked
+
+
+def check_address(address: str, timeout: float = ADDRESS_TIMEOUT_S) -> None:
+    """Fail fast (SweepError) unless ``address`` names a Ray cluster that answers within ``timeout`` seconds.
+
+    Accepted: ``local`` (Ray starts here, not checked), ``auto`` (resolved as ``ray.init`` resolves it:
+    ``RAY_ADDRESS``, else the latest cluster started on this machine), ``HOST:PORT`` (the head's GCS) and
+    ``ray://HOST[:PORT]`` (Ray Client, port 10001 by default).  The host must accept a TCP connection on the
+    port within ``timeout`` s: ``ray.init`` itself keeps retrying an unreachable address for minutes.
+    """
+    if address == "local":
+        return
+    target = address
+    if address == "auto":
+        try:
+            from ray._private.services import canonicalize_bootstrap_address
+        except ImportError:  # no Ray, or its internals moved: ray.init reports it
+            return
+        try:
+            target = canonicalize_bootstrap_address("auto")
+        except (ConnectionError, ValueError) as e:
+            raise SweepError(f"--address auto: {str(e).splitlines()[0]}") from None
+        if target is None:
+            return
+    forms = "'auto', 'local', HOST:PORT or ray://HOST[:PORT]"
+    rest = target.removeprefix("ray://")
+    if "://" in rest or not rest or "/" in rest:
+        raise SweepError(f"--address must be {forms}, got {address!r}")
+    host, sep, port_text = rest.rpartition(":")
+    if not sep:
+        if not target.startswith("ray://"):
+            raise SweepError(f"--address must be {forms}, got {address!r}")
+        host, port_text = rest, str(RAY_CLIENT_PORT)
+    host = host.removeprefix("[").removesuffix("]")
+    if not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
+        raise SweepError(f"--address must be {forms} with a port in 1..65535, got {address!r}")
+    port = int(port_text)
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            pass
+    except socket.gaierror as e:
+        raise SweepError(f"--address {address}: cannot resolve host {host!r} ({e.strerror})") from None
+    except TimeoutError:
+        raise SweepError(f"--address {address}: nothing answered on {host}:{port} within {timeout:g} s") from None
+    except OSError as e:
+        raise SweepError(
+            f"--address {address}: nothing answers on {host}:{port} ({e.strerror or e}); start the cluster "
+            "(ray start --head) or leave out --address for a local Ray"
+        ) from None
+
+
 def run_state(folder: Path, run: Run, timesteps: int | None, hyperparams: dict[str, Any]) -> tuple[str, str]:
     """("complete" | "partial" | "missing", reason) of a run folder.
 
@@ -438,6 +550,7 @@ def run_trials(pending: list[Run], args: argparse.Namespace, out: Path) -> list[
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # no live tables: one line per trial instead
     import ray
     import ray.cloudpickle
+    import ray.exceptions
     from ray import tune
 
     specs = {
@@ -453,14 +566,25 @@ def run_trials(pending: list[Run], args: argparse.Namespace, out: Path) -> list[
     temp_dir = None
     if owner:
         quiet = {"log_to_driver": False, "logging_level": "ERROR"}
-        if args.address:
-            ray.init(address=args.address, **quiet)
-        else:
-            temp_dir = tempfile.mkdtemp(prefix="ray-sweep-", dir="/tmp")  # short: Ray's socket paths are limited
-            # a local instance talks over the loopback interface only
-            ray.init(
-                num_cpus=args.cpus, include_dashboard=False, _temp_dir=temp_dir, _node_ip_address="127.0.0.1", **quiet
-            )
+        try:
+            if args.address:
+                ray.init(address=args.address, **quiet)
+            else:
+                temp_dir = tempfile.mkdtemp(prefix="ray-sweep-", dir="/tmp")  # short: Ray's socket paths are limited
+                # a local instance talks over the loopback interface only
+                ray.init(
+                    num_cpus=args.cpus,
+                    include_dashboard=False,
+                    _temp_dir=temp_dir,
+                    _node_ip_address="127.0.0.1",
+                    **quiet,
+                )
+        except (ConnectionError, TimeoutError, RuntimeError, ValueError, ray.exceptions.RayError) as e:
+            if temp_dir is not None:
+                shutil.rmtree(temp_dir, ignore_errors=True)
+            where = f"--address {args.address}" if args.address else "local Ray"
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise SweepError(f"{where}: ray.init failed: {first}") from None
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers need not import this file
     progress = _progress_callback(len(pending), specs)
     try:
@@ -510,26 +634,88 @@ def _episode_values(results: list[Any]) -> dict[str, list[float]]:
 
 
 def _write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically (temporary file + os.replace)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
+    """Write JSON atomically (temporary file + os.replace); SweepError naming the path if it cannot."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(json.dumps(data, indent=2))
+        os.replace(tmp, path)
+    except OSError as e:
+        raise SweepError(f"cannot write {path}: {e.strerror or e}") from None
+
+
+def _jsonable(value: Any) -> Any:
+    """``json.dumps`` default: a dataclass (e.g. the scenario's ``Field``) as its type and fields, else repr."""
+    if is_dataclass(value) and not isinstance(value, type):
+        return {"type": type(value).__name__, **asdict(value)}
+    return repr(value)
+
+
+def settings_digest(value: Any) -> str:
+    """SHA-256 of ``value`` as canonical JSON (sorted keys; dataclasses by their fields)."""
+    text = json.dumps(value, sort_keys=True, default=_jsonable, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def file_digest(path: Path) -> str | None:
+    """SHA-256 of the file's bytes (None if it is missing or unreadable)."""
+    h = hashlib.sha256()
+    try:
+        with path.open("rb") as fh:
+            for block in iter(functools.partial(fh.read, 1 << 20), b""):
+                h.update(block)
+    except OSError:
+        return None
+    return h.hexdigest()
+
+
+def eval_key(env_kwargs: dict[str, Any], episodes: int, **settings: Any) -> dict[str, Any]:
+    """The cache key of an evaluation: the episodes and seeds (``settings``) and a digest of the env's arguments."""
+    return {"episodes": episodes, **settings, "env_sha256": settings_digest(env_kwargs)}
+
+
+def run_inputs(folder: Path) -> dict[str, str | None]:
+    """SHA-256 of everything a run's evaluation reads: ``model.zip``, ``model.json`` and the statistics file it
+    names (``vecnormalize``; None without one), so an edited config or file is evaluated again."""
+    from baselines.agent import resolve_inside
+
+    config = folder / "model.json"
+    stats = None
+    try:
+        name = json.loads(config.read_text()).get("vecnormalize")
+        if name is not None:
+            stats = resolve_inside(folder, name, "vecnormalize", config)
+    except (OSError, ValueError, AttributeError):  # load_agent reports a bad config (the key has its digest)
+        pass
+    return {
+        "model_sha256": file_digest(folder / "model.zip"),
+        "config_sha256": file_digest(config),
+        "vecnormalize_sha256": file_digest(stats) if stats is not None else None,
+    }
 
 
 def evaluate_cached(
     cache: Path, key: dict[str, Any], make: Callable[[], Any], env_kwargs: dict[str, Any], episodes: int, seed: int
 ) -> dict[str, list[float]]:
-    """Per-episode metrics of the policy ``make()`` on episodes seed.., reused from ``cache`` if its key matches."""
+    """Per-episode metrics of the policy ``make()`` on episodes seed.., reused from ``cache`` if its key matches.
+
+    A cache whose key differs (an edited model, config or statistics file, other episodes or env settings) is
+    evaluated again, with a one-line note naming what changed.
+    """
     from baselines.evaluate import evaluate_batched
 
-    if cache.is_file():
+    key = json.loads(json.dumps(key, default=_jsonable))  # as stored: tuples -> lists
+    if cache.exists():
         try:
             data = json.loads(cache.read_text())
-            if data.get("key") == key:
+            old = data.get("key")
+            if old == key:
                 return data["episodes"]
-        except (OSError, ValueError, AttributeError):
-            pass
+            changed = sorted(k for k in {*old, *key} if old.get(k) != key.get(k))
+            why = f"{', '.join(changed)} changed"
+        except (OSError, ValueError, AttributeError, TypeError):
+            why = "unreadable"
+        print(f"note: cached evaluation {cache} is stale ({why}); evaluating again", flush=True)
     policy = make()
     values: dict[str, list[float]] = {m: [] for m in METRICS}
     for start in range(0, episodes, EVAL_CHUNK):
@@ -586,12 +772,12 @@ def _load_run_agent(model: Path, run: Run) -> Any:
 def evaluate_run(
     out: Path, run: Run, cache: Path, key: dict[str, Any], env_kwargs: dict[str, Any], episodes: int, seed: int
 ) -> dict[str, list[float]]:
-    """:func:`evaluate_cached` of the run's final model; the cache key adds the model file's mtime and size."""
+    """:func:`evaluate_cached` of the run's final model; the cache key adds :func:`run_inputs` (the digests of
+    its model, config and statistics files)."""
     model = out / "runs" / run.name / "model.zip"
-    stat = model.stat()
     return evaluate_cached(
         cache,
-        {**key, "model_mtime_ns": stat.st_mtime_ns, "model_size": stat.st_size},
+        {**key, **run_inputs(model.parent)},
         functools.partial(_load_run_agent, model, run),
         env_kwargs,
         episodes,
@@ -615,7 +801,7 @@ def evaluate_sweep(complete: list[Run], args: argparse.Namespace, out: Path) -> 
         env_kwargs = scenario.env_kwargs()
         max_current = scenario.max_current
         policies: dict[str, Any] = {}
-        eval_key = {"episodes": args.episodes, "test_seed": args.test_seed}
+        held_out = eval_key(env_kwargs, args.episodes, test_seed=args.test_seed)
         realistic = env_kwargs.get("field") is not None or env_kwargs.get("circuit") is not None
         for base in baseline_names(scenario.task, not args.no_mppi, realistic):
             t0 = time.perf_counter()
@@ -623,7 +809,7 @@ def evaluate_sweep(complete: list[Run], args: argparse.Namespace, out: Path) -> 
             episodes = args.mppi_episodes if base == "mppi" else args.episodes  # the planner is costly
             values = evaluate_cached(
                 out / "eval" / name / f"{base}.json",
-                {"episodes": episodes, "test_seed": args.test_seed, "policy": base, "options": options},
+                eval_key(env_kwargs, episodes, test_seed=args.test_seed, policy=base, options=options),
                 functools.partial(
                     _make_baseline, base, env_kwargs, max_current, scenario.task, args.test_seed, options
                 ),
@@ -643,7 +829,7 @@ def evaluate_sweep(complete: list[Run], args: argparse.Namespace, out: Path) -> 
         for run in (r for r in complete if r.scenario == name):
             cfg = json.loads((out / "runs" / run.name / "model.json").read_text())
             values = evaluate_run(
-                out, run, out / "eval" / name / f"{run.name}.json", eval_key, env_kwargs, args.episodes, args.test_seed
+                out, run, out / "eval" / name / f"{run.name}.json", held_out, env_kwargs, args.episodes, args.test_seed
             )
             entry = policies.setdefault(
                 run.label,
@@ -671,7 +857,7 @@ def _validation_means(
     """Mean metrics of the baseline ``base`` on the validation episodes (cached in ``folder``)."""
     values = evaluate_cached(
         folder / f"{base}.json",
-        {"episodes": VALIDATION_EPISODES, "validation_seed": VALIDATION_SEED, "policy": base},
+        eval_key(env_kwargs, VALIDATION_EPISODES, validation_seed=VALIDATION_SEED, policy=base),
         functools.partial(_make_baseline, base, env_kwargs, max_current, task, VALIDATION_SEED, {}),
         env_kwargs,
         VALIDATION_EPISODES,
@@ -715,7 +901,6 @@ def select_models(complete: list[Run], args: argparse.Namespace, out: Path) -> d
     from edt_gym import scenarios
 
     chosen: dict[str, dict[str, Any]] = {}
-    key = {"episodes": VALIDATION_EPISODES, "validation_seed": VALIDATION_SEED}
     for name in args.scenario:
         runs = [r for r in complete if r.scenario == name]
         if not runs:
@@ -726,6 +911,7 @@ def select_models(complete: list[Run], args: argparse.Namespace, out: Path) -> d
         folder = out / "eval" / name / "validation"
         realistic = env_kwargs.get("field") is not None or env_kwargs.get("circuit") is not None
         validate = functools.partial(_validation_means, folder, env_kwargs, max_current, scenario.task)
+        key = eval_key(env_kwargs, VALIDATION_EPISODES, validation_seed=VALIDATION_SEED)
         groups: dict[str, list[Run]] = {}
         for run in runs:
             groups.setdefault(run.label, []).append(run)
@@ -756,7 +942,8 @@ def select_models(complete: list[Run], args: argparse.Namespace, out: Path) -> d
 
 def summarise(table: dict[str, dict[str, Any]], args: argparse.Namespace) -> dict[str, Any]:
     """The JSON summary: per scenario and policy, :func:`aggregate` of every metric."""
-    boot = {"confidence": 0.95, "n_resamples": args.bootstrap, "seed": 0}
+    settings = summary_settings(args)
+    boot = {k: v for k, v in settings["bootstrap"].items() if k != "method"}
     out: dict[str, Any] = {}
     for name, sc in table.items():
         policies = {}
@@ -785,18 +972,7 @@ def summarise(table: dict[str, dict[str, Any]], args: argparse.Namespace) -> dic
         out[name] = {"task": sc["task"], "policies": policies}
     return {
         "config": {
-            "algo": args.algo,
-            "scenarios": list(args.scenario),
-            "residuals": list(args.residual),
-            "seeds": args.seeds,
-            "timesteps": args.timesteps,
-            "hyperparams": list(args.hyperparams),
-            "episodes": args.episodes,
-            "test_seeds": [args.test_seed, args.test_seed + args.episodes - 1],
-            "bootstrap": {
-                **boot,
-                "method": "percentile, stratified by training seed (episodes resampled within each seed)",
-            },
+            **settings,
             "iqm": "25 % trimmed mean over all episodes x seeds (rliable's aggregate_iqm)",
             "command": " ".join(sys.argv),
             "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
@@ -940,11 +1116,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=_positive_int, default=100, help="held-out evaluation episodes (>= 2)")
     p.add_argument("--test-seed", type=int, default=TEST_SEED, help="first held-out episode seed")
     p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="sweep folder")
-    p.add_argument("--address", help="an existing Ray cluster (e.g. 'auto' or ray://host:10001); default: local")
+    p.add_argument(
+        "--address",
+        help=f"an existing Ray cluster ('auto', HOST:PORT or ray://HOST:10001; it must answer within "
+        f"{ADDRESS_TIMEOUT_S:g} s); default: local",
+    )
     p.add_argument("--cpus", type=_positive_int, default=os.cpu_count() or 1, help="CPUs of the local Ray instance")
     p.add_argument("--cpus-per-trial", type=_positive_int, default=1, help="CPUs (and numba/torch threads) per trial")
     p.add_argument("--max-concurrent", type=_positive_int, help="at most this many trials at once (default: by CPUs)")
-    p.add_argument("--bootstrap", type=_positive_int, default=2000, help="bootstrap resamples per CI")
+    p.add_argument(
+        "--bootstrap", type=_positive_int, default=2000, help=f"bootstrap resamples per CI (>= {MIN_BOOTSTRAP})"
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace OUT/summary.* written by a sweep with other settings"
+    )
     p.add_argument("--eval-only", action="store_true", help="train nothing: evaluate and aggregate the finished runs")
     p.add_argument("--no-mppi", action="store_true", help="do not evaluate the MPPI planner (if registered)")
     p.add_argument(
@@ -970,6 +1155,14 @@ def validate(args: argparse.Namespace) -> list[Run]:
             raise SweepError(str(e)) from None
     args.scenario = list(dict.fromkeys(args.scenario))
     args.residual = list(dict.fromkeys(args.residual))
+    if not str(args.out).strip() or args.out == Path():
+        raise SweepError("--out must name the sweep folder, got an empty path")  # Path("") is the current folder
+    if args.address is not None and not args.address.strip():
+        raise SweepError("--address is empty; leave it out for a local Ray")
+    if args.bootstrap < MIN_BOOTSTRAP:
+        raise SweepError(
+            f"--bootstrap must be at least {MIN_BOOTSTRAP} resamples for a 95 % interval, got {args.bootstrap}"
+        )
     if args.episodes < 2:
         raise SweepError(f"--episodes must be at least 2 (the bootstrap resamples episodes), got {args.episodes}")
     end = args.test_seed + args.episodes
@@ -978,8 +1171,6 @@ def validate(args: argparse.Namespace) -> list[Run]:
             f"--test-seed {args.test_seed} with --episodes {args.episodes} must stay in [{TEST_SEED}, "
             f"{EVAL_CALLBACK_OFFSET}): seeds below are training/validation seeds, above train.py's evaluation seeds"
         )
-    if args.seeds + (args.n_envs or 1) > VALIDATION_SEED:
-        raise SweepError(f"--seeds {args.seeds} would reach the validation seeds from {VALIDATION_SEED}")
     if args.out.exists() and not args.out.is_dir():
         raise SweepError(f"--out {str(args.out)!r} is a file")
     if args.cpus_per_trial > args.cpus and not args.address:
@@ -989,6 +1180,12 @@ def validate(args: argparse.Namespace) -> list[Run]:
     if not 2 <= args.mppi_episodes <= args.episodes:
         raise SweepError(f"--mppi-episodes must be in [2, --episodes = {args.episodes}], got {args.mppi_episodes}")
     args.overrides = parse_overrides(args.hyperparams)
+    recipes = check_recipes(args.algo, args.scenario, args.hyperparams)  # train.py's check, before Ray starts
+    n_envs = args.n_envs or max(int(hp.get("n_envs", 1)) for hp in recipes)
+    if args.seeds + n_envs > VALIDATION_SEED:  # trial seed s trains on seeds s .. s + n_envs - 1
+        raise SweepError(
+            f"--seeds {args.seeds} with {n_envs} envs per run would reach the validation seeds from {VALIDATION_SEED}"
+        )
     args.mppi_options = parse_overrides(args.mppi_option, "--mppi-option")
     if args.mppi_options and not args.no_mppi:
         from baselines.registry import POLICIES
@@ -1002,7 +1199,53 @@ def validate(args: argparse.Namespace) -> list[Run]:
         print(f"note: {note}")
     if not runs:
         raise SweepError("no valid (scenario, residual) pair: model-following needs a tracking scenario (track-*)")
+    if args.address is not None and not args.eval_only:
+        check_address(args.address)
     return runs
+
+
+def summary_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The settings a summary's numbers depend on (``config`` keys :data:`SUMMARY_SETTINGS` of summary.json)."""
+    return {
+        "algo": args.algo,
+        "scenarios": list(args.scenario),
+        "residuals": list(args.residual),
+        "seeds": args.seeds,
+        "timesteps": args.timesteps,
+        "hyperparams": list(args.hyperparams),
+        "episodes": args.episodes,
+        "test_seeds": [args.test_seed, args.test_seed + args.episodes - 1],
+        "bootstrap": {
+            "confidence": 0.95,
+            "n_resamples": args.bootstrap,
+            "seed": 0,
+            "method": "percentile, stratified by training seed (episodes resampled within each seed)",
+        },
+        "mppi": None if args.no_mppi else {"episodes": args.mppi_episodes, "options": args.mppi_options},
+    }
+
+
+def check_summary(out: Path, args: argparse.Namespace) -> None:
+    """SweepError unless ``out`` has no summary, or one of a sweep with the same settings, or ``--overwrite``.
+
+    A rerun of the same command refreshes its summary; another sweep's summary is not replaced silently.
+    """
+    path = out / "summary.json"
+    if args.overwrite or not (path.exists() or path.is_symlink()):
+        return
+    try:
+        old = json.loads(path.read_text())["config"]
+        old = {k: old[k] for k in SUMMARY_SETTINGS if k in old}
+    except (OSError, ValueError, KeyError, TypeError):
+        raise SweepError(f"{path} is not a readable sweep summary; use another --out or --overwrite") from None
+    new = json.loads(json.dumps(summary_settings(args), default=_jsonable))
+    changed = [k for k in SUMMARY_SETTINGS if k in old and old[k] != new[k]]
+    if changed:
+        k = changed[0]
+        raise SweepError(
+            f"{path} is the summary of a sweep with other settings ({', '.join(changed)}: {k} was {old[k]!r}, "
+            f"now {new[k]!r}); use another --out or --overwrite to replace it"
+        )
 
 
 def sweep(args: argparse.Namespace) -> int:
@@ -1012,10 +1255,12 @@ def sweep(args: argparse.Namespace) -> int:
     try:
         (out / "runs").mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise SweepError(f"cannot create --out {str(args.out)!r}: {e.strerror}") from None
+        where = f" ({e.filename})" if e.filename and Path(e.filename) != out else ""
+        raise SweepError(f"cannot create --out {str(args.out)!r}{where}: {e.strerror}") from None
     if not os.access(out, os.W_OK):
         raise SweepError(f"--out {str(args.out)!r} is not writable")
     states = {run: _state(out, run, args) for run in runs}
+    check_summary(out, args)  # before anything is trained, moved or written
     complete = [r for r in runs if states[r][0] == "complete"]
     pending = [r for r in runs if states[r][0] != "complete"]
     where = args.address or f"local Ray, {args.cpus} CPUs, {args.cpus_per_trial} per trial"
@@ -1041,8 +1286,11 @@ def sweep(args: argparse.Namespace) -> int:
     summary["config"]["missing_runs"] = [r.name for r in runs if r not in complete]
     summary["selection"] = select_models(complete, args, out)
     _write_json(out / "summary.json", summary)
-    (out / "summary.md").write_text(summary_markdown(summary))
-    summary_figure(summary, out / "summary.png")
+    try:
+        (out / "summary.md").write_text(summary_markdown(summary))
+        summary_figure(summary, out / "summary.png")
+    except OSError as e:
+        raise SweepError(f"cannot write the summary in {out}: {e.strerror or e}") from None
     print(f"wrote {out / 'summary.json'}, summary.md, summary.png")
     if failed or len(complete) < len(runs):
         print(f"sweep: {len(runs) - len(complete)} run(s) not complete: {', '.join(summary['config']['missing_runs'])}")
