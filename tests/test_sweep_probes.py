@@ -319,3 +319,11 @@ def test_sweep_py_is_a_thin_script_running_the_same_main(tmp_path):
     one_line_error(proc.returncode, proc.stderr, "unknown scenario 'bogus'")
     assert not out.exists()
     assert "from edt_lab.sweep.cli import main" in (ROOT / "sweep.py").read_text()
+
+
+def test_a_sweep_without_the_checkouts_train_py_is_one_line(tmp_path, monkeypatch, no_ray):
+    monkeypatch.setattr(sweep, "TRAIN_SCRIPT", tmp_path / "train.py")  # e.g. edt-sweep from a non-editable install
+    out = tmp_path / "sweep"
+    rc, _, err = run_main([*QUICK, "--out", str(out)])
+    one_line_error(rc, err, "no train.py at")
+    assert not out.exists()

@@ -1180,6 +1180,10 @@ def validate(args: argparse.Namespace) -> list[Run]:
     if not 2 <= args.mppi_episodes <= args.episodes:
         raise SweepError(f"--mppi-episodes must be in [2, --episodes = {args.episodes}], got {args.mppi_episodes}")
     args.overrides = parse_overrides(args.hyperparams)
+    if not TRAIN_SCRIPT.is_file():
+        raise SweepError(
+            f"no train.py at {TRAIN_SCRIPT}: sweeps run from a checkout (pip install -e . there; or python sweep.py)"
+        )
     recipes = check_recipes(args.algo, args.scenario, args.hyperparams)  # train.py's check, before Ray starts
     n_envs = args.n_envs or max(int(hp.get("n_envs", 1)) for hp in recipes)
     if args.seeds + n_envs > VALIDATION_SEED:  # trial seed s trains on seeds s .. s + n_envs - 1
