@@ -4,7 +4,8 @@ Left: Earth, the osculating orbit of the centre of mass and the system on it.
 Right: a close-up of the tethers around the mother satellite, in the local
 frame (radial up), with the tether length drawn exaggerated so the libration
 is visible; in "track" the reference tethers are drawn as blue lines.
-Bottom: the two currents as signed bars (red positive, blue negative).
+Bottom: the two currents as signed bars (red positive, blue negative) on a scale of
++-max_current, and the time.  Top right: the key (:data:`KEY_RECT`) to the markers, lines and bars.
 """
 
 from __future__ import annotations
@@ -16,14 +17,23 @@ import numpy as np
 from edt_gym import layout as L
 from edt_gym.dynamics import EDTModel
 
-__all__ = ["Renderer"]
+__all__ = ["HEIGHT", "KEY_RECT", "WIDTH", "Renderer"]
 
 WIDTH, HEIGHT = 720, 420  # px
+KEY_RECT = (330, 2, 388, 66)  # px: left, top, width, height of the key (top right, above the close-up)
+_BACKGROUND = (255, 255, 255)
+_TEXT = (0, 0, 0)
+_GREY_TEXT = (90, 90, 90)
 _EARTH = (70, 120, 200)
 _ORBIT = (150, 150, 150)
+_CENTRE = (200, 30, 30)  # the centre of mass C on its orbit
 _TETHER = (40, 40, 40)
 _REF = (110, 140, 230)
-_SATS = ((90, 90, 90), (220, 120, 20), (30, 150, 60))
+_SATS = ((90, 90, 90), (220, 120, 20), (30, 150, 60))  # mother satellite, subsatellite 1, subsatellite 2
+_SAT_RADII = (8, 5, 5)  # px
+_POSITIVE, _NEGATIVE = (210, 50, 50), (50, 80, 210)  # current bars
+_BAR_TRACK = (230, 230, 230)
+_ORBIT_PERIOD = 7457.5  # s, the paper's orbit (for the time in orbits)
 
 
 class Renderer:
@@ -48,6 +58,7 @@ class Renderer:
             self.screen = pygame.Surface((WIDTH, HEIGHT))
         self.clock = pygame.time.Clock()
         self.font = pygame.font.Font(None, 20)
+        self.small = pygame.font.Font(None, 17)
 
     def draw(
         self,
@@ -60,7 +71,7 @@ class Renderer:
     ) -> np.ndarray | None:
         pg = self._pg
         s = self.screen
-        s.fill((255, 255, 255))
+        s.fill(_BACKGROUND)
         p = model.params
 
         # --- orbit view (left half), 1 px = scale m
@@ -85,7 +96,7 @@ class Renderer:
         if len(pts) > 2:
             pg.draw.lines(s, _ORBIT, ecc < 1.0, pts, 1)
         c = (cx + rc * math.cos(eta) / scale, cy - rc * math.sin(eta) / scale)
-        pg.draw.circle(s, (200, 30, 30), (int(c[0]), int(c[1])), 4)
+        pg.draw.circle(s, _CENTRE, (int(c[0]), int(c[1])), 4)
 
         # --- close-up (right half): local frame, radial up, tether lengths exaggerated
         ox, oy, length = 540, 90, 110.0  # px per tether
@@ -105,24 +116,29 @@ class Renderer:
             pg.draw.lines(s, _REF, False, local_points(xm[L.THETAM1], xm[L.THETAM2]), 2)
         sat = local_points(x[L.THETA1], x[L.THETA2])
         pg.draw.lines(s, _TETHER, False, sat, 2)
-        for pt, colour, radius in zip(sat, _SATS, (8, 5, 5), strict=False):
+        for pt, colour, radius in zip(sat, _SATS, _SAT_RADII, strict=False):
             pg.draw.circle(s, colour, (int(pt[0]), int(pt[1])), radius)
         pg.draw.line(s, (220, 220, 220), (ox, oy + 10), (ox, oy + 2.1 * length), 1)
-        s.blit(self.font.render("<- along-track", True, (90, 90, 90)), (ox - 150, oy - 5))
-        if xm is not None:
-            s.blit(self.font.render("blue: reference", True, _REF), (ox + 60, oy - 5))
-        s.blit(self.font.render("local vertical (Earth below), tethers not to scale", True, (90, 90, 90)), (400, 395))
+        s.blit(self.font.render("<- along-track", True, _GREY_TEXT), (ox - 150, oy - 5))
+        s.blit(self.font.render("local vertical (Earth below), tethers not to scale", True, _GREY_TEXT), (400, 395))
 
-        # --- currents
-        for k, (label, y) in enumerate((("I1", 330), ("I2", 360))):
+        # --- currents: signed bars on a scale of +-max_current
+        bx, bw = 470, 100
+        for k, (label, y) in enumerate((("I1", 318), ("I2", 342))):
             frac = float(np.clip(currents[k] / max_current, -1.0, 1.0))
-            bx, bw = 470, 100
-            pg.draw.rect(s, (230, 230, 230), (bx - bw, y, 2 * bw, 14))
-            colour = (210, 50, 50) if frac >= 0 else (50, 80, 210)
+            pg.draw.rect(s, _BAR_TRACK, (bx - bw, y, 2 * bw, 14))
+            colour = _POSITIVE if frac >= 0 else _NEGATIVE
             x0 = bx if frac >= 0 else bx + frac * bw
             pg.draw.rect(s, colour, (x0, y, abs(frac) * bw, 14))
-            s.blit(self.font.render(f"{label} = {currents[k]:+6.2f} A", True, (0, 0, 0)), (bx + bw + 8, y))
-        s.blit(self.font.render(f"t = {t / 7457.5:5.2f} orbits", True, (0, 0, 0)), (10, 395))
+            s.blit(self.font.render(f"{label} = {currents[k]:+6.2f} A", True, _TEXT), (bx + bw + 8, y))
+        for frac in (-1.0, 0.0, 1.0):  # scale: ticks and labels at -max, 0, +max
+            tx = bx + frac * bw
+            pg.draw.line(s, _GREY_TEXT, (tx, 314), (tx, 362), 1)
+            text = self.small.render("0" if frac == 0 else f"{frac * max_current:+g} A", True, _GREY_TEXT)
+            s.blit(text, (tx - text.get_width() / 2, 365))
+        s.blit(self.font.render(f"t = {t:.0f} s = {t / _ORBIT_PERIOD:.2f} orbits", True, _TEXT), (10, 395))
+
+        self._draw_key(xm is not None, max_current)
 
         if self.render_mode == "human":
             pg.event.pump()
@@ -130,6 +146,36 @@ class Renderer:
             pg.display.flip()
             return None
         return np.transpose(np.array(pg.surfarray.pixels3d(s)), axes=(1, 0, 2))
+
+    def _draw_key(self, tracking: bool, max_current: float) -> None:
+        """The key, in :data:`KEY_RECT` on a white box (drawn last, so over a tether swung up into it)."""
+        pg, s, font = self._pg, self.screen, self.small
+        left, top = KEY_RECT[:2]
+        pg.draw.rect(s, _BACKGROUND, KEY_RECT)
+        pg.draw.rect(s, (200, 200, 200), KEY_RECT, 1)
+        col = (left + 8, left + 135, left + 262)  # three columns
+        row = (top + 11, top + 32, top + 53)  # centres of three rows
+
+        def marker(x: float, y: float, colour: tuple[int, int, int], radius: int, label: str) -> None:
+            pg.draw.circle(s, colour, (int(x + 6), int(y)), radius)
+            s.blit(font.render(label, True, _TEXT), (x + 16, y - 6))
+
+        def line(x: float, y: float, colour: tuple[int, int, int], label: str) -> None:
+            pg.draw.line(s, colour, (x, y), (x + 14, y), 2)
+            s.blit(font.render(label, True, _TEXT), (x + 19, y - 6))
+
+        for x, colour, radius, label in zip(
+            col, _SATS, _SAT_RADII, ("mother satellite", "subsatellite 1", "subsatellite 2"), strict=True
+        ):
+            marker(x, row[0], colour, radius, label)
+        line(col[0], row[1], _TETHER, "tethers")
+        if tracking:
+            line(col[1], row[1], _REF, "reference tethers")
+        marker(col[2], row[1], _CENTRE, 4, "C on its orbit")
+        for x, colour, label in ((col[0], _POSITIVE, "current I > 0"), (col[1], _NEGATIVE, "current I < 0")):
+            pg.draw.rect(s, colour, (x, row[2] - 5, 14, 10))
+            s.blit(font.render(label, True, _TEXT), (x + 19, row[2] - 6))
+        s.blit(font.render(f"full bar: ±{max_current:g} A", True, _TEXT), (col[2], row[2] - 6))
 
     def close(self) -> None:
         if self.render_mode == "human":
