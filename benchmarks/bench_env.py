@@ -10,7 +10,6 @@ rounds of each and the median of the per-round ratios.
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 import statistics
@@ -20,6 +19,11 @@ import gymnasium as gym
 import numpy as np
 
 import edt_gym  # noqa: F401  (registers the environment)
+
+try:  # python -m benchmarks.bench_env
+    from benchmarks import _cli
+except ImportError:  # python benchmarks/bench_env.py
+    import _cli
 
 
 def _steps_per_second(env: gym.Env, actions: list, seed: int) -> float:
@@ -33,9 +37,9 @@ def _steps_per_second(env: gym.Env, actions: list, seed: int) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=7)
-    parser.add_argument("--steps", type=int, default=20_000)
+    parser = _cli.Parser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=_cli.positive_int, default=7, help="timed rounds of each environment")
+    parser.add_argument("--steps", type=_cli.positive_int, default=20_000, help="steps per round")
     args = parser.parse_args()
 
     edt = gym.make("EDTDoublePendulum-v0")

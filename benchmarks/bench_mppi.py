@@ -9,7 +9,7 @@ batch's decision time divided by E) and per episode (s; the run's time divided b
 
     python benchmarks/bench_mppi.py [--scenario nominal saturated ...] [--episodes 8] [--seed 90000]
         [--episode-orbits 2] [--samples 256] [--horizon 30] [--sigma 0.3] [--temperature 1]
-        [--iterations 1] [--base {auto,none,decoupling,model-following}] [--json FILE]
+        [--iterations 1] [--base {auto,none,decoupling,model-following}] [--json FILE [--overwrite]]
 
 ``--base auto`` (default) plans around the scenario's paper law.  Run it from the repository root
 (``python -m benchmarks.bench_mppi ...`` imports the checkout's code).  Cost: at the defaults a
@@ -38,6 +38,11 @@ from baselines.evaluate import evaluate_batched
 from baselines.model_following import ModelFollowingController
 from baselines.mppi import MPPIPolicy
 from edt_gym import scenarios
+
+try:  # python -m benchmarks.bench_mppi
+    from benchmarks import _cli
+except ImportError:  # python benchmarks/bench_mppi.py
+    import _cli
 
 DEFAULT_SCENARIOS = ("nominal", "saturated", "mismatch", "noisy", "coarse", "track-saturated")
 
@@ -122,31 +127,28 @@ def main(argv: list[str] | None = None) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = _cli.Parser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", nargs="+", default=list(DEFAULT_SCENARIOS), help="scenario names")
-    p.add_argument("--episodes", type=int, default=8)
-    p.add_argument("--seed", type=int, default=90000, help="seed of the first episode")
-    p.add_argument("--episode-orbits", type=float, default=None, help="shorter episodes (default: the scenario's)")
+    p.add_argument("--episodes", type=_cli.positive_int, default=8)
+    p.add_argument("--seed", type=_cli.nonnegative_int, default=90000, help="seed of the first episode")
+    p.add_argument(
+        "--episode-orbits", type=_cli.positive_float, default=None, help="shorter episodes (default: the scenario's)"
+    )
     p.add_argument("--samples", type=int, default=256)
     p.add_argument("--horizon", type=int, default=30)
     p.add_argument("--sigma", type=float, default=0.3)
     p.add_argument("--temperature", type=float, default=1.0)
     p.add_argument("--iterations", type=int, default=1)
     p.add_argument("--base", default="auto", choices=("auto", "none", "decoupling", "model-following"))
-    p.add_argument("--policy-seed", type=int, default=0, help="MPPI's seed")
+    p.add_argument("--policy-seed", type=_cli.nonnegative_int, default=0, help="MPPI's seed")
     p.add_argument("--json", help="write the results as JSON to this file")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     args = p.parse_args(argv)
+    if args.json:
+        _cli.check_output(p, args.json, args.overwrite, flag="--json")
     try:
         for name in args.scenario:
             scenarios.get(name)
-        if args.episodes < 1:
-            raise ValueError(f"--episodes must be positive, got {args.episodes}")
-        if args.episode_orbits is not None and not (math.isfinite(args.episode_orbits) and args.episode_orbits > 0):
-            raise ValueError(f"--episode-orbits must be finite and positive, got {args.episode_orbits}")
-        if args.json and not Path(args.json).resolve().parent.is_dir():
-            raise ValueError(f"cannot write --json file {args.json!r}: its directory does not exist")
-        if args.json and Path(args.json).exists():
-            raise ValueError(f"--json file {args.json!r} exists; not overwriting it")
         MPPIPolicy(
             {},
             samples=args.samples,
@@ -157,8 +159,7 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.policy_seed,
         )  # validates the planner's arguments before any long run
     except ValueError as e:
-        print(f"bench_mppi: error: {e}", file=sys.stderr)
-        return 2
+        p.error(str(e))
 
     console = Console(width=160)
     report: dict[str, Any] = {

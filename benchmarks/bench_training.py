@@ -25,7 +25,20 @@ import tempfile
 import time
 from pathlib import Path
 
+from baselines.agent import POLICY_CLASSES
+from baselines.registry import residual_base_names
+from edt_gym.scenarios import SCENARIOS
+
+try:  # python -m benchmarks.bench_training
+    from benchmarks import _cli
+except ImportError:  # python benchmarks/bench_training.py
+    import _cli
+
 ROOT = Path(__file__).resolve().parents[1]
+
+
+class RunFailed(Exception):
+    """A train.py run exited with an error (its last line on stderr is the message)."""
 
 
 def run(args: argparse.Namespace, n: int, vec: str, tmp: Path) -> float:
@@ -37,18 +50,24 @@ def run(args: argparse.Namespace, n: int, vec: str, tmp: Path) -> float:
         "--out", str(out), "--no-progress", "--torch-threads", str(args.torch_threads),
         "--hyperparams", "eval_freq=1000000000", "checkpoint_freq=1000000000", *args.hyperparams,
     ]  # fmt: skip
-    subprocess.run(cmd, check=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    proc = subprocess.run(cmd, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, stderr=subprocess.PIPE, text=True)
+    if proc.returncode != 0:  # its last line is train.py's error (a traceback's last line if it crashed)
+        last = proc.stderr.strip().splitlines()[-1:] or ["(no message)"]
+        raise RunFailed(f"train.py (N = {n}, {vec}) exited with status {proc.returncode}: {last[0]}")
+    sys.stderr.write(proc.stderr)  # train.py's warnings, if any
     return float(json.loads((out / "model.json").read_text())["wall_time_s"])
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n-envs", type=int, nargs="+", default=[64, 256, 1024])
-    parser.add_argument("--timesteps", type=int, default=524_288, help="per run (a multiple of N x n_steps)")
-    parser.add_argument("--algo", default="ppo")
-    parser.add_argument("--scenario", default="saturated")
-    parser.add_argument("--residual", default="decoupling")
-    parser.add_argument("--torch-threads", type=int, default=1)
+def main() -> int:
+    parser = _cli.Parser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n-envs", type=_cli.positive_int, nargs="+", default=[64, 256, 1024])
+    parser.add_argument(
+        "--timesteps", type=_cli.positive_int, default=524_288, help="per run (a multiple of N x n_steps)"
+    )
+    parser.add_argument("--algo", default="ppo", choices=sorted(POLICY_CLASSES))
+    parser.add_argument("--scenario", default="saturated", choices=sorted(SCENARIOS))
+    parser.add_argument("--residual", default="decoupling", choices=["none", *residual_base_names()])
+    parser.add_argument("--torch-threads", type=_cli.positive_int, default=1)
     parser.add_argument("--vec", nargs="+", default=["native", "dummy"], choices=["native", "dummy", "subproc"])
     parser.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="passed to train.py")
     args = parser.parse_args()
@@ -61,14 +80,18 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.n_envs:
-            walls = {vec: run(args, n, vec, Path(tmp)) for vec in args.vec}
+            try:
+                walls = {vec: run(args, n, vec, Path(tmp)) for vec in args.vec}
+            except RunFailed as e:  # e.g. a hyperparameter train.py refuses: its one line, not a traceback
+                _cli.fail(parser.prog, str(e))
             rows.append((n, walls))
             line = "  ".join(f"{vec} {args.timesteps / w:9.0f} env-steps/s ({w:6.1f} s)" for vec, w in walls.items())
             if "native" in walls and "dummy" in walls:
                 line += f"  native/dummy {walls['dummy'] / walls['native']:5.2f}x"
             print(f"N = {n:5d}: {line}", flush=True)
     print(f"load at the end {os.getloadavg()[0]:.1f}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

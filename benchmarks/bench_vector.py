@@ -30,7 +30,6 @@ rate on an idle machine and >= 0.9x beside one busy competitor (about 1 minute).
 
 from __future__ import annotations
 
-import argparse
 import math
 import multiprocessing
 import os
@@ -50,7 +49,14 @@ from edt_gym.dynamics import EDTModel
 from edt_gym.task import paper_initial_state
 from edt_gym.vector_env import EDTDoublePendulumVectorEnv
 
+try:  # python -m benchmarks.bench_vector
+    from benchmarks import _cli
+except ImportError:  # python benchmarks/bench_vector.py
+    import _cli
+
 SIZES = (1, 64, 1024)
+MAX_SECONDS = 600.0  # per measurement
+MAX_ASYNC = 64  # processes of one AsyncVectorEnv
 
 
 def _rate(env, actions, seconds: float) -> float:
@@ -223,14 +229,18 @@ def print_contention(seconds: float, rounds: int) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=5)
-    parser.add_argument("--seconds", type=float, default=1.0, help="timing per measurement")
-    parser.add_argument("--async-max", type=int, default=8)
+    parser = _cli.Parser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=_cli.positive_int, default=5, help="timed rounds")
+    parser.add_argument("--seconds", type=_cli.positive_float, default=1.0, help="timing per measurement [s]")
+    parser.add_argument(
+        "--async-max", type=_cli.nonnegative_int, default=8, help="largest N that AsyncVectorEnv is timed at"
+    )
     parser.add_argument("--contention", action="store_true", help="only the busy-machine measurement (N = 1024)")
     args = parser.parse_args()
-    if args.rounds < 1 or not args.seconds > 0:
-        parser.error("--rounds must be >= 1 and --seconds > 0")
+    if args.seconds > MAX_SECONDS:
+        parser.error(f"--seconds must be at most {MAX_SECONDS:g} (each of many measurements takes that long)")
+    if args.async_max > MAX_ASYNC:
+        parser.error(f"--async-max must be at most {MAX_ASYNC} (AsyncVectorEnv starts one process per environment)")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"numba {nb.__version__} ({nb.config.NUMBA_NUM_THREADS} threads)")  # fmt: skip
     if args.contention:

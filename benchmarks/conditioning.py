@@ -9,17 +9,24 @@ smallest, median and largest 2-norm condition number of b over a grid of
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
 from edt_gym.dynamics import EDTModel
 
+try:  # python -m benchmarks.conditioning
+    from benchmarks import _cli
+except ImportError:  # python benchmarks/conditioning.py
+    import _cli
+
+MIN_STEP_DEG = 0.25  # (360 / 0.25)^2 = 2.1e6 grid states: ~1.5 GB peak (0.5 deg: 0.4 GB measured)
+
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--step-deg", type=float, default=1.0)
+    parser = _cli.Parser(description=__doc__.splitlines()[0])
+    parser.add_argument("--step-deg", type=_cli.positive_float, default=1.0, help="grid spacing [deg]")
     args = parser.parse_args()
+    if not MIN_STEP_DEG <= args.step_deg <= 360.0:  # a finer grid holds (360 / step)^2 states
+        parser.error(f"--step-deg must be in [{MIN_STEP_DEG}, 360], got {args.step_deg:g}")
     model = EDTModel()
     grid = np.deg2rad(np.arange(0.0, 360.0, args.step_deg))
     th1, th2 = np.meshgrid(grid, grid - np.pi, indexing="ij")

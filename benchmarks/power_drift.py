@@ -12,7 +12,6 @@ state and time.  Prints the median, 90th and 99th percentiles and the maximum of
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
@@ -20,6 +19,11 @@ import numpy as np
 from baselines import held_out
 from baselines.registry import make_policy, policy_names
 from edt_gym import scenarios
+
+try:  # python -m benchmarks.power_drift
+    from benchmarks import _cli
+except ImportError:  # python benchmarks/power_drift.py
+    import _cli
 
 
 def drift(scenario: str, policy_name: str, episodes: int, first_seed: int) -> np.ndarray:
@@ -48,16 +52,16 @@ def drift(scenario: str, policy_name: str, episodes: int, first_seed: int) -> np
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = _cli.Parser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--scenario", default="realistic", choices=sorted(scenarios.SCENARIOS), help="a scenario with a circuit"
     )
     parser.add_argument("--policy", default="decoupling", choices=policy_names(), help="a policy of the registry")
-    parser.add_argument("--episodes", type=int, default=5, help="held-out episodes")
-    parser.add_argument("--first-seed", type=int, default=held_out.HELD_OUT_SEED, help="seed of the first episode")
+    parser.add_argument("--episodes", type=_cli.positive_int, default=5, help="held-out episodes")
+    parser.add_argument(
+        "--first-seed", type=_cli.nonnegative_int, default=held_out.HELD_OUT_SEED, help="seed of the first episode"
+    )
     args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error("--episodes must be >= 1")
     kwargs = scenarios.get(args.scenario).env_kwargs()
     if kwargs.get("circuit") is None or not np.isfinite(kwargs["circuit"].max_power):
         parser.error(f"scenario {args.scenario!r} has no power-limited circuit")

@@ -15,17 +15,20 @@ Markdown table (return, final error, success, the supplies' energy) and writes t
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
 from baselines import held_out
-from baselines.agent import load_agent
+from baselines.agent import TrainedAgent, config_path, load_agent, read_config
 from baselines.evaluate import evaluate_batched
 from baselines.registry import make_policy, paper_based_names
 from edt_gym import scenarios
+
+try:  # python -m benchmarks.realistic_agents
+    from benchmarks import _cli
+except ImportError:  # python benchmarks/realistic_agents.py
+    import _cli
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ("realistic", "track-realistic")
@@ -38,17 +41,23 @@ def paper_based_laws(scenario: str) -> tuple[str, ...]:
 
 
 def realistic_models(models: Path) -> dict[str, list[Path]]:
-    """{scenario: the shipped models trained on it}, for the realistic scenarios."""
+    """{scenario: the shipped models trained on it}, for the realistic scenarios (``*.zip`` with a config beside).
+
+    ``ValueError`` naming the file if a config is malformed.
+    """
     out: dict[str, list[Path]] = {}
     for path in sorted(models.glob("*.zip")):
-        cfg = path.with_suffix(".json")
-        if cfg.is_file() and (scenario := json.loads(cfg.read_text()).get("scenario")) in SCENARIOS:
+        cfg = config_path(path)
+        if cfg.is_file() and (scenario := read_config(cfg)["scenario"]) in SCENARIOS:
             out.setdefault(scenario, []).append(path)
     return out
 
 
-def compare(scenario: str, paths: list[Path], episodes: int, first_seed: int) -> dict[str, Any]:
-    """Every paper-based law and every agent of ``paths`` on the same held-out episodes of ``scenario``."""
+def compare(
+    scenario: str, paths: list[Path], episodes: int, first_seed: int, loaded: dict[Path, TrainedAgent] | None = None
+) -> dict[str, Any]:
+    """Every paper-based law and every agent of ``paths`` (taken from ``loaded`` if there) on the same held-out
+    episodes of ``scenario``."""
     spec = scenarios.get(scenario)
     kwargs = spec.env_kwargs()
     laws = {}
@@ -57,7 +66,7 @@ def compare(scenario: str, paths: list[Path], episodes: int, first_seed: int) ->
         laws[name], _ = evaluate_batched(kwargs, policy, episodes, first_seed)
     agents = {}
     for path in paths:
-        agent = load_agent(path)
+        agent = loaded[path] if loaded and path in loaded else load_agent(path)
         summary, _ = evaluate_batched(kwargs, agent, episodes, first_seed)
         agents[path.name] = {"seed": agent.config.get("seed"), "residual": agent.config.get("residual"), **summary}
     best = max(laws, key=lambda n: laws[n]["mean_return"])
@@ -83,14 +92,23 @@ def markdown(results: dict[str, dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = _cli.Parser(description=__doc__.splitlines()[0])
     held_out.add_arguments(parser, ROOT / "models", ROOT / "docs" / "results-realistic-agents.json")
     args = parser.parse_args(argv)
     held_out.check_arguments(parser, args)
-    found = realistic_models(args.models)
+    _cli.check_output(parser, args.out, args.overwrite, suffix=".json")
+    if not args.models.is_dir():
+        parser.error(f"--models {str(args.models)!r} is not a folder")
+    try:
+        found = realistic_models(args.models)
+        loaded = {path: load_agent(path) for paths in found.values() for path in paths}  # before any episode runs
+    except ValueError as e:
+        parser.error(str(e))
     if not found:
-        parser.error(f"no shipped model of {' or '.join(SCENARIOS)} in {args.models}")
-    results = {scenario: compare(scenario, paths, args.episodes, args.first_seed) for scenario, paths in found.items()}
+        parser.error(f"no shipped model of {' or '.join(SCENARIOS)} in {str(args.models)!r}")
+    results = {
+        scenario: compare(scenario, paths, args.episodes, args.first_seed, loaded) for scenario, paths in found.items()
+    }
     print(markdown(results))
     held_out.write_results(
         args, ["python", "benchmarks/realistic_agents.py", *(sys.argv[1:] if argv is None else argv)], results

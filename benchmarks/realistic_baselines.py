@@ -19,7 +19,6 @@ Markdown table and writes the numbers as JSON.
 
 from __future__ import annotations
 
-import argparse
 import datetime as dt
 import json
 import math
@@ -35,6 +34,11 @@ import numpy as np
 from baselines.registry import make_policy, paper_based_names
 from edt_gym import scenarios
 from edt_gym.dynamics import wrap_angle
+
+try:  # python -m benchmarks.realistic_baselines
+    from benchmarks import _cli
+except ImportError:  # python benchmarks/realistic_baselines.py
+    import _cli
 
 #: Per scenario: no current, every paper-based law (the paper's laws valid for the task, the field-informed and
 #: constrained ones; the list sweep.py compares), MPPI.
@@ -97,21 +101,16 @@ def evaluate(scenario: str, name: str, seeds: list[int]) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--mppi-episodes", type=int, default=20)
-    parser.add_argument("--first-seed", type=int, default=90000)
+    parser = _cli.Parser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=_cli.positive_int, default=100)
+    parser.add_argument("--mppi-episodes", type=_cli.positive_int, default=20)
+    parser.add_argument("--first-seed", type=_cli.nonnegative_int, default=90000)
     parser.add_argument("--out", type=Path, default=Path("docs/realistic-baselines.json"))
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     args = parser.parse_args(argv)
-    if args.out.exists() and not args.overwrite:
-        parser.error(f"--out {str(args.out)!r} exists; pass --overwrite to replace it")
-    if args.episodes < 1:
-        print("error: --episodes must be >= 1", file=sys.stderr)
-        return 2
-    if not 1 <= args.mppi_episodes <= args.episodes:
-        print("error: --mppi-episodes must be in [1, --episodes]", file=sys.stderr)
-        return 2
+    _cli.check_output(parser, args.out, args.overwrite, suffix=".json")
+    if args.mppi_episodes > args.episodes:
+        parser.error(f"--mppi-episodes must be at most --episodes ({args.episodes}), got {args.mppi_episodes}")
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
     results: dict[str, dict[str, dict[str, float]]] = {}
     start = time.perf_counter()
@@ -140,7 +139,6 @@ def main(argv: list[str] | None = None) -> int:
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
         "wall_clock_s": time.perf_counter() - start,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"meta": meta, "results": results}, indent=2) + "\n")
     print(f"wrote {args.out} ({meta['wall_clock_s']:.0f} s)")
     return 0

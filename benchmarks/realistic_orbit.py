@@ -1,6 +1,6 @@
 """One orbit of the paper's decoupling scenario seen by the realistic model (docs/model.md E1-E3).
 
-    python benchmarks/realistic_orbit.py [--out docs/realistic-orbit.png] [--inclination-deg 30]
+    python benchmarks/realistic_orbit.py [--out docs/realistic-orbit.png] [--overwrite] [--inclination-deg 30]
                                          [--pole-phase-deg 0] [--max-power 5000] [--density CSV]
 
 The paper's closed loop (its plant, its decoupling law evaluated at every RK4
@@ -10,40 +10,55 @@ factor kappa(t) of a tilted dipole (IGRF-14 tilt) for an orbit of the given
 inclination, the motional EMF of each tether, the feasible current interval
 of each tether (supplies of ``--max-power`` W each, E2, and the plasma-density
 bound, E3) and the currents the paper's law asks for.  Writes the figure and,
-next to it, a JSON file of the summary numbers (also printed).
+next to it, a JSON file of the summary numbers (also printed); existing files are replaced only with
+``--overwrite``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from baselines.decoupling import DecouplingController
-from edt_gym.circuit import CircuitModel, load_electron_density
+from edt_gym.circuit import CircuitModel, DensityProfile, load_electron_density
 from edt_gym.dynamics import EDTModel
 from edt_gym.params import REFERENCE_TILT, Circuit, Field
 from edt_gym.simulate import simulate
+
+try:  # python -m benchmarks.realistic_orbit
+    from benchmarks import _cli
+except ImportError:  # python benchmarks/realistic_orbit.py
+    import _cli
 
 PAPER_X0 = np.array([6.6e6, 0.0, math.pi, 0.2, 0.0, 1.28994e-3, 0.0, 0.0])
 PERIOD = 7457.0  # s, the paper's orbit
 MAX_CURRENT = 10.0  # A, the paper's limit
 
 
-def run(inclination_deg: float, pole_phase_deg: float, max_power: float, density: Path | None) -> dict:
-    """Simulate and evaluate; returns the sampled series and the summary (plain python and numpy)."""
-    model = EDTModel()
-    law = DecouplingController(max_current=MAX_CURRENT)
-    sim = simulate(model, PAPER_X0, PERIOD, lambda t, x: law.currents(x), step=1.0, sample_interval=10.0)
+def setup(
+    inclination_deg: float, pole_phase_deg: float, max_power: float, density: Path | None
+) -> tuple[Field, Circuit, DensityProfile]:
+    """The field, the circuit (power and plasma limits) and the density profile of the arguments.
+
+    Raises:
+        ValueError, TypeError: a value out of range (named); OSError: ``density`` cannot be read.
+    """
     field = Field(
         inclination=math.radians(inclination_deg), tilt=REFERENCE_TILT, pole_phase=math.radians(pole_phase_deg)
     )
-    profile = load_electron_density(density)
-    full = CircuitModel(field=field, circuit=Circuit(max_power=max_power, plasma=True), profile=profile)
+    return field, Circuit(max_power=max_power, plasma=True), load_electron_density(density)
+
+
+def run(inclination_deg: float, pole_phase_deg: float, max_power: float, density: Path | None) -> dict:
+    """Simulate and evaluate; returns the sampled series and the summary (plain python and numpy)."""
+    field, circuit, profile = setup(inclination_deg, pole_phase_deg, max_power, density)
+    model = EDTModel()
+    law = DecouplingController(max_current=MAX_CURRENT)
+    sim = simulate(model, PAPER_X0, PERIOD, lambda t, x: law.currents(x), step=1.0, sample_interval=10.0)
+    full = CircuitModel(field=field, circuit=circuit, profile=profile)
     power_only = CircuitModel(field=field, circuit=Circuit(max_power=max_power))
     lo, hi, emf = full.bounds_and_emf(sim.x, sim.t, MAX_CURRENT)
     lo_p, hi_p = power_only.current_bounds(sim.x, sim.t, MAX_CURRENT)
@@ -113,27 +128,30 @@ def plot(data: dict, out: Path) -> None:
                 ha="right", fontsize=8)  # fmt: skip
     axes[2].legend(loc="upper right", fontsize=8)
     axes[3].set_xlabel("time [orbits of 7457 s]")
-    out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("docs/realistic-orbit.png"))
-    parser.add_argument("--inclination-deg", type=float, default=30.0)
-    parser.add_argument("--pole-phase-deg", type=float, default=0.0)
-    parser.add_argument("--max-power", type=float, default=5000.0, help="W per tether")
+    parser = _cli.Parser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("docs/realistic-orbit.png"), help="the figure (.png)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing figure and its JSON")
+    parser.add_argument("--inclination-deg", type=_cli.finite_float, default=30.0)
+    parser.add_argument("--pole-phase-deg", type=_cli.finite_float, default=0.0)
+    parser.add_argument("--max-power", type=float, default=5000.0, help="W per tether (inf: unlimited)")
     parser.add_argument("--density", type=Path, default=None, help="electron-density CSV (default: the shipped one)")
     args = parser.parse_args(argv)
-    if args.out.suffix != ".png":
-        print("error: --out must end in .png", file=sys.stderr)
-        return 2
+    _cli.check_output(parser, args.out, args.overwrite, suffix=".png")
+    _cli.check_output(parser, args.out.with_suffix(".json"), args.overwrite, flag="--out's JSON")
+    if not 0.0 <= args.inclination_deg <= 180.0:
+        parser.error(f"--inclination-deg must be in [0, 180], got {args.inclination_deg:g}")
     try:
-        data = run(args.inclination_deg, args.pole_phase_deg, args.max_power, args.density)
-    except (ValueError, TypeError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        setup(args.inclination_deg, args.pole_phase_deg, args.max_power, args.density)  # checked before the run
+    except OSError as exc:
+        parser.error(f"--density {str(args.density)!r}: {exc.strerror or exc}")
+    except (ValueError, TypeError) as exc:
+        parser.error(str(exc))
+    data = run(args.inclination_deg, args.pole_phase_deg, args.max_power, args.density)
     plot(data, args.out)
     args.out.with_suffix(".json").write_text(json.dumps(data["summary"], indent=2) + "\n")
     print(json.dumps(data["summary"], indent=2))

@@ -14,34 +14,39 @@ the same comparisons.
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from pathlib import Path
 
 from baselines import held_out
-from baselines.agent import load_agent
+from baselines.agent import TrainedAgent, config_path, load_agent, read_config
 from baselines.evaluate import evaluate_batched
 from baselines.registry import make_policy
 from edt_gym import scenarios
+
+try:  # python -m benchmarks.shipped_agents
+    from benchmarks import _cli
+except ImportError:  # python benchmarks/shipped_agents.py
+    import _cli
 
 ROOT = Path(__file__).resolve().parents[1]
 SKIP = ("realistic", "track-realistic")  # compared with the field-informed laws elsewhere
 
 
 def shipped_models(models: Path) -> list[Path]:
-    """The shipped residual models, ``residual-<base>-<scenario>.zip``, except the realistic ones."""
+    """The shipped residual models, ``residual-<base>-<scenario>.zip``, except the realistic ones.
+
+    ``ValueError`` naming the file if a model's config is missing or malformed.
+    """
     out = []
     for path in sorted(models.glob("residual-*.zip")):
-        cfg = json.loads(path.with_suffix(".json").read_text())
-        if cfg["scenario"] not in SKIP:
+        if read_config(config_path(path))["scenario"] not in SKIP:
             out.append(path)
     return out
 
 
-def compare(path: Path, episodes: int, first_seed: int) -> dict:
-    """The agent at ``path`` and its base law on the same held-out episodes."""
-    agent = load_agent(path)
+def compare(path: Path, episodes: int, first_seed: int, agent: TrainedAgent | None = None) -> dict:
+    """The agent at ``path`` (``agent``, if already loaded from it) and its base law on the same held-out episodes."""
+    agent = load_agent(path) if agent is None else agent
     scenario = agent.config["scenario"]
     spec = scenarios.get(scenario)
     kwargs = spec.env_kwargs()
@@ -86,16 +91,29 @@ def markdown(results: dict[str, dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = _cli.Parser(description=__doc__.splitlines()[0])
     held_out.add_arguments(parser, ROOT / "models", ROOT / "docs" / "results-residual-ppo.json")
     args = parser.parse_args(argv)
     held_out.check_arguments(parser, args)
-    results = {}
-    for path in shipped_models(args.models):
-        scenario = json.loads(path.with_suffix(".json").read_text())["scenario"]
-        if scenario in results:
-            parser.error(f"two shipped residual agents for {scenario!r} ({results[scenario]['model']}, {path.name})")
-        results[scenario] = compare(path, args.episodes, args.first_seed)
+    _cli.check_output(parser, args.out, args.overwrite, suffix=".json")
+    if not args.models.is_dir():
+        parser.error(f"--models {str(args.models)!r} is not a folder")
+    agents: dict[str, tuple[Path, TrainedAgent]] = {}  # by scenario; all loaded before any episode runs
+    try:
+        for path in shipped_models(args.models):
+            agent = load_agent(path)
+            scenario = agent.config["scenario"]
+            scenarios.get(scenario)
+            if scenario in agents:
+                parser.error(f"two shipped residual agents for {scenario!r} ({agents[scenario][0].name}, {path.name})")
+            agents[scenario] = (path, agent)
+    except ValueError as e:
+        parser.error(str(e))
+    if not agents:
+        parser.error(f"--models {str(args.models)!r} holds no shipped residual model (residual-*.zip with its .json)")
+    results = {
+        scenario: compare(path, args.episodes, args.first_seed, agent) for scenario, (path, agent) in agents.items()
+    }
     print(markdown(results))
     held_out.write_results(
         args, ["python", "benchmarks/shipped_agents.py", *(sys.argv[1:] if argv is None else argv)], results

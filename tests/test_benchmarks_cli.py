@@ -1,0 +1,118 @@
+"""The benchmarks refuse bad arguments and unusable output paths in one line (exit 2) before any work.
+
+Each case runs a benchmark as a user does (``python benchmarks/NAME.py ...``, one as ``python -m``) and must
+stop in its argument check: exit status 2, one line on stderr naming the problem, no traceback, no file
+written.  A case that got past the check would start the benchmark's work and run into the timeout.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+TIMEOUT = 60  # s; the checks take an interpreter start and the imports, the work takes minutes
+
+# (id, command after the interpreter ({tmp}: the test's folder), words of the error line)
+CASES = [
+    ("bench_env rounds 0", ["benchmarks/bench_env.py", "--rounds", "0"], "--rounds"),
+    ("bench_env steps -1", ["benchmarks/bench_env.py", "--steps", "-1"], "--steps"),
+    ("bench_env -m", ["-m", "benchmarks.bench_env", "--steps", "x"], "--steps"),
+    ("conditioning step 0", ["benchmarks/conditioning.py", "--step-deg", "0"], "--step-deg"),
+    ("conditioning step tiny", ["benchmarks/conditioning.py", "--step-deg", "0.001"], "--step-deg"),
+    ("power_drift seed -1", ["benchmarks/power_drift.py", "--first-seed", "-1"], "--first-seed"),
+    ("bench_training timesteps 0", ["benchmarks/bench_training.py", "--timesteps", "0"], "--timesteps"),
+    ("bench_training n-envs 0", ["benchmarks/bench_training.py", "--n-envs", "64", "0"], "--n-envs"),
+    ("bench_training scenario", ["benchmarks/bench_training.py", "--scenario", "bogus"], "--scenario"),
+    ("bench_vector seconds inf", ["benchmarks/bench_vector.py", "--seconds", "inf"], "--seconds"),
+    ("bench_vector async-max", ["benchmarks/bench_vector.py", "--async-max", "100000"], "--async-max"),
+    ("bench_mppi seed -1", ["benchmarks/bench_mppi.py", "--seed", "-1", "--episodes", "1"], "--seed"),
+    ("bench_mppi json folder", ["benchmarks/bench_mppi.py", "--json", "{tmp}/missing/x.json"], "does not exist"),
+    ("bench_mppi json exists", ["benchmarks/bench_mppi.py", "--json", "{tmp}/exists.json"], "--overwrite"),
+    ("shipped out folder", ["benchmarks/shipped_agents.py", "--out", "{tmp}/missing/x.json"], "does not exist"),
+    (
+        "shipped models missing",
+        ["benchmarks/shipped_agents.py", "--models", "{tmp}/nonexistent", "--out", "{tmp}/new.json"],
+        "--models",
+    ),
+    (
+        "shipped models empty",
+        ["benchmarks/shipped_agents.py", "--models", "{tmp}/empty", "--out", "{tmp}/new.json"],
+        "no shipped residual model",
+    ),
+    (
+        "shipped out a directory",
+        ["benchmarks/shipped_agents.py", "--out", "{tmp}/adir.json", "--overwrite"],
+        "is a directory",
+    ),
+    ("shipped out in /dev", ["benchmarks/shipped_agents.py", "--out", "/dev/edt-gym-bench-test.json"], "'/dev'"),
+    ("realistic_agents out folder", ["benchmarks/realistic_agents.py", "--out", "{tmp}/missing/x.json"], "exist"),
+    (
+        "realistic_agents models missing",
+        ["benchmarks/realistic_agents.py", "--models", "{tmp}/nonexistent", "--out", "{tmp}/new.json"],
+        "--models",
+    ),
+    ("baselines out folder", ["benchmarks/realistic_baselines.py", "--out", "{tmp}/missing/x.json"], "exist"),
+    ("baselines out exists", ["benchmarks/realistic_baselines.py", "--out", "{tmp}/exists.json"], "--overwrite"),
+    (
+        "baselines mppi episodes",
+        ["benchmarks/realistic_baselines.py", "--episodes", "2", "--mppi-episodes", "5", "--out", "{tmp}/new.json"],
+        "--mppi-episodes",
+    ),
+    ("orbit out exists", ["benchmarks/realistic_orbit.py", "--out", "{tmp}/exists.png"], "--overwrite"),
+    ("orbit json exists", ["benchmarks/realistic_orbit.py", "--out", "{tmp}/exists.png"], "--overwrite"),
+    ("orbit out folder", ["benchmarks/realistic_orbit.py", "--out", "{tmp}/missing/x.png"], "does not exist"),
+    (
+        "orbit density a folder",
+        ["benchmarks/realistic_orbit.py", "--out", "{tmp}/new.png", "--density", "{tmp}/adir.json"],
+        "--density",
+    ),
+    (
+        "orbit inclination",
+        ["benchmarks/realistic_orbit.py", "--out", "{tmp}/new.png", "--inclination-deg", "400"],
+        "--inclination-deg",
+    ),
+]
+
+
+def _snapshot(folder: Path) -> dict[str, bytes | None]:
+    return {str(p): (p.read_bytes() if p.is_file() else None) for p in sorted(folder.rglob("*"))}
+
+
+def _run(args: list[str]) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=TIMEOUT)
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_a_bad_argument_is_refused_in_one_line_before_any_work(case, tmp_path):
+    name, command, words = case
+    (tmp_path / "exists.json").write_text("{}")
+    (tmp_path / "exists.png").write_bytes(b"someone's figure")
+    if name == "orbit json exists":  # the figure is free, the JSON beside it is not
+        (tmp_path / "exists.png").unlink()
+    (tmp_path / "adir.json").mkdir()
+    (tmp_path / "empty").mkdir()
+    before = _snapshot(tmp_path)
+    dev = Path("/dev/edt-gym-bench-test.json")
+    try:
+        proc = _run([arg.replace("{tmp}", str(tmp_path)) for arg in command])
+    finally:
+        written = dev.is_file()
+        if written:
+            dev.unlink()
+    assert not written, f"wrote {dev}"
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr[-2000:]
+    assert "error:" in proc.stderr and words in proc.stderr, proc.stderr
+    assert _snapshot(tmp_path) == before  # nothing written, nothing replaced
+
+
+def test_good_arguments_pass_the_checks():
+    proc = _run(["benchmarks/conditioning.py", "--step-deg", "90"])  # a 4 x 4 grid: instant
+    assert proc.returncode == 0, proc.stderr
+    assert len(proc.stdout.splitlines()) == 6  # the header and the five orbit radii
