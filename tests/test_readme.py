@@ -41,3 +41,18 @@ def test_ci_runs_the_readme_install_block_and_commands_line_for_line():
     for line in wanted:
         assert line in ci[position + 1 :], f".ci/run does not run the README's {line!r} (in order)"
         position = ci.index(line, position + 1)
+
+
+def test_video_block_writes_the_episode_it_names(tmp_path):
+    """The README's "Recording a video" block, run as written in an empty folder, writes videos/edt-episode-0.mp4."""
+    import pytest
+
+    pytest.importorskip("moviepy", reason="the [video] extra is not installed")
+    code = re.search(r"```python\n(.*?)```", _section((ROOT / "README.md").read_text(), "Recording a video"), re.S)
+    assert code
+    proc = subprocess.run(
+        [sys.executable, "-c", code.group(1)], cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False
+    )
+    assert proc.returncode == 0, proc.stderr
+    video = tmp_path / "videos" / "edt-episode-0.mp4"
+    assert video.is_file() and video.stat().st_size > 1000
