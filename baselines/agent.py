@@ -17,13 +17,26 @@ config) and only the weights are read: the zip's ``policy.pth`` through
 ``torch.load(weights_only=True)``.  Normalisation statistics are an ``.npz``
 read with ``allow_pickle=False``.  Every path in the config is resolved inside
 the model's own folder (no absolute paths, no ``..``, no symlink leaving it).
+
+Resources: a model file cannot exhaust the evaluator.  Before anything is allocated, the sizes are
+bounded -- the files on disk (:data:`MAX_CONFIG_BYTES`, :data:`MAX_MODEL_BYTES`), the zip's central
+directory (:data:`MAX_ZIP_ENTRIES` entries) and the uncompressed size of ``policy.pth`` it declares
+(:data:`MAX_WEIGHTS_BYTES`; zipfile never inflates a member beyond its declared size), the network's
+shape (:data:`MAX_LAYERS` hidden layers of at most :data:`MAX_WIDTH` units, :data:`MAX_PARAMETERS`
+parameters counted from ``net_arch`` and the spaces, :data:`MAX_CRITICS` critics) and the episode of its
+environment (:data:`MAX_MODEL_EPISODE_STEPS` control steps).  After loading, the weights must be finite,
+the normalisation statistics finite with var > 0 and of the observation's shape, and present when the
+config says the model was trained on normalised observations; the config's ``scenario`` label must
+describe its ``env_kwargs`` (the scenario of that name builds the same environment).
 """
 
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import math
+import struct
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -35,17 +48,29 @@ from edt_gym.wrappers import combine_actions
 
 __all__ = [
     "ACTIVATIONS",
+    "MAX_CONFIG_BYTES",
+    "MAX_CRITICS",
+    "MAX_LAYERS",
+    "MAX_MODEL_BYTES",
+    "MAX_MODEL_EPISODE_STEPS",
+    "MAX_NORMALIZER_BYTES",
+    "MAX_PARAMETERS",
+    "MAX_WEIGHTS_BYTES",
+    "MAX_WIDTH",
+    "MAX_ZIP_ENTRIES",
     "POLICY_CLASSES",
     "POLICY_KWARGS",
     "RESIDUAL_BASES",
     "ObsNormalizer",
     "TrainedAgent",
+    "check_scenario_label",
     "config_path",
     "env_config_of",
     "env_kwargs_from_json",
     "load_agent",
     "load_obs_normalizer",
     "make_base_policy",
+    "network_parameters",
     "policy_kwargs_from_config",
     "policy_kwargs_to_config",
     "read_config",
@@ -68,6 +93,29 @@ ACTIVATIONS = ("ReLU", "Tanh", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid")
 
 NORMALIZER_KEYS = ("mean", "var", "count", "epsilon", "clip_obs")
 
+# Bounds of a loaded model (module docstring); the shipped models are far below them (largest: sac-saturated,
+# 3.1 MB on disk, policy.pth 1.4 MB, 2 x 256 units, 348 424 parameters, 498 steps per episode).
+#: Largest model config (JSON), bytes.
+MAX_CONFIG_BYTES = 1 << 20
+#: Largest model zip on disk, bytes.
+MAX_MODEL_BYTES = 256 << 20
+#: Most entries in a model zip's central directory (an SB3 zip has 6 to 8).
+MAX_ZIP_ENTRIES = 64
+#: Largest uncompressed ``policy.pth`` (declared in the zip's directory), bytes.
+MAX_WEIGHTS_BYTES = 128 << 20
+#: Largest normalisation-statistics file, on disk and uncompressed, bytes.
+MAX_NORMALIZER_BYTES = 1 << 20
+#: Most hidden layers in one network of ``net_arch``.
+MAX_LAYERS = 32
+#: Most units in one hidden layer.
+MAX_WIDTH = 4096
+#: Most parameters of the whole policy (actor, critics and target networks), counted from ``net_arch``.
+MAX_PARAMETERS = 20_000_000
+#: Most critics (``n_critics``) of SAC / TD3.
+MAX_CRITICS = 16
+#: Most control steps of an episode of a model's environment (the shipped ones have 498 or 125).
+MAX_MODEL_EPISODE_STEPS = 100_000
+
 
 def _is_real(v: Any) -> bool:
     return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
@@ -75,7 +123,11 @@ def _is_real(v: Any) -> bool:
 
 def _check_net_arch(v: Any) -> bool:
     def layers(x: Any) -> bool:
-        return isinstance(x, list) and all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in x)
+        return (
+            isinstance(x, list)
+            and len(x) <= MAX_LAYERS
+            and all(isinstance(n, int) and not isinstance(n, bool) and 0 < n <= MAX_WIDTH for n in x)
+        )
 
     if isinstance(v, dict):
         return bool(v) and set(v) <= {"pi", "qf", "vf"} and all(layers(x) for x in v.values())
@@ -84,7 +136,10 @@ def _check_net_arch(v: Any) -> bool:
 
 #: ``policy_kwargs`` keys a config (and ``train.py``'s hyperparameters) may use, with their checks.
 POLICY_KWARGS: dict[str, tuple[str, Any]] = {
-    "net_arch": ("a list of positive ints or a dict of such lists (pi, qf, vf)", _check_net_arch),
+    "net_arch": (
+        f"a list of at most {MAX_LAYERS} ints in [1, {MAX_WIDTH}] or a dict of such lists (pi, qf, vf)",
+        _check_net_arch,
+    ),
     "activation_fn": (f"one of {', '.join(ACTIVATIONS)}", lambda v: v in ACTIVATIONS),
     "log_std_init": ("a finite number", _is_real),
     "use_sde": ("a bool", lambda v: isinstance(v, bool)),
@@ -94,7 +149,10 @@ POLICY_KWARGS: dict[str, tuple[str, Any]] = {
     "ortho_init": ("a bool", lambda v: isinstance(v, bool)),
     "share_features_extractor": ("a bool", lambda v: isinstance(v, bool)),
     "clip_mean": ("a positive number", lambda v: _is_real(v) and v > 0),
-    "n_critics": ("a positive int", lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0),
+    "n_critics": (
+        f"an int in [1, {MAX_CRITICS}]",
+        lambda v: isinstance(v, int) and not isinstance(v, bool) and 0 < v <= MAX_CRITICS,
+    ),
 }
 
 
@@ -208,11 +266,16 @@ def read_config(cfg_file: str | Path) -> dict[str, Any]:
     """Read and validate a model config (``ValueError`` naming the file and the key on any defect)."""
     cfg_file = Path(cfg_file)
     try:
+        size = cfg_file.stat().st_size
+        if size > MAX_CONFIG_BYTES:
+            raise ValueError(f"config {str(cfg_file)!r} has {size:,} bytes, more than {MAX_CONFIG_BYTES:,}")
         config = json.loads(cfg_file.read_text())
     except (OSError, UnicodeDecodeError) as e:
         raise ValueError(f"cannot read config {str(cfg_file)!r}: {e}") from None
     except json.JSONDecodeError as e:
         raise ValueError(f"config {str(cfg_file)!r} is not valid JSON: {e}") from None
+    except RecursionError:
+        raise ValueError(f"config {str(cfg_file)!r} is nested too deeply to be a model config") from None
     if not isinstance(config, dict):
         raise ValueError(f"config {str(cfg_file)!r} must be a JSON object, got {type(config).__name__}")
     for key, (what, ok) in _CONFIG_SCHEMA.items():
@@ -227,6 +290,13 @@ def read_config(cfg_file: str | Path) -> dict[str, Any]:
         raise ValueError(f"config {str(cfg_file)!r}: 'env_kwargs.max_current' must be a positive number")
     if config["residual"] == "model-following" and env["task"] != "track":
         raise ValueError(f"config {str(cfg_file)!r}: 'residual' model-following needs env_kwargs.task 'track'")
+    _check_episode_length(env, cfg_file)
+    hyper = config.get("hyperparams")
+    if isinstance(hyper, dict) and hyper.get("normalize") is True and config["vecnormalize"] is None:
+        raise ValueError(
+            f"config {str(cfg_file)!r}: 'hyperparams.normalize' says the model was trained on normalised "
+            "observations, but 'vecnormalize' is null (its statistics file is missing)"
+        )
     policy = config["policy"]
     for key in ("class", "policy_kwargs"):
         if key not in policy:
@@ -239,6 +309,55 @@ def read_config(cfg_file: str | Path) -> dict[str, Any]:
         )
     check_policy_kwargs(policy["policy_kwargs"], f"config {str(cfg_file)!r}: 'policy.policy_kwargs'")
     return config
+
+
+def _check_episode_length(env: dict[str, Any], cfg_file: Path) -> None:
+    """At most :data:`MAX_MODEL_EPISODE_STEPS` control steps per episode of the config's ``env_kwargs``."""
+    from edt_gym.env import NOMINAL_PERIOD
+
+    orbits, dt = env.get("episode_orbits", 2.0), env.get("dt", 30.0)
+    if not (_is_real(orbits) and orbits > 0):
+        raise ValueError(f"config {str(cfg_file)!r}: 'env_kwargs.episode_orbits' must be a positive number")
+    if not (_is_real(dt) and dt > 0):
+        raise ValueError(f"config {str(cfg_file)!r}: 'env_kwargs.dt' must be a positive number")
+    steps = orbits * NOMINAL_PERIOD / dt  # edt_gym.env.episode_steps before its ceil (which overflows at inf)
+    if not steps <= MAX_MODEL_EPISODE_STEPS:
+        raise ValueError(
+            f"config {str(cfg_file)!r}: 'env_kwargs.episode_orbits' {orbits:g} at dt {dt:g} s makes more than "
+            f"{MAX_MODEL_EPISODE_STEPS:,} control steps per episode"
+        )
+
+
+def check_scenario_label(config: dict[str, Any], cfg_file: str | Path) -> None:
+    """The config's ``scenario`` must name a scenario that builds the environment of its ``env_kwargs``.
+
+    ``ValueError`` naming both (and the first differing argument) otherwise: a model must not be reported
+    under a scenario it was not trained on.
+    """
+    import gymnasium as gym
+
+    from edt_gym import scenarios
+
+    label, env = config["scenario"], config["env_kwargs"]
+    where = f"config {str(cfg_file)!r}"
+    inner = env.get("scenario", label)
+    if inner != label:
+        raise ValueError(f"{where}: 'scenario' {label!r} contradicts 'env_kwargs.scenario' {inner!r}")
+    if label not in scenarios.SCENARIOS:
+        raise ValueError(f"{where}: 'scenario' {label!r} is not a known scenario ({', '.join(scenarios.SCENARIOS)})")
+    try:
+        saved = gym.make("EDTDoublePendulum-v0", **env_kwargs_from_json(env, where))
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{where}: invalid 'env_kwargs': {e}") from None
+    mine, theirs = env_config_of(saved), env_config_of(scenarios.make(label))
+    saved.close()
+    diff = [k for k in sorted(set(mine) | set(theirs)) if mine.get(k) != theirs.get(k)]
+    if diff:
+        key = diff[0]
+        raise ValueError(
+            f"{where}: 'scenario' {label!r} contradicts its 'env_kwargs' ({key}: {mine.get(key)!r} in the config, "
+            f"{theirs.get(key)!r} in scenario {label!r})"
+        )
 
 
 #: Environment arguments saved only when they differ from the paper's defaults (older configs lack them).
@@ -325,14 +444,57 @@ def agent_spaces(config: dict[str, Any]):
     return obs_space, spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
 
+#: SB3's ``net_arch`` when a policy's ``policy_kwargs`` give none.
+_DEFAULT_NET_ARCH = {"ppo": [64, 64], "sac": [256, 256], "td3": [400, 300]}
+
+
+def network_parameters(algo: str, policy_kwargs: dict[str, Any], obs_dim: int, act_dim: int) -> int:
+    """The number of parameters of the SB3 policy ``algo`` builds from checked ``policy_kwargs`` for
+    observations of ``obs_dim`` and actions of ``act_dim`` entries (all its networks: PPO's actor and value
+    net; SAC's / TD3's actor, ``n_critics`` critics and their target copies; TD3's target actor), computed
+    from the shape alone so that a network too large to build is refused before any allocation.
+    """
+    arch = policy_kwargs.get("net_arch", _DEFAULT_NET_ARCH[algo])
+    if isinstance(arch, dict):
+        pi, vf, qf = arch.get("pi", []), arch.get("vf", []), arch.get("qf", [])
+    else:
+        pi = vf = qf = arch
+
+    def mlp(n_in: int, layers: list[int], n_out: int) -> int:
+        sizes = [n_in, *layers] + ([n_out] if n_out else [])
+        return sum((a + 1) * b for a, b in itertools.pairwise(sizes))
+
+    latent_pi = pi[-1] if pi else obs_dim
+    # the log-std of the action noise: gSDE's (latent, act) or (latent, 1) matrix, else PPO's vector / SAC's head
+    sde = latent_pi * (act_dim if policy_kwargs.get("full_std", True) else 1)
+    use_sde = bool(policy_kwargs.get("use_sde", False))
+    if algo == "ppo":
+        return mlp(obs_dim, pi, act_dim) + mlp(obs_dim, vf, 1) + (sde if use_sde else act_dim)
+    critics = 2 * int(policy_kwargs.get("n_critics", 2)) * mlp(obs_dim + act_dim, qf, 1)  # critics + targets
+    if algo == "sac":
+        log_std = sde if use_sde else (latent_pi + 1) * act_dim
+        return mlp(obs_dim, pi, 0) + (latent_pi + 1) * act_dim + log_std + critics  # mu and log_std heads
+    return 2 * mlp(obs_dim, pi, act_dim) + critics  # td3: actor and its target
+
+
 def build_policy(config: dict[str, Any], where: str = "config"):
-    """An untrained SB3 policy network of the config's class and ``policy_kwargs`` (allow-listed, no pickle)."""
+    """An untrained SB3 policy network of the config's class and ``policy_kwargs`` (allow-listed, no pickle).
+
+    ``ValueError`` if it would have more than :data:`MAX_PARAMETERS` parameters (counted before building it).
+    """
     import importlib
 
     module, name = POLICY_CLASSES[config["algo"]][config["policy"]["class"]].split(":")
     cls = getattr(importlib.import_module(module), name)
     obs_space, act_space = agent_spaces(config)
-    kwargs = policy_kwargs_from_config(config["policy"]["policy_kwargs"], f"{where}: 'policy.policy_kwargs'")
+    checked = check_policy_kwargs(config["policy"]["policy_kwargs"], f"{where}: 'policy.policy_kwargs'")
+    count = network_parameters(config["algo"], checked, obs_space.shape[0], act_space.shape[0])
+    if count > MAX_PARAMETERS:
+        raise ValueError(
+            f"{where}: 'policy.policy_kwargs' net_arch {checked.get('net_arch')} makes {count:,} parameters, "
+            f"more than {MAX_PARAMETERS:,}"
+        )
+    kwargs = policy_kwargs_from_config(checked, f"{where}: 'policy.policy_kwargs'")
     try:
         return cls(obs_space, act_space, lambda _: 0.0, **kwargs)
     except (TypeError, ValueError, AssertionError) as e:
@@ -343,11 +505,22 @@ def load_policy_weights(policy: Any, zip_path: Path) -> None:
     """Load ``policy.pth`` of an SB3 zip into ``policy`` (``torch.load(weights_only=True)``; ``data`` is not read)."""
     import torch as th
 
+    where = f"model {str(zip_path)!r}"
     try:
+        size = zip_path.stat().st_size
+        if size > MAX_MODEL_BYTES:
+            raise ValueError(f"{where} has {size:,} bytes, more than {MAX_MODEL_BYTES:,}")
+        _check_zip_directory(zip_path, where)
         with zipfile.ZipFile(zip_path) as zf:
-            raw = zf.read("policy.pth")
-    except (zipfile.BadZipFile, KeyError, OSError) as e:
-        raise ValueError(f"model {str(zip_path)!r} is not an SB3 zip with a policy.pth entry: {e}") from None
+            info = zf.getinfo("policy.pth")
+            if info.file_size > MAX_WEIGHTS_BYTES:
+                raise ValueError(
+                    f"{where}: policy.pth declares {info.file_size:,} bytes uncompressed, more than "
+                    f"{MAX_WEIGHTS_BYTES:,}"
+                )
+            raw = zf.read(info)
+    except (zipfile.BadZipFile, KeyError, OSError, EOFError, NotImplementedError, RuntimeError) as e:
+        raise ValueError(f"{where} is not an SB3 zip with a policy.pth entry: {e}") from None
     try:
         state = th.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises UnpicklingError, RuntimeError, ... on bad data
@@ -357,7 +530,30 @@ def load_policy_weights(policy: Any, zip_path: Path) -> None:
     except (RuntimeError, TypeError, KeyError) as e:
         first = str(e).strip().splitlines()[0]
         raise ValueError(f"model {str(zip_path)!r}: weights do not fit the network of its config: {first}") from None
+    for key, tensor in policy.state_dict().items():
+        if tensor.is_floating_point() and not bool(th.isfinite(tensor).all()):
+            raise ValueError(f"model {str(zip_path)!r}: weight {key!r} of policy.pth is not finite (NaN or inf)")
     policy.set_training_mode(False)
+
+
+def _check_zip_directory(path: Path, where: str) -> None:
+    """The zip's end-of-central-directory record announces at most :data:`MAX_ZIP_ENTRIES` entries (read before
+    ``zipfile`` parses, and allocates, the whole directory); ``ValueError`` otherwise or without the record."""
+    tail_len = 22 + 0xFFFF  # the record (22 bytes) and at most a 64 KiB comment
+    with open(path, "rb") as f:
+        f.seek(0, 2)
+        size = f.tell()
+        f.seek(max(0, size - tail_len))
+        tail = f.read()
+    start = tail.rfind(b"PK\x05\x06")
+    if start < 0 or len(tail) - start < 22:
+        raise ValueError(f"{where} is not a zip file (no end-of-central-directory record)")
+    entries, directory = struct.unpack("<HI", tail[start + 10 : start + 16])
+    if entries > MAX_ZIP_ENTRIES or directory > MAX_ZIP_ENTRIES * 1024:  # also catches ZIP64's 0xFFFF markers
+        raise ValueError(
+            f"{where}: its zip directory lists {entries:,} entries in {directory:,} bytes, more than "
+            f"{MAX_ZIP_ENTRIES} entries / {MAX_ZIP_ENTRIES * 1024:,} bytes"
+        )
 
 
 class ObsNormalizer:
@@ -402,17 +598,38 @@ def save_obs_normalizer(vec_normalize: Any, path: str | Path) -> None:
 def load_obs_normalizer(path: str | Path, obs_dim: int) -> ObsNormalizer:
     """Read statistics written by :func:`save_obs_normalizer` (``allow_pickle=False``; ``ValueError`` if malformed)."""
     path = Path(path)
+    where = f"normalisation file {str(path)!r}"
     try:
+        size = path.stat().st_size
+        if size > MAX_NORMALIZER_BYTES:
+            raise ValueError(f"{where} has {size:,} bytes, more than {MAX_NORMALIZER_BYTES:,}")
+        _check_zip_directory(path, where)
+        with zipfile.ZipFile(path) as zf:
+            declared = sum(i.file_size for i in zf.infolist())
+        if declared > MAX_NORMALIZER_BYTES:
+            raise ValueError(f"{where} declares {declared:,} bytes uncompressed, more than {MAX_NORMALIZER_BYTES:,}")
         with np.load(path, allow_pickle=False) as data:
             values = {k: np.asarray(data[k], dtype=np.float64) for k in NORMALIZER_KEYS}
     except KeyError as e:
-        raise ValueError(f"normalisation file {str(path)!r} lacks {e}") from None
-    except (OSError, ValueError, zipfile.BadZipFile) as e:
-        raise ValueError(f"normalisation file {str(path)!r} is not a plain .npz: {e}") from None
+        raise ValueError(f"{where} lacks {e}") from None
+    except (OSError, ValueError, EOFError, MemoryError, TypeError, zipfile.BadZipFile) as e:
+        if isinstance(e, ValueError) and str(e).startswith(where):
+            raise
+        raise ValueError(f"{where} is not a plain .npz: {e}") from None
     if values["mean"].shape != (obs_dim,) or values["var"].shape != (obs_dim,):
-        raise ValueError(f"normalisation file {str(path)!r}: mean/var must have shape ({obs_dim},)")
-    if not all(np.all(np.isfinite(v)) for v in values.values()) or np.any(values["var"] < 0):
-        raise ValueError(f"normalisation file {str(path)!r}: statistics must be finite, var >= 0")
+        raise ValueError(
+            f"{where}: mean/var must have the observation's shape ({obs_dim},), got {values['mean'].shape} / "
+            f"{values['var'].shape}"
+        )
+    for key in ("count", "epsilon", "clip_obs"):
+        if values[key].shape != ():
+            raise ValueError(f"{where}: {key!r} must be a scalar, got shape {values[key].shape}")
+    if not all(np.all(np.isfinite(v)) for v in values.values()):
+        raise ValueError(f"{where}: statistics must be finite (no NaN or inf)")
+    if np.any(values["var"] <= 0):
+        raise ValueError(f"{where}: var must be > 0 (a zero variance scales its entry by 1 / sqrt(epsilon))")
+    if values["epsilon"] < 0 or values["clip_obs"] <= 0 or values["count"] <= 0:
+        raise ValueError(f"{where}: epsilon must be >= 0, clip_obs and count > 0")
     return ObsNormalizer(
         values["mean"], values["var"], float(values["count"]), float(values["epsilon"]), float(values["clip_obs"])
     )
@@ -469,6 +686,7 @@ def load_agent(path: str | Path) -> TrainedAgent:
     if not cfg_file.is_file():
         raise ValueError(f"model {str(path)!r} has no config {str(cfg_file)!r} beside it (saved by train.py)")
     config = read_config(cfg_file)
+    check_scenario_label(config, cfg_file)
     normalizer = None
     if config["vecnormalize"] is not None:
         stats = resolve_inside(path.parent, config["vecnormalize"], "vecnormalize", cfg_file)

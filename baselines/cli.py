@@ -45,6 +45,8 @@ __all__ = ["CLIError", "build_parser", "command_env", "command_paper", "main", "
 
 MAX_SEED = 2**62
 _NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
+#: The table's column of the energy the supplies delivered (only with a circuit, docs/model.md E2).
+SUPPLY_ENERGY_COLUMN = "supply energy [J]"
 #: Environment arguments shown on the "environment:" line.
 KEY_KWARGS = ("task", "max_current", "dt", "episode_orbits", "initial_state", "observation_noise", "param_spread")
 
@@ -54,11 +56,38 @@ class CLIError(Exception):
 
 
 # ------------------------------------------------------------------ outputs
+def _check_name(value: str | Path, what: str) -> Path:
+    """A path given on the command line: not empty (``Path("")`` would silently mean the current folder)."""
+    if not str(value).strip():
+        raise CLIError(f"{what}: empty path; give a file or folder name")
+    return Path(value)
+
+
+def _file_ancestor(path: Path) -> Path | None:
+    """The nearest existing ancestor of ``path`` that is not a directory (``path`` would lie under a file)."""
+    for parent in path.absolute().parents:
+        if parent.exists():
+            return None if parent.is_dir() else parent
+    return None
+
+
+def _probe_writable(folder: Path, what: str, path: Path) -> None:
+    """Create and remove an anonymous file in ``folder`` (``os.access`` says yes to root on /proc, for one)."""
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as e:
+        raise CLIError(f"cannot write {what} {str(path)!r} in {str(folder)!r}: {e.strerror or e}") from None
+
+
 def prepare_dir(value: str | Path, what: str) -> Path:
     """Create directory ``value`` (and parents) and check that files can be written in it; CLIError otherwise."""
-    path = Path(value)
+    path = _check_name(value, what)
     if path.exists() and not path.is_dir():
         raise CLIError(f"{what} {str(path)!r} exists and is not a directory")
+    blocker = _file_ancestor(path)
+    if blocker is not None:
+        raise CLIError(f"{what} {str(path)!r} lies under {str(blocker)!r}, which is a file, not a directory")
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=path):
@@ -68,16 +97,38 @@ def prepare_dir(value: str | Path, what: str) -> Path:
     return path
 
 
-def check_new_file(path: Path, what: str, overwrite: bool) -> None:
-    """A file about to be written: its folder must exist and be writable, and it must not exist unless
-    ``overwrite`` (another run's results are never replaced silently)."""
+def check_new_file(path: str | Path, what: str, overwrite: bool) -> Path:
+    """A file about to be written: named, its folder existing and writable (checked by creating a file there),
+    not a directory, not under a file, and not existing unless ``overwrite`` (another run's results are never
+    replaced silently); an existing one must be a regular file (a FIFO or device would block or vanish)."""
+    path = _check_name(path, what)
     if path.is_dir():
         raise CLIError(f"{what} {str(path)!r} is a directory; give a file name")
-    parent = path.resolve().parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK):
-        raise CLIError(f"cannot write {what} {str(path)!r}: directory {str(parent)!r} missing or not writable")
-    if path.exists() and not overwrite:
-        raise CLIError(f"{what} {str(path)!r} exists; pass --overwrite to replace it")
+    blocker = _file_ancestor(path)
+    if blocker is not None:
+        raise CLIError(f"{what} {str(path)!r} lies under {str(blocker)!r}, which is a file, not a directory")
+    if path.is_symlink() and not path.exists():
+        raise CLIError(f"{what} {str(path)!r} is a symlink to a missing file; give the target's name")
+    parent = path.absolute().parent
+    if not parent.is_dir():
+        raise CLIError(f"cannot write {what} {str(path)!r}: directory {str(parent)!r} does not exist")
+    _probe_writable(parent, what, path)
+    if path.exists():
+        if not overwrite:
+            raise CLIError(f"{what} {str(path)!r} exists; pass --overwrite to replace it")
+        if not path.is_file():
+            raise CLIError(f"{what} {str(path)!r} exists and is not a regular file")
+    return path
+
+
+def check_distinct(outputs: Sequence[tuple[str, Path]]) -> None:
+    """No two outputs of one command are the same file (one would overwrite the other); ``(what, path)`` pairs."""
+    seen: dict[str, str] = {}
+    for what, path in outputs:
+        key = os.path.normcase(str(path.resolve()))
+        if key in seen:
+            raise CLIError(f"{what} {str(path)!r} is the same file as {seen[key]}; give them different names")
+        seen[key] = f"{what} {str(path)!r}"
 
 
 # --------------------------------------------------------------------- paper
@@ -103,6 +154,7 @@ def command_paper(out: Path, orbits: float, console, overwrite: bool = False) ->
     out = prepare_dir(out, "--out")
     for path in paper_outputs(out):
         check_new_file(path, "output file", overwrite)
+    check_distinct([("output file", path) for path in paper_outputs(out)])
     results: dict[str, Any] = {}
     sampled: dict[str, Any] = {}
     for kind in PAPER_KINDS:
@@ -182,6 +234,8 @@ def env_kwargs_from_config(config: dict[str, Any], source: str) -> dict[str, Any
 
 
 def _probe(env_kwargs: dict[str, Any], source: str) -> dict[str, Any]:
+    """The resolved config of the environment of ``env_kwargs``, with its observation length under
+    ``"observation_size"`` (not an environment argument: popped by the caller before comparing configs)."""
     import gymnasium as gym
 
     import edt_gym  # noqa: F401  (registers the environment)
@@ -191,21 +245,59 @@ def _probe(env_kwargs: dict[str, Any], source: str) -> dict[str, Any]:
     except (TypeError, ValueError) as e:
         raise CLIError(f"{source}: invalid environment arguments: {e}") from None
     cfg = env_config(env)
+    cfg["observation_size"] = int(env.observation_space.shape[0])
     env.close()
     return cfg
 
 
 def _describe(cfg: dict[str, Any]) -> str:
+    """The "environment:" line's arguments; on the realistic plant (docs/model.md E1-E3) also its field and
+    circuit (angles in degrees, power in W, resistivity in Ohm m, cross-section in m^2)."""
     parts = []
     for key in KEY_KWARGS:
         v = cfg[key]
         unit = {"max_current": " A", "dt": " s"}.get(key, "")
         parts.append(f"{key}={v:g}{unit}" if isinstance(v, float) else f"{key}={v}")
-    return ", ".join(parts)
+    text = ", ".join(parts)
+    field, circuit = cfg.get("field"), cfg.get("circuit")
+    if field is None and circuit is None and not cfg.get("random_pole_phase"):
+        return text
+    extra = []
+    if field is not None or cfg.get("random_pole_phase"):
+        f = field or {}
+        angles = ", ".join(
+            f"{k}={math.degrees(f.get(k, 0.0)):.4g} deg" for k in ("inclination", "node", "perigee_argument", "tilt")
+        )
+        pole = (
+            "random per episode"
+            if cfg.get("random_pole_phase")
+            else f"{math.degrees(f.get('pole_phase', 0.0)):.4g} deg"
+        )
+        extra.append(f"field: tilted dipole, {angles}, pole_phase {pole}")
+    if circuit is not None:
+        power = circuit["max_power"]
+        extra.append(
+            f"circuit: max_power={'unlimited' if power is None or power == math.inf else f'{power:g} W'}, "
+            f"resistivity={circuit['resistivity']:g} Ohm m, area={circuit['area']:g} m^2, "
+            f"corotation={circuit['corotation']}, plasma bound={circuit['plasma']}"
+        )
+    return f"{text}; realistic model (docs/model.md E1-E3): " + "; ".join(extra)
 
 
 def _differences(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
-    return [k for k in a if a.get(k) != b.get(k)]
+    """Keys whose values differ, those of ``a`` first (a key missing on one side has its default there)."""
+    keys = list(a) + [k for k in b if k not in a]
+    return [k for k in keys if a.get(k) != b.get(k)]
+
+
+#: Environment arguments named, not shown with their values, in a cross-scenario warning (mappings).
+_NAMED_ONLY = ("params", "random_ranges", "param_spread", "field", "circuit")
+
+
+def _change(key: str, model: dict[str, Any], evaluated: dict[str, Any]) -> str:
+    if key in _NAMED_ONLY:
+        return key
+    return f"{key} {model.get(key, 'default')} -> {evaluated.get(key, 'default')}"
 
 
 def resolve_environment(
@@ -229,6 +321,7 @@ def resolve_environment(
         kwargs = env_kwargs_from_config(raw, f"model {path!r}")
         name = config.get("scenario") or raw.get("scenario") or kwargs.get("task", "stabilize")
         model_envs[path] = (str(name), kwargs, _probe(kwargs, f"config of model {path!r}"))
+    sizes = {path: env[2].pop("observation_size") for path, env in model_envs.items()}
 
     if scenario is not None:
         try:
@@ -249,6 +342,8 @@ def resolve_environment(
         task = task or "stabilize"
         name, kwargs = task, {"task": task}
         resolved = _probe(kwargs, f"task {task!r}")
+    resolved = dict(resolved)
+    size = resolved.pop("observation_size", None)
 
     for path, (m_name, _, m_cfg) in model_envs.items():
         if m_cfg["task"] != resolved["task"]:
@@ -256,11 +351,17 @@ def resolve_environment(
                 f"model {path!r} was trained for task {m_cfg['task']!r}, not {resolved['task']!r} "
                 "(its observations differ)"
             )
+        if size is not None and sizes[path] != size:
+            raise CLIError(
+                f"model {path!r} was trained on {m_name!r}, whose observations have {sizes[path]} entries; "
+                f"{name!r} gives {size} (the realistic plant adds the current bounds and the field phase): "
+                "it cannot be evaluated there"
+            )
         diff = _differences(m_cfg, resolved)
         if diff:
             warnings.append(
                 f"model {path!r} was trained on {m_name!r}, evaluated on {name!r}: "
-                + ", ".join(k if k in ("params", "random_ranges") else f"{k} {m_cfg[k]} -> {resolved[k]}" for k in diff)
+                + ", ".join(_change(k, m_cfg, resolved) for k in diff)
             )
     return name, kwargs, resolved, warnings
 
@@ -292,6 +393,9 @@ def parse_policy_options(items: Sequence[str], policies: Sequence[str]) -> dict[
                 value = float(value) if _NUMBER.fullmatch(value.strip()) else value
             except ValueError:
                 pass
+        default = options[key]
+        if isinstance(value, float) and value.is_integer() and type(default) is int:
+            value = int(value)  # samples=1e4 for an integer option: the whole number it writes
         out.setdefault(name, {})[key] = value
     return out
 
@@ -300,14 +404,19 @@ def _check_config_json(model: str) -> None:
     """The model's config must be a JSON object (named in the error if not), before loading any weights."""
     from baselines import agent
 
-    locate = getattr(agent, "config_path", lambda p: Path(p).with_suffix(".json"))
-    config = Path(locate(model))
+    config = agent.config_path(model)
     if not config.is_file():
         return  # load_agent reports the missing config
     try:
+        size = config.stat().st_size
+        if size > agent.MAX_CONFIG_BYTES:
+            raise CLIError(
+                f"config {str(config)!r} of model {model!r} has {size:,} bytes, more than {agent.MAX_CONFIG_BYTES:,}"
+            )
         data = json.loads(config.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise CLIError(f"config {str(config)!r} of model {model!r} is not valid JSON: {e}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+        why = "nested too deeply" if isinstance(e, RecursionError) else str(e)
+        raise CLIError(f"config {str(config)!r} of model {model!r} is not valid JSON: {why}") from None
     if not isinstance(data, dict):
         raise CLIError(f"config {str(config)!r} of model {model!r} is not a JSON object")
 
@@ -326,7 +435,7 @@ def _load_models(names: Sequence[str]) -> dict[str, Any]:
         _check_config_json(name)
         try:
             agent = load_agent(name)
-        except (ValueError, KeyError, TypeError, OSError) as e:
+        except (ValueError, KeyError, TypeError, OSError, OverflowError) as e:
             raise CLIError(f"cannot load model {name!r}: {type(e).__name__}: {e}") from None
         if not isinstance(getattr(agent, "config", None), dict):
             raise CLIError(f"model {name!r}: its config is not an object")
@@ -347,9 +456,8 @@ def command_env(args, console) -> dict[str, Any]:
     if len(set(args.policy)) != len(args.policy):
         raise CLIError("a --policy is given twice")
     options = parse_policy_options(args.policy_option, args.policy)
-    if args.json:
-        check_new_file(Path(args.json), "--json file", args.overwrite)
-    out = prepare_dir(args.out, "--out") if args.out else None
+    report_file = check_new_file(args.json, "--json file", args.overwrite) if args.json is not None else None
+    out = prepare_dir(args.out, "--out") if args.out is not None else None
 
     agents = _load_models(args.policy)
     where, env_kwargs, resolved, warnings = resolve_environment(
@@ -358,6 +466,8 @@ def command_env(args, console) -> dict[str, Any]:
     figure = out / f"env-{where}.png" if out is not None else None
     if figure is not None:
         check_new_file(figure, "figure", args.overwrite)
+    outputs = [("--json file", report_file), ("figure", figure)]
+    check_distinct([(what, path) for what, path in outputs if path is not None])
     task = resolved["task"]
     policies = {}
     for name in args.policy:
@@ -372,7 +482,7 @@ def command_env(args, console) -> dict[str, Any]:
             policies[name] = make_policy(
                 name, resolved["max_current"], task=task, seed=args.seed, env_kwargs=env_kwargs, **opts
             )
-        except (TypeError, ValueError) as e:
+        except (TypeError, ValueError, OverflowError) as e:
             raise CLIError(f"policy {name!r}: {e}") from None
 
     # soft_wrap: these lines name paths and are grepped; the console must not break them at its width
@@ -408,23 +518,26 @@ def command_env(args, console) -> dict[str, Any]:
         report["policies"][name] = summary
         firsts[name] = results[0].trace
     table = Table(title=f"{where}: {args.episodes} episodes, seeds {args.seed}…{args.seed + args.episodes - 1}")
-    for col in ("policy", "return (mean ± std)", "final error [rad]", "settling [s]", "peak |I| [A]", "∫I² dt [A²s]"):
+    circuit = resolved.get("circuit") is not None  # the supplies' energy is a figure of the realistic plant
+    columns = ["policy", "return (mean ± std)", "final error [rad]", "settling [s]", "peak |I| [A]", "∫I² dt [A²s]"]
+    columns += [SUPPLY_ENERGY_COLUMN] if circuit else []
+    for col in (*columns, "success"):
         table.add_column(escape(col), justify="right" if col != "policy" else "left")
-    table.add_column("success", justify="right")
     for name, s in report["policies"].items():
-        table.add_row(
+        cells = [
             escape(name),
             f"{s['mean_return']:.1f} ± {s['std_return']:.1f}",
             _fmt(s["mean_final_error"]),
             _fmt(s["mean_settling_time"], 4),
             _fmt(s["mean_peak_current"]),
             _fmt(s["mean_current_sq_integral"]),
-            f"{100 * s['success_rate']:.0f} %",
-        )
+        ]
+        cells += [_fmt(s.get("mean_supply_energy"))] if circuit else []
+        table.add_row(*cells, f"{100 * s['success_rate']:.0f} %")
     console.print(table)
-    if args.json:
-        Path(args.json).write_text(json.dumps(report, indent=2))
-        console.print(escape(f"wrote {args.json}"), soft_wrap=True)
+    if report_file is not None:
+        report_file.write_text(json.dumps(report, indent=2))
+        console.print(escape(f"wrote {report_file}"), soft_wrap=True)
     if figure is not None:
         episode_figure(task, where, figure, firsts)
         console.print(escape(f"wrote {figure}"), soft_wrap=True)

@@ -14,7 +14,7 @@ from baselines.metrics import angle_errors
 from edt_gym.env import NOMINAL_PERIOD
 from edt_gym.simulate import SimulationResult
 
-__all__ = ["episode_figure", "paper_figure"]
+__all__ = ["BOUNDS_LABEL", "episode_figure", "paper_figure"]
 
 PAPER_TITLES = {
     "decoupling": "Decoupling control (paper Fig. 2): θ1 held at π, θ2 → 0",
@@ -74,11 +74,18 @@ def paper_figure(
     plt.close(fig)
 
 
-def episode_figure(task: str, where: str, path: Path, traces: dict[str, dict[str, np.ndarray]]) -> None:
-    """The angle errors and currents of each policy's first episode on the environment ``where``.
+#: Label (prefix) of the feasible-current lines of :func:`episode_figure` (the realistic plant's bounds).
+BOUNDS_LABEL = "feasible current"
+
+
+def episode_figure(task: str, where: str, path: Path, traces: dict[str, dict[str, np.ndarray]]):
+    """The angle errors and currents of each policy's first episode on the environment ``where``; the figure
+    (saved to ``path`` and closed) is returned.
 
     ``task``: "stabilize" or "track" (which angle errors); ``where``: the scenario name (or the task) shown
-    in the title; ``traces``: policy name -> trace of :class:`baselines.metrics.EpisodeMetrics`.
+    in the title; ``traces``: policy name -> trace of :class:`baselines.metrics.EpisodeMetrics`.  A trace
+    with ``bounds`` (the realistic plant's feasible currents, A) gets them drawn around its currents: thin
+    lines, dotted for tether 1, dash-dotted for tether 2, labelled ``BOUNDS_LABEL``.
     """
     plt = _pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(8, 9), sharex=True, constrained_layout=True)
@@ -90,6 +97,14 @@ def episode_figure(task: str, where: str, path: Path, traces: dict[str, dict[str
         axes[1].plot(t, err[:, 1], color=f"C{i}", label=name)
         axes[2].step(t, tr["u"][:, 0], where="pre", color=f"C{i}", lw=1.0, label=f"{name} I1")
         axes[2].step(t, tr["u"][:, 1], where="pre", color=f"C{i}", lw=1.0, ls="--", label=f"{name} I2")
+        bounds = tr.get("bounds")
+        if bounds is not None and len(bounds) == len(t):
+            for j, ls in enumerate((":", "-.")):
+                for side in (0, 1):  # lo, hi: one legend entry per tether
+                    label = f"{name} I{j + 1} {BOUNDS_LABEL}" if side == 0 else None
+                    axes[2].step(
+                        t, bounds[:, j, side], where="pre", color=f"C{i}", lw=0.6, ls=ls, alpha=0.7, label=label
+                    )
     axes[0].set_ylabel(f"{names[0]} [rad]")
     axes[1].set_ylabel(f"{names[1]} [rad]")
     axes[2].set_ylabel("current [A]")
@@ -101,3 +116,4 @@ def episode_figure(task: str, where: str, path: Path, traces: dict[str, dict[str
     fig.suptitle(f"First episode of each policy on {where!r} (task {task})", fontsize=11)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return fig

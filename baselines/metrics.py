@@ -70,7 +70,9 @@ def settling_time(t: np.ndarray, err: np.ndarray, tol: float = SETTLE_TOL) -> fl
 @dataclass
 class EpisodeMetrics:
     """One episode's figures (units in the module docstring); ``trace`` holds t (L+1,), x (L+1, 8),
-    xm (L+1, 4) and u (L+1, 2) (``u[k]``: the currents applied up to sample k), or is empty."""
+    xm (L+1, 4) and u (L+1, 2) (``u[k]``: the currents applied up to sample k), on the realistic plant also
+    bounds (L+1, 2, 2) (``bounds[k, j]``: lo, hi of tether j's feasible current over that step, A; ``bounds[0]``
+    nan), or is empty."""
 
     ret: float
     final_error: float

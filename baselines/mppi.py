@@ -39,6 +39,16 @@ generator, seeded by ``(seed, a hash of the episode's first observation)`` at it
 The same seed and the same episode therefore give the same actions whether the episode runs alone
 (``edt-eval env --sequential``) or as row b of a batch (the default batched evaluation), and
 whatever the other rows are.  ``seed=None`` draws fresh OS entropy (not reproducible).
+
+Bounds (checked by the constructor, ``ValueError`` naming the option): ``samples`` <= :data:`MAX_SAMPLES`,
+``horizon`` <= :data:`MAX_HORIZON`, ``iterations`` <= :data:`MAX_ITERATIONS`, ``sigma`` in
+[:data:`MIN_SIGMA`, :data:`MAX_SIGMA`], ``temperature`` and ``terminal_weight`` <= :data:`MAX_WEIGHT`;
+one decision steps at most :data:`MAX_ROWS_PER_DECISION` rollout rows (samples x horizon x iterations)
+per episode; and the planner's arrays for one episode (:attr:`MPPIPolicy.bytes_per_episode`: the
+perturbations, candidates and their temporaries, 4 x samples x horizon x 2 float64, plus samples
+transition rows) stay below :data:`MAX_MEMORY_BYTES`, which also bounds the batch
+(:attr:`MPPIPolicy.max_batch`; :func:`baselines.rollout.evaluate_batched` runs at most that many episodes
+at a time).
 """
 
 from __future__ import annotations
@@ -59,7 +69,35 @@ from edt_gym.kernel import pack_params
 from edt_gym.observation import DecodedObservation, decode_observation
 from edt_gym.params import EARTH_ROTATION_RATE
 
-__all__ = ["BASES", "MPPIPolicy"]
+__all__ = [
+    "BASES",
+    "MAX_HORIZON",
+    "MAX_ITERATIONS",
+    "MAX_MEMORY_BYTES",
+    "MAX_ROWS_PER_DECISION",
+    "MAX_SAMPLES",
+    "MAX_SIGMA",
+    "MAX_WEIGHT",
+    "MIN_SIGMA",
+    "MPPIPolicy",
+]
+
+#: Most candidate sequences per episode and iteration.
+MAX_SAMPLES = 100_000
+#: Longest planning horizon, control steps (40 orbits at 30 s).
+MAX_HORIZON = 10_000
+#: Most MPPI updates per decision.
+MAX_ITERATIONS = 100
+#: Most rollout rows stepped per decision and episode (samples x horizon x iterations; the default 7 680,
+#: at ~2e5 rows/s on one core 10^7 is about a minute per decision).
+MAX_ROWS_PER_DECISION = 10_000_000
+#: Largest memory of the planner's arrays over a batch of episodes, bytes.
+MAX_MEMORY_BYTES = 2 << 30
+#: Bounds of the perturbations' standard deviation, normalised action units (the candidates are clipped
+#: to +-2 action limits: a larger sigma only clips more; a smaller one underflows sigma^2).
+MIN_SIGMA, MAX_SIGMA = 1e-6, 10.0
+#: Largest temperature and terminal weight (larger ones overflow the costs to inf).
+MAX_WEIGHT = 1e6
 
 #: Names of the laws the candidates can be planned around (None or "none": plain MPPI on the actions;
 #: "auto": the task's paper law, decoupling for "stabilize", model-following for "track").
@@ -80,18 +118,28 @@ def _rollout_step(
     kernel(cfg, st, actions, active)
 
 
-def _check_int(name: str, value: object, low: int) -> int:
+def _check_int(name: str, value: object, low: int, high: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    if high is not None and value > high:
+        raise ValueError(f"{name} must be an integer in [{low}, {high:,}], got {value!r}")
     return int(value)
 
 
-def _check_float(name: str, value: object, positive: bool = True) -> float:
+def _check_float(
+    name: str, value: object, positive: bool = True, high: float | None = None, low: float | None = None
+) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name} must be a real number, got {value!r}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an int beyond the floats
+        v = math.inf
     if not math.isfinite(v) or (v <= 0.0 if positive else v < 0.0):
         raise ValueError(f"{name} must be finite and {'> 0' if positive else '>= 0'}, got {value!r}")
+    if (high is not None and v > high) or (low is not None and v < low):
+        lo = f"{low:g}" if low is not None else ("0 (excluded)" if positive else "0")
+        raise ValueError(f"{name} must be in [{lo}, {high:g}], got {value!r}")
     return v
 
 
@@ -104,16 +152,16 @@ class MPPIPolicy:
             ``env_kwargs()``): task, dt, max_current, episode_orbits, nominal ``params``, ... .  The
             planner copies its transition constants, nominal parameters and episode length; it
             ignores ``param_spread`` and ``observation_noise`` (it is not clairvoyant).
-        samples: candidate sequences K per episode and iteration (>= 2).
-        horizon: planning horizon H, control steps (>= 1; e.g. 30 steps of 30 s = 0.12 orbit).
-        sigma: standard deviation of the perturbations, normalised action units (> 0).
+        samples: candidate sequences K per episode and iteration (in [2, MAX_SAMPLES]).
+        horizon: planning horizon H, control steps (in [1, MAX_HORIZON]; e.g. 30 steps of 30 s = 0.12 orbit).
+        sigma: standard deviation of the perturbations, normalised action units (in [MIN_SIGMA, MAX_SIGMA]).
         temperature: lambda of the weights exp(-(S - min S) / lambda), in units of the
-            (dimensionless) return (> 0).
-        iterations: MPPI updates per decision (>= 1).
+            (dimensionless) return (in (0, MAX_WEIGHT]).
+        iterations: MPPI updates per decision (in [1, MAX_ITERATIONS]).
         base: "auto" (default: the task's paper law), "decoupling", "model-following" (track only),
             or None / "none" (plain MPPI on the actions): the law the candidates perturb, evaluated
             on the rollout states with the nominal parameters.
-        terminal_weight: the terminal cost is this many times the last rollout step's cost (>= 0).
+        terminal_weight: the terminal cost is this many times the last rollout step's cost (in [0, MAX_WEIGHT]).
         max_current: current limit of the planner, A (default and upper bound: the env's limit).
         seed: seed of the per-episode generators (None: not reproducible).
         parallel: roll out with the multi-threaded kernel (``transition_batch_parallel``).  Off by
@@ -143,12 +191,30 @@ class MPPIPolicy:
         self.env_kwargs = env_kwargs
         self._env = EDTDoublePendulumEnv(**env_kwargs)  # validates the arguments, owns the constants
         env = self._env
-        self.samples = _check_int("samples", samples, 2)
-        self.horizon = _check_int("horizon", horizon, 1)
-        self.sigma = _check_float("sigma", sigma)
-        self.temperature = _check_float("temperature", temperature)
-        self.iterations = _check_int("iterations", iterations, 1)
-        self.terminal_weight = _check_float("terminal_weight", terminal_weight, positive=False)
+        self.samples = _check_int("samples", samples, 2, MAX_SAMPLES)
+        self.horizon = _check_int("horizon", horizon, 1, MAX_HORIZON)
+        self.sigma = _check_float("sigma", sigma, high=MAX_SIGMA, low=MIN_SIGMA)
+        self.temperature = _check_float("temperature", temperature, high=MAX_WEIGHT)
+        self.iterations = _check_int("iterations", iterations, 1, MAX_ITERATIONS)
+        self.terminal_weight = _check_float("terminal_weight", terminal_weight, positive=False, high=MAX_WEIGHT)
+        rows = self.samples * self.horizon * self.iterations
+        if rows > MAX_ROWS_PER_DECISION:
+            raise ValueError(
+                f"samples x horizon x iterations = {rows:,} rollout rows per decision, more than "
+                f"{MAX_ROWS_PER_DECISION:,}: lower samples, horizon or iterations"
+            )
+        n_obs = env.observation_space.shape[0]
+        row = _task.make_transition_state(1, n_obs, env.model.packed_params, pack_field(env.field))
+        #: Bytes of the planner's arrays per episode of a batch (module docstring, "Bounds").
+        self.bytes_per_episode = self.samples * (4 * self.horizon * 2 * 8 + sum(a.nbytes for a in row))
+        if self.bytes_per_episode > MAX_MEMORY_BYTES:
+            raise ValueError(
+                f"samples = {self.samples:,} with horizon = {self.horizon:,} needs "
+                f"{self.bytes_per_episode / 2**30:.3g} GiB per episode, more than {MAX_MEMORY_BYTES / 2**30:g} GiB: "
+                "lower samples or horizon"
+            )
+        #: Most episodes planned at once within :data:`MAX_MEMORY_BYTES`.
+        self.max_batch = MAX_MEMORY_BYTES // self.bytes_per_episode
         if not isinstance(parallel, (bool, np.bool_)):
             raise ValueError(f"parallel must be a bool, got {parallel!r}")
         self.parallel = bool(parallel)
@@ -209,6 +275,11 @@ class MPPIPolicy:
         self._batch = -1
 
     def _allocate(self, b: int) -> None:
+        if b > self.max_batch:
+            raise ValueError(
+                f"a batch of {b} episodes needs {b * self.bytes_per_episode / 2**30:.3g} GiB, more than "
+                f"{MAX_MEMORY_BYTES / 2**30:g} GiB: plan at most max_batch = {self.max_batch} episodes at a time"
+            )
         k, h = self.samples, self.horizon
         n = b * k
         self._batch = b

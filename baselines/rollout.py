@@ -92,6 +92,8 @@ def run_episode(env, policy, seed: int) -> EpisodeMetrics:
     task = env.unwrapped.task
     zero_ref = np.zeros(4)
     ts, xs, xms, us = [info["t"]], [info["state"]], [info.get("reference", zero_ref)], [np.zeros(2)]
+    bounds = [np.full((2, 2), np.nan)] if "current_bounds" in info else None  # aligned with us (see _trace)
+    upcoming = info.get("current_bounds")
     metrics = StepMetrics(task, np.array([info["t"]]), np.array([info["state"]]), np.array([xms[0]]))
     done, first = False, True
     while not done:
@@ -103,12 +105,17 @@ def run_episode(env, policy, seed: int) -> EpisodeMetrics:
         xs.append(info["state"])
         xms.append(info.get("reference", zero_ref))
         us.append(info["currents"])
+        if bounds is not None:
+            bounds.append(np.asarray(upcoming, dtype=np.float64).copy())  # the interval this step's current had
+            upcoming = info["current_bounds"]
         power = info.get("supply_power")
         metrics.update(
             [reward], [terminated], [truncated], [info["t"]], np.array([xs[-1]]), np.array([xms[-1]]), [us[-1]],
             None if power is None else np.array([power]),
         )  # fmt: skip
     trace = {"t": np.array(ts), "x": np.array(xs), "xm": np.array(xms), "u": np.array(us)}
+    if bounds is not None:
+        trace["bounds"] = np.array(bounds)
     return metrics.episode(0, env.unwrapped.dt, trace)
 
 
@@ -166,7 +173,8 @@ def evaluate_batched(
     """The same evaluation as :func:`evaluate_policy_metrics` in batched rollouts of the native vector env.
 
     Episode k runs with seed ``seed + k`` (the vector env's seeding rule), at most ``chunk`` episodes per
-    rollout, so memory does not grow with ``episodes`` (<= :data:`MAX_EPISODES`).  For a deterministic policy
+    rollout (and at most ``policy.max_batch`` if the policy has one, e.g. :class:`baselines.mppi.MPPIPolicy`),
+    so memory does not grow with ``episodes`` (<= :data:`MAX_EPISODES`).  For a deterministic policy
     the figures equal the sequential ones exactly.  Returns the summary and the episodes' metrics: all of them
     (``keep_results``) or only the first; only the first episode carries its trace.
     """
@@ -177,6 +185,9 @@ def evaluate_batched(
     _check_count(episodes, seed)
     if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ValueError(f"chunk must be a whole number >= 1, got {chunk!r}")
+    limit = getattr(policy, "max_batch", None)  # a planner whose memory grows with the batch (MPPIPolicy)
+    if isinstance(limit, (int, np.integer)) and not isinstance(limit, bool) and limit >= 1:
+        chunk = min(chunk, int(limit))
     acc = SummaryAccumulator()
     results: list[EpisodeMetrics] = []
     bar = None
@@ -221,8 +232,12 @@ def _batched_chunk(venv, policy, seed: int, record_first: bool) -> tuple[StepMet
     xm = info.get("reference", zero_ref)
     metrics = StepMetrics(venv.task, info["t"], info["state"], xm)
     rec = None
+    upcoming = None
     if record_first:
         rec = {"t": [info["t"][0]], "x": [info["state"][0].copy()], "xm": [xm[0].copy()], "u": [np.zeros(2)]}
+        if "current_bounds" in info:  # the realistic plant's feasible currents (docs/model.md E2, E3)
+            rec["bounds"] = [np.full((2, 2), np.nan)]
+            upcoming = np.asarray(info["current_bounds"][0], dtype=np.float64).copy()
     first = True
     while not metrics.done.all():
         was_live0 = not metrics.done[0]
@@ -238,5 +253,8 @@ def _batched_chunk(venv, policy, seed: int, record_first: bool) -> tuple[StepMet
             rec["x"].append(info["state"][0].copy())
             rec["xm"].append(xm[0].copy())
             rec["u"].append(np.asarray(info["currents"][0], dtype=np.float64).copy())
+            if "bounds" in rec:
+                rec["bounds"].append(upcoming)
+                upcoming = np.asarray(info["current_bounds"][0], dtype=np.float64).copy()
     trace = None if rec is None else {k: np.array(v) for k, v in rec.items()}
     return metrics, trace

@@ -4,6 +4,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from baselines import cli
@@ -69,12 +70,34 @@ def test_paper_with_default_out_creates_the_folder_and_refuses_to_clobber(tmp_pa
             ["env", "--policy", "zero", "--out", "{d}"],
             "env-stabilize.png' exists",
         ),
+        # the figure would overwrite the report (issue 17): two outputs of one command are one file
+        (lambda d: None, ["env", "--policy", "zero", "--json", "{d}/env-stabilize.png", "--out", "{d}"], "same file"),
+        (
+            lambda d: (d / "sub").mkdir(),
+            ["env", "--policy", "zero", "--json", "{d}/sub/../env-stabilize.png", "--out", "{d}"],
+            "same file",
+        ),
+        # os.access says yes to root on /proc: the check must really create a file there
+        (lambda d: None, ["env", "--policy", "zero", "--json", "/proc/edt-eval-x.json"], "cannot write --json file"),
+        (lambda d: None, ["env", "--policy", "zero", "--json", ""], "--json file: empty path"),
+        (lambda d: None, ["env", "--policy", "zero", "--out", ""], "--out: empty path"),
+        (lambda d: None, ["paper", "--out", ""], "--out: empty path"),
+        (lambda d: (d / "f").write_text("x"), ["env", "--policy", "zero", "--json", "{d}/f/r.json"], "which is a file"),
+        (lambda d: (d / "f").write_text("x"), ["env", "--policy", "zero", "--out", "{d}/f/figs"], "which is a file"),
+        (lambda d: None, ["env", "--policy", "zero", "--json", "{d}/missing/r.json"], "does not exist"),
+        (
+            lambda d: (d / "link.json").symlink_to(d / "nowhere.json"),
+            ["env", "--policy", "zero", "--json", "{d}/link.json"],
+            "symlink to a missing file",
+        ),
     ],
 )
 def test_bad_output_paths_fail_in_one_line_before_any_simulation(tmp_path, no_simulation, capsys, make, argv, needle):
     make(tmp_path)
+    before = sorted(p.name for p in tmp_path.iterdir())
     assert main([a.format(d=tmp_path) for a in argv]) == 2
     _one_line_error(capsys, needle)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written, nothing replaced
 
 
 def test_trained_agent_is_evaluated_on_its_own_environment(tmp_path, capsys):
@@ -121,11 +144,8 @@ def _copy_model(tmp_path, name: str, edit) -> Path:
     return dst
 
 
-def test_models_with_different_environments_need_a_scenario(tmp_path, capsys, no_simulation):
-    def five_amps(config):
-        config["env_kwargs"]["max_current"] = 5.0
-
-    other = _copy_model(tmp_path, "five", five_amps)
+def test_models_with_different_environments_need_a_scenario(capsys, no_simulation):
+    other = MODELS / "residual-decoupling-noisy.zip"
     assert main(["env", "--policy", str(RESIDUAL), "--policy", str(other)]) == 2
     _one_line_error(capsys, "trained on different environments")
 
@@ -210,3 +230,93 @@ def test_help_shows_defaults_scenarios_and_policies(capsys):
         main(["paper", "--help"])
     out = " ".join(capsys.readouterr().out.split())
     assert "(default: out/paper)" in out and "at most 50 (default: 3.0)" in out
+
+
+@pytest.mark.parametrize(
+    ("model", "scenario", "needle"),
+    [
+        # issue 17: KeyError 'field' (the realistic config records a field the nominal one lacks)
+        ("ppo-realistic.zip", "nominal", "observations have 17 entries; 'nominal' gives 11"),
+        # issue 17: the normaliser's (11,) statistics broadcast against (1, 17) observations mid-rollout
+        ("residual-decoupling-saturated.zip", "realistic", "observations have 11 entries; 'realistic' gives 17"),
+    ],
+)
+def test_model_on_a_scenario_with_other_observations_is_refused_in_one_line(
+    capsys, no_simulation, model, scenario, needle
+):
+    assert main(["env", "--policy", str(MODELS / model), "--scenario", scenario]) == 2
+    _one_line_error(capsys, needle)
+
+
+def test_cross_scenario_warning_names_arguments_only_one_side_records():
+    """A model config with a field the evaluated env lacks (constant kappa: same 11 observations) is evaluated
+    with a warning naming the field, not a KeyError."""
+    config = json.loads(RESIDUAL.with_suffix(".json").read_text())
+    config["env_kwargs"]["field"] = {"inclination": 0.3, "node": 0.0, "perigee_argument": 0.0, "tilt": 0.0}
+    name, _, resolved, warnings = cli.resolve_environment("saturated", None, {"m.zip": config})
+    assert name == "saturated" and "field" not in resolved
+    assert warnings == ["model 'm.zip' was trained on 'saturated', evaluated on 'saturated': field"]
+
+
+def test_mppi_options_beyond_their_bounds_are_one_line_errors(capsys, no_simulation):
+    for options, needle in [
+        (["mppi.samples=1e12"], "samples must be an integer in [2, 100,000], got 1000000000000"),
+        (["mppi.horizon=1e8"], "horizon must be an integer in [1, 10,000]"),
+        (["mppi.iterations=1e9"], "iterations must be an integer in [1, 100]"),
+        (["mppi.sigma=1e300"], "sigma must be in [1e-06, 10]"),
+        (["mppi.sigma=" + "9" * 400], "sigma must be finite"),  # an int beyond the floats: no OverflowError
+        (["mppi.samples=100000", "mppi.horizon=1000"], "100,000,000 rollout rows per decision"),
+    ]:
+        argv = ["env", "--policy", "mppi"] + [a for o in options for a in ("--policy-option", o)]
+        assert main(argv) == 2
+        _one_line_error(capsys, needle)
+    assert main(["env", "--policy", "decoupling", "--policy-option", "decoupling.kp=" + "9" * 400]) == 2
+    _one_line_error(capsys, "policy 'decoupling': int too large to convert to float")
+
+
+def _run_env(tmp_path, monkeypatch, scenario: str):
+    """``edt-eval env`` on ``scenario`` with one zero-current episode; its stdout and the figure drawn."""
+    from baselines import figures
+
+    drawn = {}
+
+    def keep(*args, **kwargs):
+        drawn["figure"] = real(*args, **kwargs)
+        return drawn["figure"]
+
+    real = figures.episode_figure
+    monkeypatch.setattr(figures, "episode_figure", keep)
+    argv = ["env", "--scenario", scenario, "--policy", "zero", "--episodes", "1", "--quiet", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    assert (tmp_path / f"env-{scenario}.png").is_file()
+    return drawn["figure"]
+
+
+@pytest.mark.parametrize("scenario", ["realistic", "track-realistic"])
+def test_realistic_plant_header_supply_energy_and_current_bounds(tmp_path, monkeypatch, capsys, scenario):
+    from baselines.figures import BOUNDS_LABEL
+
+    fig = _run_env(tmp_path, monkeypatch, scenario)
+    out = capsys.readouterr().out
+    header = next(ln for ln in out.splitlines() if ln.startswith("environment:"))
+    assert "field: tilted dipole, inclination=30 deg" in header and "tilt=9.211 deg" in header
+    assert "pole_phase random per episode" in header
+    assert "circuit: max_power=5000 W, resistivity=2.82e-08 Ohm m, area=1.25e-06 m^2" in header
+    assert cli.SUPPLY_ENERGY_COLUMN in out
+    lines = fig.axes[2].get_lines()  # I1, I2, then lo and hi of tether 1, lo and hi of tether 2
+    assert len(lines) == 6
+    assert lines[2].get_label() == f"zero I1 {BOUNDS_LABEL}" and lines[4].get_label() == f"zero I2 {BOUNDS_LABEL}"
+    for j in range(2):
+        u, lo, hi = (np.asarray(line.get_ydata())[1:] for line in (lines[j], lines[2 + 2 * j], lines[3 + 2 * j]))
+        assert np.isfinite(lo).all() and (lo < hi).all() and (lo < 0).any()  # the plasma and power bounds bind
+        assert (lo - 1e-9 <= u).all() and (u <= hi + 1e-9).all()  # each step's current inside its interval
+
+
+def test_paper_plant_has_no_realistic_header_column_or_bounds(tmp_path, monkeypatch, capsys):
+    from baselines.figures import BOUNDS_LABEL
+
+    fig = _run_env(tmp_path, monkeypatch, "nominal")
+    out = capsys.readouterr().out
+    assert "environment: 'nominal'" in out and "field:" not in out and "circuit:" not in out
+    assert cli.SUPPLY_ENERGY_COLUMN not in out
+    assert not any(BOUNDS_LABEL in line.get_label() for line in fig.axes[2].get_lines())

@@ -264,3 +264,36 @@ def test_supply_energy_is_the_supplies_delivered_energy_and_absent_on_the_paper_
     assert batched["mean_supply_energy"] > 0.0
     paper, _ = evaluate_batched({"episode_orbits": 0.1}, policy, 2, 5)
     assert paper["mean_supply_energy"] is None
+
+
+@pytest.mark.parametrize("scenario", ["realistic", "track-realistic"])
+def test_first_episode_trace_records_each_steps_feasible_currents(scenario):
+    """``bounds[k]``: the interval the current of step k was projected onto -- the env's ``current_bounds``
+    at the step's start; the same in the sequential and the batched loop; absent on the paper's model."""
+    import gymnasium as gym
+
+    from baselines.evaluate import evaluate_batched, run_episode
+    from baselines.registry import make_policy
+    from edt_gym import scenarios
+
+    kw = scenarios.get(scenario).env_kwargs(episode_orbits=0.3)
+    law = "constrained-model-following" if scenario.startswith("track") else "constrained-decoupling"
+    policy = make_policy(law, 10.0, env_kwargs=kw)
+    env = gym.make("EDTDoublePendulum-v0", **kw)
+    seq = run_episode(env, policy, 7).trace
+    obs, info = env.reset(seed=7)
+    starts = [info["current_bounds"]]
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.predict(obs)[0])
+        starts.append(info["current_bounds"])
+        done = terminated or truncated
+    bounds = seq["bounds"]
+    assert bounds.shape == (len(seq["t"]), 2, 2) and np.isnan(bounds[0]).all()
+    np.testing.assert_array_equal(bounds[1:], np.array(starts[:-1]))
+    u = seq["u"][1:]
+    assert (bounds[1:, :, 0] - 1e-9 <= u).all() and (u <= bounds[1:, :, 1] + 1e-9).all()
+    _, runs = evaluate_batched(kw, policy, 3, 7, keep_results=False)
+    np.testing.assert_array_equal(runs[0].trace["bounds"], bounds)
+    _, paper = evaluate_batched({"episode_orbits": 0.1}, make_policy("zero", 10.0), 1, 7)
+    assert "bounds" not in paper[0].trace

@@ -133,6 +133,51 @@ def test_rejects_bad_parameters(options, name):
         MPPIPolicy({"task": "stabilize"}, **options)
 
 
+@pytest.mark.parametrize(
+    ("options", "needle"),
+    [  # issue 17: each of these was accepted and then allocated 58 TiB, hung or overflowed
+        ({"samples": 10**12}, r"samples must be an integer in \[2, 100,000\]"),
+        ({"horizon": 10**8}, r"horizon must be an integer in \[1, 10,000\]"),
+        ({"iterations": 10**9}, r"iterations must be an integer in \[1, 100\]"),
+        ({"sigma": 1e300}, r"sigma must be in \[1e-06, 10\]"),
+        ({"sigma": 1e-300}, r"sigma must be in \[1e-06, 10\]"),  # sigma**2 underflows to 0
+        ({"sigma": 10**400}, r"sigma must be finite"),  # an int beyond the floats
+        ({"temperature": 1e300}, r"temperature must be in"),
+        ({"terminal_weight": 1e300}, r"terminal_weight must be in"),
+        ({"samples": 100_000, "horizon": 1000}, r"samples x horizon x iterations = 100,000,000 rollout rows"),
+    ],
+)
+def test_rejects_options_beyond_their_bounds(options, needle):
+    with pytest.raises(ValueError, match=needle):
+        MPPIPolicy({"task": "stabilize"}, **options)
+
+
+def test_memory_bounds_the_batch_and_the_batched_evaluation_respects_it():
+    from baselines.mppi import MAX_MEMORY_BYTES
+
+    big = MPPIPolicy({"task": "stabilize"}, samples=100_000, horizon=100)
+    assert 1 <= big.max_batch == MAX_MEMORY_BYTES // big.bytes_per_episode < 4
+    assert big.bytes_per_episode >= 100_000 * 100 * 2 * 8  # at least the candidates themselves
+    with pytest.raises(ValueError, match="max_batch"):
+        big.predict(np.zeros((big.max_batch + 1, 11), np.float32))
+
+    class Recorder(ZeroPolicy):
+        max_batch = 3
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.sizes: list[int] = []
+
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            self.sizes.append(len(observation))
+            return super().predict(observation, state, episode_start, deterministic)
+
+    policy = Recorder()
+    summary, _ = evaluate_batched(_kwargs("nominal"), policy, 7, 0)
+    assert max(policy.sizes) == 3 and min(policy.sizes) == 1  # chunks of 3, 3, 1
+    assert summary == evaluate_batched(_kwargs("nominal"), ZeroPolicy(), 7, 0)[0]  # same episodes, same figures
+
+
 def test_base_auto_is_the_task_law():
     assert MPPIPolicy({"task": "stabilize"}).base == "decoupling"
     assert MPPIPolicy({"task": "track"}).base == "model-following"
