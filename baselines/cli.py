@@ -6,10 +6,15 @@
 
 A policy NAME is one of :data:`baselines.registry.POLICIES` or the path of a model saved by ``train.py``
 (``*.zip`` with its ``.json`` config beside it).  A trained model is evaluated on the environment of its
-config unless ``--scenario``/``--task`` say otherwise (then a warning is printed and recorded in the JSON).
-Every output path is checked (and its folder created) before any simulation; existing result files are
-never overwritten without ``--overwrite``.  Errors are one line (``--debug`` shows the traceback).
-Metrics: :mod:`baselines.metrics`.  Also ``python -m baselines.cli``.
+config unless ``--scenario``/``--task`` say otherwise (then a warning is printed and recorded in the JSON);
+a scenario whose observations differ from the model's (the realistic plant adds the current bounds and the
+field phase) is refused.  Model files are loaded as data within the bounds of :mod:`baselines.agent`.
+Every output path is checked (and the ``--out`` folder created) before any simulation: not empty, not a
+directory, not under a file, in a folder where a file can really be created, and not the same file as another
+output of the command; existing result files are never overwritten without ``--overwrite``.  On the realistic
+plant (a field or a circuit, docs/model.md E1-E3) the "environment:" line names the field and the circuit,
+the table adds the supplies' energy and the figure draws each step's feasible currents.  Errors are one line
+(``--debug`` shows the traceback).  Metrics: :mod:`baselines.metrics`.  Also ``python -m baselines.cli``.
 """
 
 from __future__ import annotations
@@ -121,9 +126,12 @@ def check_new_file(path: str | Path, what: str, overwrite: bool) -> Path:
     return path
 
 
-def check_distinct(outputs: Sequence[tuple[str, Path]]) -> None:
-    """No two outputs of one command are the same file (one would overwrite the other); ``(what, path)`` pairs."""
+def check_distinct(outputs: Sequence[tuple[str, Path]], inputs: Sequence[tuple[str, Path]] = ()) -> None:
+    """No two outputs of one command are the same file (one would overwrite the other), and no output is one of
+    its ``inputs`` (a model being evaluated, even with ``--overwrite``); ``(what, path)`` pairs."""
     seen: dict[str, str] = {}
+    for what, path in inputs:
+        seen[os.path.normcase(str(path.resolve()))] = f"{what} {str(path)!r}, an input of this run"
     for what, path in outputs:
         key = os.path.normcase(str(path.resolve()))
         if key in seen:
@@ -421,6 +429,17 @@ def _check_config_json(model: str) -> None:
         raise CLIError(f"config {str(config)!r} of model {model!r} is not a JSON object")
 
 
+def _model_files(name: str, agent: Any) -> list[tuple[str, Path]]:
+    """The files a loaded model was read from: its zip, its config and its normalisation statistics."""
+    from baselines.agent import config_path
+
+    files = [("model", Path(name)), ("config", config_path(name))]
+    stats = agent.config.get("vecnormalize")
+    if isinstance(stats, str) and stats:
+        files.append(("normalisation file", Path(name).parent / stats))
+    return files
+
+
 def _load_models(names: Sequence[str]) -> dict[str, Any]:
     from baselines.agent import load_agent
 
@@ -467,7 +486,8 @@ def command_env(args, console) -> dict[str, Any]:
     if figure is not None:
         check_new_file(figure, "figure", args.overwrite)
     outputs = [("--json file", report_file), ("figure", figure)]
-    check_distinct([(what, path) for what, path in outputs if path is not None])
+    inputs = [(what, path) for name, agent in agents.items() for what, path in _model_files(name, agent)]
+    check_distinct([(what, path) for what, path in outputs if path is not None], inputs)
     task = resolved["task"]
     policies = {}
     for name in args.policy:

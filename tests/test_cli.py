@@ -144,6 +144,15 @@ def _copy_model(tmp_path, name: str, edit) -> Path:
     return dst
 
 
+def test_outputs_never_replace_the_evaluated_model(tmp_path, capsys, no_simulation):
+    model = _copy_model(tmp_path, "m", lambda c: None)
+    for target in (model.with_suffix(".json"), tmp_path / "m_vecnormalize.npz", model):
+        before = target.read_bytes()
+        assert main(["env", "--policy", str(model), "--json", str(target), "--overwrite"]) == 2
+        _one_line_error(capsys, "an input of this run")
+        assert target.read_bytes() == before
+
+
 def test_models_with_different_environments_need_a_scenario(capsys, no_simulation):
     other = MODELS / "residual-decoupling-noisy.zip"
     assert main(["env", "--policy", str(RESIDUAL), "--policy", str(other)]) == 2
