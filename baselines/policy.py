@@ -75,7 +75,8 @@ def _lu_row(a: float, b: float, c: float, d: float, r0: float, r1: float) -> tup
     """x with [[a, b], [c, d]] x = (r0, r1), by OpenBLAS's dgesv (getf2 + two trsv) as its SkylakeX kernels round.
 
     Partial pivoting on |column 0| (ties keep row 0); the multiplier is c * (1 / pivot) (getf2's reciprocal
-    and scal; a division for a subnormal pivot); the Schur complement d - l b is rounded twice (gemv), the
+    and scal; for a subnormal pivot, where OpenBLAS's getf2 skips scal and row swap and returns a wrong
+    solution, a division); the Schur complement d - l b is rounded twice (gemv), the
     forward and back substitutions' updates are fused multiply-adds (the AVX-512 axpy), the diagonal solves
     are divisions (trsv).  Returns (x0, x1, ok); ok is False when the LU has a zero pivot (LAPACK's info > 0).
     """
@@ -263,9 +264,11 @@ def solve_decoupling(b: np.ndarray, rhs: np.ndarray, cond_limit: float) -> tuple
     """Solve b u = rhs for batches b (N, 2, 2), rhs (N, 2); pseudo-inverse where cond(b) > cond_limit.
 
     Each row: if its 2-norm condition number (:func:`cond_2x2`) is at most ``cond_limit``, the LU solve
-    (:func:`lu_solve_2x2`, bit for bit the recorded defaults' LAPACK solve); otherwise -- or should the LU
-    meet a zero pivot -- the least-squares solution ``pinv(b, rcond=1 / cond_limit) @ rhs``
-    (:func:`pinv_solve_2x2`).  Deterministic: the same bits on every CPU.
+    (:func:`lu_solve_2x2`, bit for bit the recorded defaults' LAPACK solve); otherwise the least-squares
+    solution ``pinv(b, rcond=1 / cond_limit) @ rhs`` (:func:`pinv_solve_2x2`), counted as a fallback.  A row
+    that passes a huge ``cond_limit`` (cond ~ 1e17) but whose LU meets a zero pivot, singular to working
+    precision, takes the rank-one least squares, also counted (np.linalg.solve raised LinAlgError there).
+    Deterministic: the same bits on every CPU.
 
     Returns:
         the solutions (N, 2) and how many rows used the fallback.

@@ -211,3 +211,14 @@ def test_golden_simulations_bit_for_bit_with_other_openblas_kernels(core):
         [sys.executable, "-c", _GOLDEN_SIMS], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_singular_to_working_precision_takes_the_fallback_even_under_a_huge_cond_limit():
+    """cond about 2e17 (finite) passes cond_limit = 1e300, but the LU's second pivot rounds to 0: the former
+    path raised LinAlgError("Singular matrix") from np.linalg.solve; now the row is a counted fallback."""
+    b = np.array([[[3.0, 1.0], [1.0, 1.0 / 3.0]], [[2.0, 0.0], [0.0, 1.0]]])
+    rhs = np.array([[1.0, 2.0], [2.0, 3.0]])
+    u, n_bad = solve_decoupling(b, rhs, 1e300)
+    assert n_bad == 1 and np.isfinite(u).all()
+    np.testing.assert_allclose(u[0], np.linalg.pinv(b[0], rcond=1e-10) @ rhs[0], rtol=1e-14)
+    assert u[1].tolist() == [1.0, 3.0]
