@@ -18,6 +18,7 @@ from baselines.constrained import (
 )
 from baselines.decoupling import DecouplingController
 from baselines.model_following import ModelFollowingController
+from baselines.policy import lu_solve_2x2
 from baselines.registry import make_policy
 from edt_gym.circuit import CircuitModel
 from edt_gym.dynamics import EDTModel, wrap_angle
@@ -92,7 +93,8 @@ def test_box_least_squares_inside_is_the_solve():
     u_true = rng.uniform(-1.0, 1.0, size=(20, 2))
     rhs = np.einsum("nij,nj->ni", b, u_true)
     u, n_bad = box_least_squares(b, rhs, np.full((20, 2), -2.0), np.full((20, 2), 2.0))
-    assert np.array_equal(u, np.linalg.solve(b, rhs[..., None])[..., 0]) and n_bad == 0
+    # the controllers' closed-form solve (the same bits on every CPU; LAPACK's vary with the BLAS kernel)
+    assert np.array_equal(u, lu_solve_2x2(b, rhs)) and n_bad == 0
     with pytest.raises(ValueError, match="lower bound"):
         box_least_squares(b, rhs, np.full((20, 2), 1.0), np.full((20, 2), -1.0))
     with pytest.raises(ValueError, match="b must be"):
