@@ -90,7 +90,6 @@ def _scale_statistics(folder: Path) -> None:
 
 EDITS = {
     "residual_scale": lambda f: _edit_config(f, lambda c: c.update(residual_scale=0.25)),
-    "max_current": lambda f: _edit_config(f, lambda c: c["env_kwargs"].update(max_current=5.0)),
     "vecnormalize": _scale_statistics,
 }
 
@@ -114,6 +113,17 @@ def test_an_edited_run_is_evaluated_again_not_read_from_the_stale_cache(shipped_
     # and the next call reuses the new result without a note
     capsys.readouterr()
     assert evaluate(out, run, cache) == fresh and "stale" not in capsys.readouterr().out
+
+
+def test_an_edited_max_current_is_loaded_again_and_refused(shipped_run):
+    """An edited ``env_kwargs`` contradicts the run's scenario label: loaded again (not the stale cache) and refused."""
+    out, run = shipped_run
+    folder = out / "runs" / run.name
+    cache = out / "eval" / "noisy" / f"{run.name}.json"
+    evaluate(out, run, cache)
+    _edit_config(folder, lambda c: c["env_kwargs"].update(max_current=5.0))
+    with pytest.raises(sweep.SweepError, match="contradicts its 'env_kwargs'"):
+        evaluate(out, run, cache)
 
 
 def test_an_edited_net_arch_is_loaded_again_and_refused(shipped_run):
