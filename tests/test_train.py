@@ -1,5 +1,7 @@
-"""train.py smoke runs (a few hundred steps) and the save -> edt-eval load round trip."""
+"""edt_lab.training.cli (train.py) smoke runs (a few hundred steps) and the save -> edt-eval load round trip."""
 
+import contextlib
+import io
 import json
 import signal
 import subprocess
@@ -16,14 +18,16 @@ from baselines.agent import load_agent
 from baselines.evaluate import evaluate_policy_metrics
 from baselines.evaluate import main as edt_eval
 from edt_gym import scenarios
+from edt_lab.training import cli
 
 ROOT = Path(__file__).parents[1]
 FAST = ["eval_freq=150", "eval_episodes=1", "checkpoint_freq=150", "batch_size=32"]
+TRAIN = [sys.executable, "-m", "edt_lab.training.cli"]  # a fresh interpreter per run (torch threads, signals)
 
 
 def run_train(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, str(ROOT / "train.py"), "--no-progress", *args],
+        [*TRAIN, "--no-progress", *args],
         capture_output=True,
         text=True,
         cwd=ROOT,
@@ -180,19 +184,21 @@ def test_overwrite_replaces_the_whole_run(tmp_path):
     (out / "checkpoints").mkdir()
     (out / "checkpoints" / "model_999_steps.zip").write_bytes(b"old checkpoint")
     args = ["--algo", "ppo", "--residual", "none", "--scenario", "nominal", "--timesteps", "64", "--out", str(out)]
-    ppo = ["n_steps=64", "n_epochs=1", "batch_size=32", "eval_freq=100000", "checkpoint_freq=100000"]
+    ppo = ["n_steps=64", "n_epochs=1", "batch_size=32", "eval_freq=100000", "checkpoint_freq=100000", "eval_episodes=1"]
     assert run_train(*args, "--hyperparams", *ppo).returncode == 2  # refused without --overwrite
     proc = run_train(*args, "--overwrite", "--hyperparams", *ppo)
     assert proc.returncode == 0, proc.stderr
     assert (out / "notes.txt").read_text() == "mine"  # only train.py's own files are replaced
-    assert not (out / "best_model.zip").exists() and not (out / "best_model.json").exists()
+    # best_model.zip is the new run's (its last evaluation), never the old network
+    assert (out / "best_model.zip").read_bytes() != b"old network"
+    assert json.loads((out / "best_model.json").read_text())["timesteps_done"] > 0
     assert not (out / "checkpoints" / "model_999_steps.zip").exists()
     assert load_agent(out / "model.zip").config["algo"] == "ppo"
 
 
 def test_sigint_saves_the_current_model_and_exits_cleanly(tmp_path):
     out = tmp_path / "interrupted"
-    cmd = [sys.executable, str(ROOT / "train.py"), "--no-progress", "--timesteps", "1000000", "--out", str(out)]
+    cmd = [*TRAIN, "--no-progress", "--quiet", "--timesteps", "1000000", "--out", str(out)]
     cmd += ["--hyperparams", "warmup_steps=0", "learning_starts=50", "eval_freq=100000", "checkpoint_freq=100"]
     cmd += ["batch_size=32"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -237,22 +243,14 @@ def test_resume_needs_trust_and_records_the_models_hyperparameters(residual_run,
 
 
 def run_main(argvs: list[list[str]]) -> list[tuple[int, str]]:
-    """train.py's ``main`` on each argv in one interpreter (no model is built): [(status, stderr)]."""
-    cases = json.dumps([["--no-progress", *argv] for argv in argvs])
-    script = (
-        "import contextlib, io, json, runpy\n"
-        f"main = runpy.run_path({str(ROOT / 'train.py')!r})['main']\n"
-        "out = []\n"
-        f"for argv in json.loads({cases!r}):\n"
-        "    err = io.StringIO()\n"
-        "    with contextlib.redirect_stderr(err):\n"
-        "        code = main(argv)\n"
-        "    out.append([code, err.getvalue()])\n"
-        "print(json.dumps(out))\n"
-    )
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=300)
-    assert proc.returncode == 0, proc.stderr  # no exception escaped main
-    return [tuple(r) for r in json.loads(proc.stdout.splitlines()[-1])]
+    """``cli.main`` on each argv in this interpreter (refused before a model is built): [(status, stderr)]."""
+    out = []
+    for argv in argvs:
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            code = cli.main(["--no-progress", *argv])  # an exception escaping main fails the test
+        out.append((code, err.getvalue()))
+    return out
 
 
 RESUME_REFUSALS = [
@@ -263,7 +261,7 @@ RESUME_REFUSALS = [
     (["--hyperparams", "policy_kwargs={net_arch: [8]}"], "policy_kwargs cannot change"),
     (["--hyperparams", "observe_base=true"], "observe_base cannot change"),
     (["--hyperparams", "residual_scale=0.3"], "residual_scale cannot change"),
-    (["--hyperparams", "learning_rate=abc"], "learning_rate must be a positive number"),
+    (["--hyperparams", "learning_rate=abc"], "learning_rate must be a number in (0, 1]"),
 ]
 BROKEN_CONFIGS = [('{"algo": "sac",', "not valid JSON"), ('{"algo": "sac"}', "lacks the key"), ("[]", "JSON object")]
 
@@ -273,12 +271,13 @@ def resume_refusals(residual_run, tmp_path_factory):
     """Results of every RESUME_REFUSALS and BROKEN_CONFIGS command line, in that order."""
     tmp = tmp_path_factory.mktemp("refusals")
     ckpt = residual_run / "checkpoints" / "model_300_steps.zip"
-    argvs = [["--resume", str(ckpt), "--trust-checkpoint", "--out", str(tmp / "r"), *a] for a, _ in RESUME_REFUSALS]
+    resume = ["--resume", str(ckpt), "--trust-checkpoint", "--timesteps", "100", "--out", str(tmp / "r")]
+    argvs = [[*resume, *a] for a, _ in RESUME_REFUSALS]
     for i, (content, _) in enumerate(BROKEN_CONFIGS):
         broken = tmp / f"ckpt{i}.zip"
         broken.write_bytes(ckpt.read_bytes())
         broken.with_suffix(".json").write_text(content)
-        argvs.append(["--resume", str(broken), "--trust-checkpoint", "--out", str(tmp / "r")])
+        argvs.append(["--resume", str(broken), "--trust-checkpoint", "--timesteps", "100", "--out", str(tmp / "r")])
     results = run_main(argvs)
     assert not (tmp / "r").exists()  # refused before the output folder is made
     return results
@@ -303,9 +302,9 @@ BAD_ARGS = [
     (["--residual", "model-following"], "tracking scenario"),
     (["--algo", "dqn"], "invalid choice"),
     (["--hyperparams", "nonsense"], "KEY=VALUE"),
-    (["--hyperparams", "learning_rate=abc"], "learning_rate must be a positive number"),
+    (["--hyperparams", "learning_rate=abc"], "learning_rate must be a number in (0, 1]"),
     (["--hyperparams", "batch_size=-1"], "batch_size must be a positive int"),
-    (["--hyperparams", "reward_scale=.nan"], "reward_scale must be a positive number"),
+    (["--hyperparams", "reward_scale=.nan"], "reward_scale must be a number in (0, 10]"),
     (["--hyperparams", "policy=os.system"], "policy must be one of MlpPolicy"),
     (["--hyperparams", "policy_kwargs={activation_fn: os.system}"], "activation_fn"),
     (["--hyperparams", "policy_kwargs={optimizer_class: os.system}"], "optimizer_class"),
@@ -313,18 +312,18 @@ BAD_ARGS = [
     (["--hyperparams", "device=cuda"], "unknown hyperparameter"),
     (["--seed", "-5"], "--seed must be in"),
     (["--seed", "1.5"], "invalid int value"),
-    (["--torch-threads", "-3"], "--torch-threads must be positive"),
+    (["--torch-threads", "-3"], "--torch-threads must be in [1, 256]"),
     (["--timesteps", "0"], "--timesteps must be positive"),
-    (["--n-envs", "0"], "--n-envs must be positive"),
+    (["--n-envs", "0"], "--n-envs must be in [1, 4096]"),
     (["--resume", "x.zip"], "--trust-checkpoint"),
     (["--resume", "x.zip", "--trust-checkpoint"], "does not exist"),
-    (["--out", "pyproject.toml"], "is a file"),
+    (["--out", str(ROOT / "pyproject.toml")], "is a file"),
 ]
 
 
 @pytest.fixture(scope="module")
 def bad_argument_results():
-    """Every bad command line of BAD_ARGS run by train.py's main in one interpreter: [(status, stderr)]."""
+    """Every bad command line of BAD_ARGS run by ``cli.main``: [(status, stderr)]."""
     return run_main([args for args, _ in BAD_ARGS])
 
 
@@ -336,8 +335,11 @@ def test_bad_arguments_one_line(bad_argument_results, case):
 
 
 def test_help_shows_defaults_scenarios_and_residual_bases():
-    proc = run_train("--help")
-    assert proc.returncode == 0
+    proc = subprocess.run(  # the thin script still works for users: python train.py ...
+        [sys.executable, str(ROOT / "train.py"), "--help"], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("usage: train.py")
     text = " ".join(proc.stdout.split())
     assert "(default: sac)" in text and "(default: saturated)" in text and "(default: decoupling)" in text
     assert "track-saturated" in text and "model-following" in text and "coarse" in text

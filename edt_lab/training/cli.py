@@ -672,7 +672,7 @@ class CheckpointWithConfig(BaseCallback):
 
 class EvalWithMetrics(EvalCallback):
     """SB3's :class:`EvalCallback` plus each episode's final angle error and success, one printed line per
-    evaluation (unless ``quiet``) and a last evaluation at the end of training.
+    evaluation (unless ``quiet``) and a last evaluation after training (:meth:`evaluate_last`).
 
     The final angle error (rad) is :func:`baselines.metrics.angle_errors`' norm at the episode's last step
     (``info["state"]``, and ``info["reference"]`` when tracking; nan where the environment does not report
@@ -793,7 +793,8 @@ class EvalWithMetrics(EvalCallback):
             f"({returns.size} episode{'' if returns.size == 1 else 's'}), {quality}, {rate:.0f} env-steps/s"
         )
 
-    def _on_training_end(self) -> None:
+    def evaluate_last(self) -> None:
+        """After ``learn``: one more evaluation on the final step unless the last one fell there."""
         self.num_timesteps = int(self.model.num_timesteps)
         if self.n_calls > 0 and (
             not self.evaluations_timesteps or self.evaluations_timesteps[-1] != self.num_timesteps
@@ -816,21 +817,22 @@ def nearest_created(out: Path) -> Path | None:
     return created
 
 
-def check_out(out: Path, home: Path | None, overwrite: bool) -> None:
-    """Refuse an ``out`` that is a file, or holds files (unless ``overwrite``, or it is the resumed run's ``home``)."""
+def check_out(out: Path, continuing: bool, resuming: bool, overwrite: bool) -> None:
+    """Refuse an ``out`` that is a file, or holds files (unless ``overwrite``, or ``continuing`` the resumed run
+    in its own folder)."""
     if out.exists() and not out.is_dir():
         raise TrainError(f"--out {str(out)!r} is a file, not a folder")
-    if home is not None and out.resolve() == home.resolve():
+    if continuing:
         return
     try:
         holds = out.is_dir() and any(out.iterdir())
     except OSError as e:
         raise TrainError(f"cannot read --out {str(out)!r}: {e.strerror}") from None
     if holds and not overwrite:
-        if home is not None:
+        if resuming:
             raise TrainError(
-                f"--out {str(out)!r} already holds files; a resumed run continues in its own run folder "
-                f"{str(home)!r} (omit --out) or in an empty or new folder"
+                f"--out {str(out)!r} already holds files; a resumed run continues in its checkpoint's run folder "
+                "(omit --out) or in an empty or new folder"
             )
         raise TrainError(
             f"--out {str(out)!r} already holds a run; pass --overwrite to replace it or --resume to continue"
@@ -871,15 +873,19 @@ def _steps_of(path: Path) -> int | None:
     return int(match.group(1)) if match else None
 
 
+def checkpoint_folder(ckpt: Path) -> Path:
+    """The folder a checkpoint's run would be in: the parent of ``checkpoints/``, else the file's folder."""
+    return ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent
+
+
 def resume_home(ckpt: Path, cfg: dict[str, Any]) -> Path | None:
     """The run folder the checkpoint ``ckpt`` (config ``cfg``) belongs to, or None if it is not in one.
 
-    The folder of ``model.zip`` / ``best_model.zip``, or the parent of ``checkpoints/``; it is a run folder
-    if it holds ``model.json`` or ``checkpoints/``.  Refused (:class:`TrainError`) when its ``model.json`` is
-    another run's (algorithm, scenario, residual or seed differ) or further trained than the checkpoint,
-    or when ``checkpoints/`` holds later checkpoints: continuing there would replace them.
+    :func:`checkpoint_folder`, if it holds ``model.json`` or ``checkpoints/``.  Refused (:class:`TrainError`)
+    when its ``model.json`` is another run's (algorithm, scenario, residual or seed differ) or further trained
+    than the checkpoint, or when ``checkpoints/`` holds later checkpoints: continuing there would replace them.
     """
-    folder = ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent
+    folder = checkpoint_folder(ckpt)
     model_cfg = folder / "model.json"
     if not (model_cfg.is_file() or (folder / "checkpoints").is_dir()):
         return None
@@ -1132,15 +1138,17 @@ def train(args: argparse.Namespace) -> tuple[Path, bool]:
     if steps != timesteps:
         unit = "rollouts of n_steps * n_envs" if args.algo == "ppo" else "vector steps of n_envs * train_freq"
         print(f"{prog}: note: {args.algo} trains whole {unit}: {steps} steps (asked {timesteps})")
-    home = resume_home(args.resume, resumed_cfg) if resumed_cfg is not None else None
-    if resumed_cfg is not None and args.out is None and home is None:
-        raise TrainError(
-            f"cannot tell the run folder of {str(args.resume)!r} (no model.json or checkpoints/ beside it); "
-            "give --out with an empty or new folder"
-        )
+    home = None  # the resumed run's own folder, when the run continues there
+    if resumed_cfg is not None and (args.out is None or args.out.resolve() == checkpoint_folder(args.resume).resolve()):
+        home = resume_home(args.resume, resumed_cfg)
+        if home is None:
+            raise TrainError(
+                f"cannot tell the run folder of {str(args.resume)!r} (no model.json or checkpoints/ beside it); "
+                "give --out with an empty or new folder"
+            )
     out = args.out or home or Path("runs") / f"{args.scenario}-{args.residual}-{args.algo}-s{args.seed}"
-    continuing = home is not None and out.resolve() == home.resolve()
-    check_out(out, home, args.overwrite)
+    continuing = home is not None
+    check_out(out, continuing, resumed_cfg is not None, args.overwrite)
     created = make_out(out)
     try:
         built = build(args, hp, resumed_cfg, out, normalize)
@@ -1220,7 +1228,12 @@ def train(args: argparse.Namespace) -> tuple[Path, bool]:
             f"training diverged at step {model.num_timesteps}: the policy's outputs became NaN "
             "(lower learning_rate, reward_scale or the loss coefficients); nothing more saved"
         ) from None
-    wall = time.perf_counter() - t0
+    wall = time.perf_counter() - t0  # training only: the last evaluation below is not part of it
+    if not interrupted:
+        try:
+            evaluation.evaluate_last()
+        except KeyboardInterrupt:
+            interrupted = True
     save_bundle(model, out, "model", config, wall_time_s=wall, interrupted=interrupted)
     close_envs(venv, eval_venv)
     done = model.num_timesteps
