@@ -258,7 +258,10 @@ REFUSED = [
     (["--algo", "ppo", "--hyperparams", "vf_coef=1e300"], "vf_coef must be a number in [0, 1e3]"),
     (["--algo", "td3", "--hyperparams", "action_noise_std=1e300"], "action_noise_std must be a number in [0, 10]"),
     (["--algo", "ppo", "--hyperparams", "batch_size=1"], "batch_size must be > 1 for ppo"),
-    (["--hyperparams", "batch_size=5000", "buffer_size=1000"], "batch_size must be at most buffer_size (1000)"),
+    (
+        ["--hyperparams", "batch_size=5000", "buffer_size=1000", "warmup_steps=0"],
+        "batch_size must be at most buffer_size (1000)",
+    ),
     (["--algo", "td3", "--hyperparams", "policy_kwargs={log_std_init: -1.0}"], "not an argument of td3's TD3Policy"),
     (["--algo", "ppo", "--hyperparams", "policy_kwargs={use_sde: true}"], "set the hyperparameter use_sde instead"),
     (["--hyperparams", "buffer_size=100000000000"], "need ~"),
@@ -272,6 +275,12 @@ REFUSED = [
     (["--n-envs", str(10**9)], "--n-envs must be in [1, 4096]"),
     (["--torch-threads", str(10**12)], "--torch-threads must be in [1, 256]"),
     (["--out", "/proc/edt-train-run"], "cannot write --out '/proc/edt-train-run'"),
+    (["--hyperparams", "train_freq=1000000000000"], "train_freq must be an int in [1, 100000]"),
+    (["--hyperparams", "gradient_steps=1000000000000"], "gradient_steps must be an int in [1, 1000] or -1"),
+    (["--algo", "ppo", "--hyperparams", "n_epochs=1000000000000"], "n_epochs must be an int in [1, 1000]"),
+    (["--hyperparams", "warmup_steps=1000000000000"], "warmup_steps must be at most buffer_size (300000)"),
+    (["--out", "/tmp/" + "x" * 300 + "/run"], "File name too long"),
+    (["--resume", "/tmp", "--trust-checkpoint"], "is a folder, not a model file"),
 ]
 
 

@@ -66,13 +66,17 @@ refused); ``--timesteps`` is required and counts the *additional* steps
 In its own folder, the evaluations continue ``eval/evaluations.npz`` and
 ``best_model.zip`` is only replaced by a better evaluation than the recorded best.
 
-**Ranges** (beyond the types of :data:`HYPERPARAMS`): ``learning_rate`` in (0, 1],
-``reward_scale`` in (0, 10], ``residual_scale`` in (0, 2], ``residual_cost``
-<= 1e3, ``ent_coef`` (number or ``auto_<init>``) <= 1e3 (PPO: a number only),
-``policy_kwargs.log_std_init`` in [-20, 2], ``--n-envs`` <= :data:`MAX_N_ENVS`,
-and the replay/rollout buffer and networks must fit in half of this machine's memory.
-PPO needs ``batch_size`` > 1 and ``n_steps * n_envs`` > 1 (advantage normalisation);
-``policy_kwargs`` keys must be arguments of the algorithm's policy class.
+**Ranges** (beyond the types; :data:`HYPERPARAMS` has them, the error messages quote them):
+``learning_rate`` and ``clip_range`` in (0, 1], ``reward_scale`` in (0, 10], ``residual_scale`` in
+(0, 2], ``residual_cost``, ``vf_coef`` and ``ent_coef`` (a number or ``auto_<init>``; PPO: a number
+only) at most 1e3, ``target_entropy`` at most 2 log 2, noise scales at most 10, ``train_freq`` <= 1e5,
+``gradient_steps`` and ``n_epochs`` <= 1000, ``eval_episodes`` <= 1e4, ``policy_kwargs.log_std_init``
+in [-20, 2], ``--timesteps`` <= 1e12, ``--n-envs`` <= :data:`MAX_N_ENVS`, ``--torch-threads`` <= 256;
+the replay or rollout buffer and the networks must fit in half of this machine's memory; off-policy
+``batch_size`` and ``warmup_steps`` at most ``buffer_size``; PPO needs ``batch_size`` > 1 and
+``n_steps * n_envs`` > 1 (advantage normalisation); ``policy_kwargs`` keys must be arguments of the
+algorithm's policy class.  (Larger values overflowed the losses to NaN, ran for ever or exhausted the
+memory.)  Should a run still diverge, it stops with one line and exit status 2.
 
 The training environments draw their episodes from generators seeded with
 ``seed + rank`` at the first reset; the evaluation callback uses episode seeds
@@ -297,8 +301,8 @@ HYPERPARAMS: dict[str, tuple[str, Callable[[Any], bool], bool]] = {
     "learning_starts": ("an int >= 0", lambda v: _int(v) and v >= 0, True),
     "gamma": ("a number in (0, 1]", _unit, True),
     "tau": ("a number in (0, 1]", _unit, True),
-    "train_freq": ("a positive int", _pos_int, True),
-    "gradient_steps": ("a positive int or -1", lambda v: _int(v) and (v > 0 or v == -1), True),
+    "train_freq": ("an int in [1, 100000]", lambda v: _int(v) and 1 <= v <= 100_000, True),
+    "gradient_steps": ("an int in [1, 1000] or -1", lambda v: _int(v) and (1 <= v <= 1000 or v == -1), True),
     "ent_coef": ("a number in [0, 1e3], 'auto' or 'auto_<initial value in (0, 1e3]>'", _ent_coef, True),
     "target_update_interval": ("a positive int", _pos_int, True),
     "target_entropy": (
@@ -310,7 +314,7 @@ HYPERPARAMS: dict[str, tuple[str, Callable[[Any], bool], bool]] = {
     "target_policy_noise": ("a number in [0, 10]", _within(0, 10), True),
     "target_noise_clip": ("a number in [0, 10]", _within(0, 10), True),
     "n_steps": ("a positive int", _pos_int, True),
-    "n_epochs": ("a positive int", _pos_int, True),
+    "n_epochs": ("an int in [1, 1000]", lambda v: _int(v) and 1 <= v <= 1000, True),
     "gae_lambda": ("a number in (0, 1]", _unit, True),
     "clip_range": ("a number in (0, 1]", _unit, True),
     "clip_range_vf": ("null or a number in (0, 1e3]", lambda v: v is None or _within(0, MAX_COEF, True)(v), True),
@@ -404,7 +408,8 @@ def check_algorithm_values(algo: str, hp: dict[str, Any], where: str = "hyperpar
 
     Raises :class:`TrainError` naming the key: PPO's ``ent_coef`` must be a number (SB3 learns it for SAC
     only), PPO's ``batch_size`` > 1 with advantage normalisation, an off-policy ``batch_size`` at most the
-    ``buffer_size``, ``policy_kwargs.log_std_init`` in :data:`LOG_STD_RANGE`.
+    ``buffer_size`` (and ``warmup_steps`` too: more would overwrite itself), ``policy_kwargs.log_std_init`` in
+    :data:`LOG_STD_RANGE`.
     """
     if algo == "ppo" and isinstance(hp.get("ent_coef"), str):
         raise TrainError(
@@ -412,6 +417,11 @@ def check_algorithm_values(algo: str, hp: dict[str, Any], where: str = "hyperpar
         )
     if algo == "ppo" and hp.get("normalize_advantage", True) and hp.get("batch_size", 64) < 2:
         raise TrainError(f"{where} batch_size must be > 1 for ppo with normalize_advantage, got {hp['batch_size']}")
+    if ALGORITHMS[algo].off_policy and hp.get("warmup_steps", 0) > hp.get("buffer_size", 1_000_000):
+        raise TrainError(
+            f"{where} warmup_steps must be at most buffer_size ({hp.get('buffer_size', 1_000_000)}), "
+            f"got {hp['warmup_steps']}"
+        )
     if ALGORITHMS[algo].off_policy and hp.get("batch_size", 256) > hp.get("buffer_size", 1_000_000):
         raise TrainError(
             f"{where} batch_size must be at most buffer_size ({hp.get('buffer_size', 1_000_000)}), "
@@ -1000,8 +1010,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_path(flag: str, path: Path | None) -> None:
+    """A path the system cannot even look up (name too long, permission, a loop) as a one-line error."""
+    if path is None:
+        return
+    try:
+        path.stat()
+    except (FileNotFoundError, NotADirectoryError):
+        pass
+    except OSError as e:
+        raise TrainError(f"{flag} {str(path)!r}: {e.strerror}") from None
+    except ValueError as e:  # an embedded NUL character (only through the Python API)
+        raise TrainError(f"{flag} {str(path)!r}: {e}") from None
+
+
 def check_args(args: argparse.Namespace) -> None:
-    """Range checks of the numeric arguments (one-line errors, before anything is built)."""
+    """Range checks of the numeric arguments and usable paths (one-line errors, before anything is built)."""
+    check_path("--out", args.out)
+    check_path("--resume", args.resume)
     if args.n_envs is not None and not 1 <= args.n_envs <= MAX_N_ENVS:
         raise TrainError(f"--n-envs must be in [1, {MAX_N_ENVS}], got {args.n_envs}")
     if args.seed < 0:
@@ -1028,6 +1054,8 @@ def resume_settings(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str,
     Sets ``args``' algorithm, scenario, residual, seed, ``n_envs``, ``vec`` and normalisation to the run's
     recorded ones; a command-line value contradicting one is refused.
     """
+    if args.resume.is_dir():
+        raise TrainError(f"--resume checkpoint {str(args.resume)!r} is a folder, not a model file (.zip)")
     if not args.resume.is_file():
         raise TrainError(f"--resume checkpoint {str(args.resume)!r} does not exist")
     cfg_file = config_path(args.resume)
