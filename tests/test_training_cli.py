@@ -93,6 +93,18 @@ def test_quiet_prints_no_evaluation_lines(tmp_path):
         assert list(ev["timesteps"]) == [20, 40]
 
 
+def test_a_run_without_normalisation_records_it_and_loads(tmp_path):
+    """``--no-normalize`` is what the config records (it recorded the YAML's True, so load_agent refused it)."""
+    from baselines.agent import load_agent
+
+    out = tmp_path / "plain"
+    proc = run_train("--quiet", "--no-normalize", "--timesteps", "32", "--out", str(out), *TINY_PPO)
+    assert proc.returncode == 0, proc.stderr
+    cfg = json.loads((out / "model.json").read_text())
+    assert cfg["hyperparams"]["normalize"] is False and cfg.get("vecnormalize") is None
+    load_agent(out / "model.zip")
+
+
 def test_run_frequencies_rule():
     assert cli.run_frequencies({}, set(), 100_000) == (10_000, 25_000)  # the SAC recipe: unchanged
     assert cli.run_frequencies({"eval_freq": 500_000, "checkpoint_freq": 1_000_000}, set(), 6_004_736) == (

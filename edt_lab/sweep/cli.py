@@ -52,9 +52,9 @@ held-out initial conditions given the trained seeds; the spread between seeds is
 per-seed means.  Written to ``OUT/summary.json``, ``OUT/summary.md`` (Markdown table) and ``OUT/summary.png``;
 a summary of a sweep with other settings (:data:`SUMMARY_SETTINGS`) is refused unless ``--overwrite``.
 
-train.py (at the checkout's root, ``TRAIN_SCRIPT``) runs every trial as a subprocess; this process loads it only
-for its recipe check (:func:`_train_module`).  The physics is only touched through :mod:`baselines` and
-:mod:`edt_gym`.
+train.py (at the checkout's root, ``TRAIN_SCRIPT``) runs every trial as a subprocess; this process imports the
+recipe check from :mod:`edt_lab.training.cli` (:func:`_train_module`).  The physics is only touched through
+:mod:`baselines` and :mod:`edt_gym`.
 """
 
 from __future__ import annotations
@@ -64,7 +64,6 @@ import ctypes
 import datetime as dt
 import functools
 import hashlib
-import importlib.util
 import inspect
 import json
 import logging
@@ -294,26 +293,14 @@ def recipe(algo: str, scenario: str, overrides: dict[str, Any]) -> dict[str, Any
 
 
 def _train_module() -> Any:
-    """The module holding train.py's recipe code (``load_hyperparams``, ``TrainError``).
+    """The training recipe's code (``load_hyperparams``, ``TrainError``): :mod:`edt_lab.training.cli`.
 
-    train.py is loaded from its path (``TRAIN_SCRIPT``) under a private module name, so its ``main`` does not
-    run; if it is a thin script that imports ``main`` from elsewhere, the module ``main`` comes from.  Only the
-    recipe check is used here: the trials still run train.py as a subprocess.
+    Imported lazily (it pulls in SB3 and torch); only its recipe check is used here: the trials still run
+    train.py as a subprocess.
     """
-    name = "_edt_sweep_train"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, TRAIN_SCRIPT)
-        if spec is None or spec.loader is None:
-            raise SweepError(f"cannot load {TRAIN_SCRIPT}")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module  # dataclasses look their module up while the file runs
-        try:
-            spec.loader.exec_module(module)
-        except BaseException:
-            del sys.modules[name]
-            raise
-    module = sys.modules[name]
-    return sys.modules.get(getattr(getattr(module, "main", None), "__module__", None) or name, module)
+    from edt_lab.training import cli as training
+
+    return training
 
 
 def check_recipes(algo: str, scenarios: Sequence[str], hyperparams: Sequence[str]) -> list[dict[str, Any]]:

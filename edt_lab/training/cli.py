@@ -1156,6 +1156,7 @@ def train(args: argparse.Namespace) -> tuple[Path, bool]:
     if args.seed + EVAL_SEED_OFFSET + args.n_envs >= 2**32:  # seeds of the envs and the evaluation stay 32-bit
         raise TrainError(f"--seed must be in [0, {2**32 - EVAL_SEED_OFFSET - args.n_envs - 1}], got {args.seed}")
     normalize = bool(hp["normalize"] if args.normalize is None else args.normalize)
+    hp["normalize"] = normalize  # the config records what the run uses (load_agent requires the statistics if so)
     probe = scenarios.make(args.scenario)
     env_kwargs = env_config(args.scenario, probe)
     obs_dim = int(probe.observation_space.shape[0]) + (2 if args.residual != "none" and hp["observe_base"] else 0)
