@@ -7,9 +7,10 @@ from pathlib import Path
 
 from gymnasium.envs.registration import register
 
-from edt_gym._cache import drop_stale_caches
+from edt_gym._cache import drop_stale_caches, install_compile_notice
 
 drop_stale_caches(Path(__file__).parent)  # before anything compiled is loaded
+install_compile_notice()  # says on stderr when numba compiles the kernels (first use; see edt_gym._cache)
 
 from edt_gym.dynamics import EDTModel  # noqa: E402
 from edt_gym.env import EDTDoublePendulumEnv  # noqa: E402

@@ -8,15 +8,35 @@ keep running the old equations.  :func:`drop_stale_caches`, run when the package
 is imported, removes the package's cached machine code whenever the sources
 (or numba's version) change.  A read-only install is left alone: numba then
 caches elsewhere, and an install rewrites every source file anyway.
+
+The first use compiles the kernels (a minute or two; numba then caches the machine code), which
+would look like a hang.  :class:`CompileNotice`, installed when the package is imported, says so on
+stderr when numba is about to compile one of the package's functions -- a cache miss: numba emits
+its ``"numba:compile"`` event only then, never for code loaded from the cache:
+
+    edt-gym: compiling the numba kernels (first run only, ~1-2 min on 2 cores; cached afterwards) ...
+    edt-gym:   task._transition_serial and 21 functions it calls: 48.2 s
+    edt-gym: compiled 26 functions in 61.0 s; later runs load them from numba's cache
+
+On a terminal a transient spinner shows the function being compiled.  It speaks when
+``EDT_GYM_COMPILE_NOTICE`` is ``1`` (always, e.g. in CI logs), not when it is ``0``, and when it is unset
+only if stderr is a terminal, so that library use with captured or piped stderr stays silent.
 """
 
 from __future__ import annotations
 
+import atexit
 import hashlib
+import os
+import sys
+import threading
+import time
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any, TextIO
 
 import numba
+from numba.core import event as _event
 
 #: The modules with ``cache=True`` functions that share compiled code.
 COMPILED_MODULES = ("circuit.py", "kernel.py", "layout.py", "observation.py", "task.py")
@@ -54,3 +74,136 @@ def drop_stale_caches(package_dir: Path, names: Iterable[str] = COMPILED_MODULES
     except OSError:
         pass
     return True
+
+
+# ------------------------------------------------------------------ first-use notice
+#: Environment variable of the notice: "1" always, "0" never, unset (or "auto"): when stderr is a terminal.
+NOTICE_ENV = "EDT_GYM_COMPILE_NOTICE"
+NOTICE_HEADER = "edt-gym: compiling the numba kernels (first run only, ~1-2 min on 2 cores; cached afterwards) ..."
+
+
+def notice_enabled(stream: TextIO | None = None) -> bool:
+    """Whether the compile notice speaks: ``EDT_GYM_COMPILE_NOTICE`` 1/0, else if ``stream`` (stderr) is a terminal."""
+    value = os.environ.get(NOTICE_ENV, "").strip().lower()
+    if value in ("1", "true", "yes", "always"):
+        return True
+    if value in ("0", "false", "no", "never"):
+        return False
+    stream = sys.stderr if stream is None else stream
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # no isatty, or a closed stream
+        return False
+
+
+def _short_name(py_func: Any) -> str:
+    """``module.qualname`` without the package prefix and closures' ``<locals>`` (e.g. ``task._transition_serial``)."""
+    module = py_func.__module__.removeprefix("edt_gym.")
+    return f"{module}.{py_func.__qualname__.replace('.<locals>', '')}"
+
+
+class CompileNotice(_event.Listener):
+    """Listener of numba's ``"numba:compile"`` events that reports compiles of the package's functions on stderr.
+
+    numba broadcasts the event only when it compiles (a cache miss), nested for the callees an outer
+    compile needs.  For each outermost compile of a function of ``package`` the notice prints, if
+    :func:`notice_enabled`: the header (once per process), a transient spinner on a terminal, and a line
+    with the function, the number of the package's functions compiled with it and the wall time (s);
+    at exit a done line with the totals.  ``stream``: where to write (default: ``sys.stderr`` at the time).
+    """
+
+    def __init__(self, package: str = "edt_gym", stream: TextIO | None = None) -> None:
+        self.package = package
+        self.stream = stream
+        self.announced = False
+        self.compiled = 0  # functions of the package compiled while the notice spoke
+        self.seconds = 0.0  # wall time of the outermost compiles while the notice spoke
+        self._local = threading.local()
+
+    def _ours(self, event: _event.Event) -> bool:
+        dispatcher = (event.data or {}).get("dispatcher")
+        module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
+        return module == self.package or module.startswith(self.package + ".")
+
+    def _write(self, line: str) -> None:
+        stream = sys.stderr if self.stream is None else self.stream
+        try:
+            print(line, file=stream, flush=True)
+        except (OSError, ValueError):  # a closed or broken stream: stay silent
+            pass
+
+    def on_start(self, event: _event.Event) -> None:
+        if not self._ours(event):
+            return
+        local = self._local
+        local.depth = getattr(local, "depth", 0) + 1
+        name = _short_name(event.data["dispatcher"].py_func)
+        if local.depth > 1:
+            if getattr(local, "progress", None) is not None:
+                local.progress.update(local.task, description=f"edt-gym: compiling {name}")
+            return
+        stream = sys.stderr if self.stream is None else self.stream
+        local.active = notice_enabled(stream)
+        if not local.active:
+            return
+        if not self.announced:
+            self.announced = True
+            self._write(NOTICE_HEADER)
+            atexit.register(self._done)
+        local.entry, local.count, local.t0 = name, 0, time.perf_counter()
+        local.progress = None
+        if getattr(stream, "isatty", lambda: False)():
+            try:
+                from rich.console import Console
+                from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+                local.progress = Progress(
+                    SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
+                    console=Console(file=stream), transient=True,
+                )  # fmt: skip
+                local.task = local.progress.add_task(f"edt-gym: compiling {name}", total=None)
+                local.progress.start()
+            except Exception:  # (the notice must never break a compile)
+                local.progress = None
+
+    def on_end(self, event: _event.Event) -> None:
+        if not self._ours(event):
+            return
+        local = self._local
+        local.depth = max(0, getattr(local, "depth", 1) - 1)
+        if not getattr(local, "active", False):
+            return
+        # (numba 0.68's Event.is_failed is inverted: read the exception details it carries)
+        if getattr(event, "_exc_details", None) is None:  # a compile that succeeded
+            local.count += 1
+        if local.depth:
+            return
+        dt = time.perf_counter() - local.t0
+        if local.progress is not None:
+            local.progress.stop()
+            local.progress = None
+        self.compiled += local.count
+        self.seconds += dt
+        n = local.count - 1
+        others = f" and {n} function{'s' if n > 1 else ''} it calls" if n else ""
+        self._write(f"edt-gym:   {local.entry}{others}: {dt:.1f} s")
+        local.active = False
+
+    def _done(self) -> None:
+        if self.compiled:
+            self._write(
+                f"edt-gym: compiled {self.compiled} functions in {self.seconds:.1f} s; "
+                "later runs load them from numba's cache"
+            )
+
+
+_NOTICE: CompileNotice | None = None
+
+
+def install_compile_notice() -> CompileNotice:
+    """Register the package's :class:`CompileNotice` with numba (once per process) and return it."""
+    global _NOTICE
+    if _NOTICE is None:
+        _NOTICE = CompileNotice()
+        _event.register("numba:compile", _NOTICE)
+    return _NOTICE

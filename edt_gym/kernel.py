@@ -575,8 +575,9 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
         times are advanced in place (zero-order hold of the currents over the interval).  Rows ROW_Y
         and ROW_K are overwritten.
         """
-        varying = False
-        for i in range(lanes):
+        # (not started from the constant False: numba then also compiled every stage for a literal False)
+        varying = w[(ROW_P + P.P_KAPPA1) * lanes] != 0.0
+        for i in range(1, lanes):
             varying = varying or w[(ROW_P + P.P_KAPPA1) * lanes + i] != 0.0
         for _ in range(nsub):
             _start_substep(w, ROW_X, layout.N_STATE)
@@ -634,7 +635,89 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
             for i in range(lanes):
                 w[ROW_T * lanes + i] += h
 
-    return BlockIntegrators(rk4_block, rk4_reference_block, _plant_stage)
+    if lanes > 1:
+        return BlockIntegrators(rk4_block, rk4_reference_block, _plant_stage)
+
+    # One lane: the same arithmetic with one inlined copy of the equations per model instead of two (stages
+    # 1-3 and stage 4 share it in a loop over the stages), which halves their compile time; nothing to
+    # vectorize here.  Stage s uses (c, f, dt) = (1, h/2, 0), (2, h/2, h/2), (2, h, h/2) and then
+    # X += h/6 (K + a(Y)) at dt = h, as rk4_block's _plant_stage / _plant_last (same bits, tested).
+    @nb.njit(**jit)
+    def rk4_one(w, h, nsub):
+        """:func:`rk4_block` for one lane (``w``: BLOCK_ROWS values)."""
+        varying = w[ROW_P + P.P_KAPPA1] != 0.0
+        for _ in range(nsub):
+            _start_substep(w, ROW_X, layout.N_STATE)
+            for stage in range(4):
+                c, f, dt = _stage_coefficients(stage, h)
+                v0, v1, v2, v3, a0, a1, a2, a3 = _plant_derivative(w, 0, dt, varying)
+                if stage < 3:
+                    w[ROW_K] += c * v0
+                    w[ROW_K + 1] += c * v1
+                    w[ROW_K + 2] += c * v2
+                    w[ROW_K + 3] += c * v3
+                    w[ROW_K + 4] += c * a0
+                    w[ROW_K + 5] += c * a1
+                    w[ROW_K + 6] += c * a2
+                    w[ROW_K + 7] += c * a3
+                    w[ROW_Y] = w[ROW_X] + f * v0
+                    w[ROW_Y + 1] = w[ROW_X + 1] + f * v1
+                    w[ROW_Y + 2] = w[ROW_X + 2] + f * v2
+                    w[ROW_Y + 3] = w[ROW_X + 3] + f * v3
+                    w[ROW_Y + 4] = w[ROW_X + 4] + f * a0
+                    w[ROW_Y + 5] = w[ROW_X + 5] + f * a1
+                    w[ROW_Y + 6] = w[ROW_X + 6] + f * a2
+                    w[ROW_Y + 7] = w[ROW_X + 7] + f * a3
+                else:
+                    h6 = h / 6.0
+                    w[ROW_X] += h6 * (w[ROW_K] + v0)
+                    w[ROW_X + 1] += h6 * (w[ROW_K + 1] + v1)
+                    w[ROW_X + 2] += h6 * (w[ROW_K + 2] + v2)
+                    w[ROW_X + 3] += h6 * (w[ROW_K + 3] + v3)
+                    w[ROW_X + 4] += h6 * (w[ROW_K + 4] + a0)
+                    w[ROW_X + 5] += h6 * (w[ROW_K + 5] + a1)
+                    w[ROW_X + 6] += h6 * (w[ROW_K + 6] + a2)
+                    w[ROW_X + 7] += h6 * (w[ROW_K + 7] + a3)
+            w[ROW_TX] += h
+
+    @nb.njit(**jit)
+    def rk4_reference_one(w, a_m, h, nsub):
+        """:func:`rk4_reference_block` for one lane (``w``: BLOCK_ROWS values)."""
+        for _ in range(nsub):
+            _start_substep(w, ROW_M, layout.N_REFERENCE)
+            for stage in range(4):
+                c, f, dt = _stage_coefficients(stage, h)
+                r0, r1, f0, f1 = _reference_derivative(w, 0, dt, a_m)
+                if stage < 3:
+                    w[ROW_K] += c * r0
+                    w[ROW_K + 1] += c * r1
+                    w[ROW_K + 2] += c * f0
+                    w[ROW_K + 3] += c * f1
+                    w[ROW_Y] = w[ROW_M] + f * r0
+                    w[ROW_Y + 1] = w[ROW_M + 1] + f * r1
+                    w[ROW_Y + 2] = w[ROW_M + 2] + f * f0
+                    w[ROW_Y + 3] = w[ROW_M + 3] + f * f1
+                else:
+                    h6 = h / 6.0
+                    w[ROW_M] += h6 * (w[ROW_K] + r0)
+                    w[ROW_M + 1] += h6 * (w[ROW_K + 1] + r1)
+                    w[ROW_M + 2] += h6 * (w[ROW_K + 2] + f0)
+                    w[ROW_M + 3] += h6 * (w[ROW_K + 3] + f1)
+            w[ROW_T] += h
+
+    return BlockIntegrators(rk4_one, rk4_reference_one, _plant_stage)
+
+
+@nb.njit(**_INLINE)
+def _stage_coefficients(stage, h):
+    """(c, f, dt) of RK4 stage ``stage`` (0-2) with step ``h`` s, as rk4_block passes them; stage 3: (0, 0, h)."""
+    if stage == 0:
+        return 1.0, 0.5 * h, 0.0
+    if stage == 1:
+        return 2.0, 0.5 * h, 0.5 * h
+    if stage == 2:
+        return 2.0, h, 0.5 * h
+    return 0.0, 0.0, h
 
 
 #: Integrators for full SIMD blocks of LANES environments: ``rk4_block(w, h, nsub)``,
@@ -687,33 +770,41 @@ def _rk4_rows(w, lanes, b0, xs, us, prms, h, nsub, t0):
 
 
 @nb.njit(**_JIT)
-def rk4_batch(xs, us, prms, h, nsub, t0=0.0):
+def _rk4_batch(xs, us, prms, h, nsub, t0):
+    """:func:`rk4_batch` compiled, for float64 ``h``, ``t0`` and int64 ``nsub`` (one signature)."""
+    n = xs.shape[0]
+    w = np.empty(BLOCK_ROWS * LANES)
+    blocks = n // LANES
+    for k in range(blocks + n % LANES):  # the full blocks, then the remaining rows one at a time
+        # (b0 and lanes run-time int64s: literal ones made numba compile _rk4_rows once per literal)
+        b0 = k * LANES if k < blocks else blocks * LANES + (k - blocks)
+        lanes = LANES if k < blocks else 1
+        _rk4_rows(w, lanes, b0, xs, us, prms, h, nsub, t0)
+
+
+def rk4_batch(xs: np.ndarray, us: np.ndarray, prms: np.ndarray, h: float, nsub: int, t0: float = 0.0) -> None:
     """Advance every row of ``xs`` (N, 8) in place by ``nsub`` RK4 steps of ``h`` s, currents ``us`` (N, 2) A.
 
     ``t0`` (s): the time at the start (the field's time argument, :func:`field_factor`).
 
     ``prms`` (N, N_PACKED): each row's packed parameters.  Full blocks of LANES rows go through
-    :func:`rk4_block`, the remaining rows one at a time through :func:`rk4_single`.
+    :func:`rk4_block`, the remaining rows one at a time through :func:`rk4_single`.  (A Python front
+    end: the numbers are converted so that one compiled signature serves every call.)
     """
-    n = xs.shape[0]
-    w = np.empty(BLOCK_ROWS * LANES)
-    full = n - n % LANES
-    for b0 in range(0, full, LANES):
-        _rk4_rows(w, LANES, b0, xs, us, prms, h, nsub, t0)
-    for j in range(full, n):
-        _rk4_rows(w, 1, j, xs, us, prms, h, nsub, t0)
+    _rk4_batch(xs, us, prms, float(h), int(nsub), float(t0))
 
 
-@nb.njit(**_JIT)
-def rk4_plant(x, i1, i2, prm, h, nsub, t0=0.0):
+def rk4_plant(x: np.ndarray, i1: float, i2: float, prm: np.ndarray, h: float, nsub: int, t0: float = 0.0) -> None:
     """Advance the plant state ``x`` (8,) in place by ``nsub`` RK4 steps of ``h`` s from time t0 (s), currents held.
 
-    ``prm``: the packed parameters (N_PACKED,).  (One row through :func:`rk4_batch`.)
+    ``prm``: the packed parameters (N_PACKED,).  (One row through :func:`rk4_batch`; ``x`` must be a
+    C-contiguous float64 array, advanced in place.)
     """
-    us = np.empty((1, 2))
-    us[0, 0] = i1
-    us[0, 1] = i2
-    rk4_batch(x.reshape(1, layout.N_STATE), us, prm.reshape(1, N_PACKED), h, nsub, t0)
+    if not (isinstance(x, np.ndarray) and x.dtype == np.float64 and x.flags.c_contiguous and x.size == layout.N_STATE):
+        raise ValueError(f"x must be a C-contiguous float64 array of {layout.N_STATE} values (advanced in place)")
+    us = np.array([[i1, i2]], dtype=np.float64)
+    prms = np.array(prm, dtype=np.float64).reshape(1, N_PACKED)  # a writable copy: the signature of rk4_batch's calls
+    _rk4_batch(x.reshape(1, layout.N_STATE), us, prms, float(h), int(nsub), float(t0))
 
 
 @nb.njit(**_JIT)

@@ -27,6 +27,8 @@ from typing import NamedTuple
 
 import numba as nb
 import numpy as np
+from numba.core import types as nb_types
+from numba.extending import overload
 
 from edt_gym import circuit as C
 from edt_gym import kernel
@@ -344,7 +346,7 @@ for _prefix, _bundle in (("C", TransitionConfig), ("S", TransitionState)):
 del _prefix, _bundle, _k, _field
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
+@nb.njit(cache=True, nogil=True)
 def _refresh_row(cfg, st, j):
     """EMFs and feasible currents of row ``j`` at its state and time, and the observation's extra entries.
 
@@ -379,14 +381,9 @@ def _refresh_row(cfg, st, j):
         obs[j, k + 1] = s
 
 
-@nb.njit(cache=True, nogil=True)
-def _refresh(cfg, st, j):
-    _refresh_row(cfg, st, j)
-
-
 def refresh_row(cfg: TransitionConfig, st: TransitionState, j: int) -> None:
     """Row ``j``'s EMFs, bounds and observation extras (:func:`_refresh_row`), after a reset wrote its state."""
-    _refresh(tuple(cfg), tuple(st), j)
+    _refresh_row(tuple(cfg), tuple(st), j)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -418,8 +415,10 @@ def _transition_block(b0, w, cfg, st, actions, active):
 
     A full block of rows goes through one SIMD block of :func:`edt_gym.kernel.rk4_block`, the rows of
     a short last block one at a time through :func:`edt_gym.kernel.rk4_single` (same bits).  ``w`` is
-    a flat work array of ``kernel.BLOCK_ROWS * kernel.LANES`` values.  The single environment runs this
-    for N = 1, the vector environment for N rows, so both execute the same compiled arithmetic.
+    a flat work array of ``kernel.BLOCK_ROWS * kernel.LANES`` values.  The vector environment runs this
+    for N >= LANES rows; fewer rows (the single environment: N = 1) go through :func:`_rows_transition`'s
+    loop, which runs the same compiled row functions and :func:`edt_gym.kernel.rk4_single`, as the
+    short last block here does.
     ``cfg``, ``st``: a :class:`TransitionConfig` and a :class:`TransitionState` as plain tuples
     (fields read as ``cfg[C_<FIELD>]``, ``st[S_<FIELD>]``); st's x, xm, t and steps are advanced in
     place for the active rows; the others are left untouched and get reward 0, not
@@ -427,16 +426,51 @@ def _transition_block(b0, w, cfg, st, actions, active):
     the interval; active (N,) bool.  Rows are read and written by index -- no array views -- so that
     threads never share a reference count.
     """
+    # (lanes a run-time int64: a literal 1 at one call site made numba compile the row functions twice)
     if st[S_X].shape[0] - b0 >= kernel.LANES:
-        _advance_rows(b0, kernel.LANES, w, cfg, st, actions, active)
+        lanes, count = kernel.LANES, 1
     else:
-        for j in range(b0, st[S_X].shape[0]):
-            _advance_rows(j, 1, w, cfg, st, actions, active)
+        lanes, count = 1, st[S_X].shape[0] - b0
+    for k in range(count):
+        _load_rows(b0 + k, lanes, w, cfg, st, actions)
+        kernel.integrate(w, lanes, cfg[C_H], cfg[C_NSUB])
+        if cfg[C_TRACKING]:
+            kernel.integrate_reference(w, lanes, cfg[C_REFERENCE_RADIUS], cfg[C_H], cfg[C_NSUB])
+        _finish_rows(b0 + k, lanes, w, cfg, st, actions, active)
+
+
+def _rows_transition(tracking: bool):
+    """The transition of fewer than LANES rows, one at a time through the one-lane integrators (compiled lazily).
+
+    The same row functions and one-lane integrators as :func:`_transition_block`'s short last block,
+    so the same bits; it compiles neither the LANES-wide SIMD integrators nor, for ``tracking=False``
+    (a compile-time constant of the closure), the reference model's, which saves their compile time
+    where only the single environment runs (e.g. ``edt-eval paper``).
+    """
+
+    @nb.njit(cache=True, nogil=True)
+    def transition_rows(cfg, st, actions, active):
+        """One control interval of every active row of ``st`` (arguments as :func:`_transition_serial`'s)."""
+        w = np.empty(kernel.BLOCK_ROWS)
+        lanes = w.shape[0] // kernel.BLOCK_ROWS  # 1, a run-time int64 as in _transition_block
+        actions = _as_float64(actions)
+        for j in range(st[S_X].shape[0]):
+            _load_rows(j, lanes, w, cfg, st, actions)
+            kernel.rk4_single(w, cfg[C_H], cfg[C_NSUB])
+            if tracking:
+                kernel.rk4_reference_single(w, cfg[C_REFERENCE_RADIUS], cfg[C_H], cfg[C_NSUB])
+            _finish_rows(j, lanes, w, cfg, st, actions, active)
+
+    return transition_rows
+
+
+_transition_rows_stabilize = _rows_transition(False)
+_transition_rows_track = _rows_transition(True)
 
 
 @nb.njit(cache=True, nogil=True)
-def _advance_rows(b0, lanes, w, cfg, st, actions, active):
-    """Rows ``b0 .. b0 + lanes - 1`` through one block of width ``lanes`` (kernel.LANES or 1)."""
+def _load_rows(b0, lanes, w, cfg, st, actions):
+    """Lanes ``0 .. lanes - 1`` of block ``w`` from rows ``b0 ..``: state, parameters, applied currents, time(s)."""
     for i in range(lanes):
         j = b0 + i
         c1, c2, _clip = action_to_currents(actions[j, 0], actions[j, 1], cfg[C_MAX_CURRENT])
@@ -446,9 +480,11 @@ def _advance_rows(b0, lanes, w, cfg, st, actions, active):
             for r in range(L.N_REFERENCE):
                 w[(kernel.ROW_M + r) * lanes + i] = st[S_XM][j, r]
             w[kernel.ROW_T * lanes + i] = st[S_T][j]
-    kernel.integrate(w, lanes, cfg[C_H], cfg[C_NSUB])
-    if cfg[C_TRACKING]:
-        kernel.integrate_reference(w, lanes, cfg[C_REFERENCE_RADIUS], cfg[C_H], cfg[C_NSUB])
+
+
+@nb.njit(cache=True, nogil=True)
+def _finish_rows(b0, lanes, w, cfg, st, actions, active):
+    """Rows ``b0 .. b0 + lanes - 1`` after block ``w`` (width ``lanes``) was integrated (:func:`_finish_row`)."""
     for i in range(lanes):
         _finish_row(b0 + i, lanes, i, w, cfg, st, actions, active)
 
@@ -509,12 +545,20 @@ def _finish_row(j, lanes, i, w, cfg, st, actions, active):
     st[S_T][j] += cfg[C_DT]
     st[S_STEPS][j] += 1
     worst = cfg[C_COST_CAP] * cfg[C_DT_SCALE]
-    if not finite:  # diverged: report the pre-step state, which stays the row's state
-        encode_row(
-            st[S_OBS], j, xs[j, L.RC], xs[j, L.ETA], xs[j, L.THETA1], xs[j, L.THETA2], xs[j, L.DRC], xs[j, L.DETA],
-            xs[j, L.DTHETA1], xs[j, L.DTHETA2], xms[j, L.THETAM1], xms[j, L.THETAM2], xms[j, L.DTHETAM1],
-            xms[j, L.DTHETAM2], cfg[C_TRACKING], cfg[C_LOW], cfg[C_HIGH],
-        )  # fmt: skip
+    if finite:  # the integrated state; a diverged row keeps its pre-step state (and reports it)
+        xs[j, L.RC], xs[j, L.ETA], xs[j, L.THETA1], xs[j, L.THETA2] = q0, q1, q2, q3
+        xs[j, L.DRC], xs[j, L.DETA], xs[j, L.DTHETA1], xs[j, L.DTHETA2] = v0, v1, v2, v3
+        if cfg[C_TRACKING]:
+            xms[j, L.THETAM1], xms[j, L.THETAM2], xms[j, L.DTHETAM1], xms[j, L.DTHETAM2] = m0, m1, m2, m3
+    # one call site each for the observation and the refresh (each inlined copy costs compile time)
+    encode_row(
+        st[S_OBS], j, xs[j, L.RC], xs[j, L.ETA], xs[j, L.THETA1], xs[j, L.THETA2], xs[j, L.DRC], xs[j, L.DETA],
+        xs[j, L.DTHETA1], xs[j, L.DTHETA2], xms[j, L.THETAM1], xms[j, L.THETAM2], xms[j, L.DTHETAM1],
+        xms[j, L.DTHETAM2], cfg[C_TRACKING], cfg[C_LOW], cfg[C_HIGH],
+    )  # fmt: skip
+    if refresh:
+        _refresh_row(cfg, st, j)
+    if not finite:  # diverged
         reward = -worst - worst * (cfg[C_MAX_STEPS] - st[S_STEPS][j])
         terms[j, 0] = 0.0
         terms[j, 1] = 0.0
@@ -524,16 +568,7 @@ def _finish_row(j, lanes, i, w, cfg, st, actions, active):
         st[S_REWARD][j] = reward
         st[S_TERMINATED][j] = True
         st[S_TRUNCATED][j] = False
-        if refresh:
-            _refresh_row(cfg, st, j)
         return
-    xs[j, L.RC], xs[j, L.ETA], xs[j, L.THETA1], xs[j, L.THETA2] = q0, q1, q2, q3
-    xs[j, L.DRC], xs[j, L.DETA], xs[j, L.DTHETA1], xs[j, L.DTHETA2] = v0, v1, v2, v3
-    if cfg[C_TRACKING]:
-        xms[j, L.THETAM1], xms[j, L.THETAM2], xms[j, L.DTHETAM1], xms[j, L.DTHETAM2] = m0, m1, m2, m3
-    encode_row(st[S_OBS], j, q0, q1, q2, q3, v0, v1, v2, v3, m0, m1, m2, m3, cfg[C_TRACKING], cfg[C_LOW], cfg[C_HIGH])
-    if refresh:
-        _refresh_row(cfg, st, j)
     ca, cr, ci = cost_terms(
         q2, q3, v2, v3, m0, m1, m2, m3, cfg[C_TRACKING], a1, a2,
         cfg[C_ANGLE_ERROR_SCALE], cfg[C_RATE_ERROR_SCALE], cfg[C_CURRENT_COST_WEIGHT],
@@ -557,6 +592,20 @@ def _finish_row(j, lanes, i, w, cfg, st, actions, active):
     st[S_TRUNCATED][j] = (not term) and st[S_STEPS][j] >= cfg[C_MAX_STEPS]
 
 
+def _as_float64(actions):  # pragma: no cover (replaced in compiled code by the overload below)
+    """``actions`` as float64: itself if it is, else a float64 copy (exact for float32)."""
+    return np.asarray(actions, dtype=np.float64)
+
+
+@overload(_as_float64)
+def _as_float64_overload(actions):
+    """Compile-time choice: float64 actions pass through (no copy), others are converted, so that the heavy
+    row functions are compiled for float64 actions only (float32 ones, e.g. from SB3, compiled them again)."""
+    if actions.dtype == nb_types.float64:
+        return lambda actions: actions
+    return lambda actions: actions.astype(np.float64)
+
+
 @nb.njit(cache=True, nogil=True)
 def _transition_serial(cfg, st, actions, active):
     """One control interval of every active row: :func:`_transition_block` for every block of rows in turn.
@@ -565,16 +614,18 @@ def _transition_serial(cfg, st, actions, active):
     place); ``actions`` (N, 2) normalised and finite; ``active`` (N,) bool.
     """
     w = np.empty(kernel.BLOCK_ROWS * kernel.LANES)
+    a = _as_float64(actions)
     for b0 in range(0, st[S_X].shape[0], kernel.LANES):
-        _transition_block(b0, w, cfg, st, actions, active)
+        _transition_block(b0, w, cfg, st, a, active)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
 def _transition_parallel(cfg, st, actions, active):
     """:func:`_transition_serial` with the blocks of rows shared out over the threads (arguments as there)."""
+    a = _as_float64(actions)
     for blk in nb.prange((st[S_X].shape[0] + kernel.LANES - 1) // kernel.LANES):
         w = np.empty(kernel.BLOCK_ROWS * kernel.LANES)  # each block its own work array
-        _transition_block(blk * kernel.LANES, w, cfg, st, actions, active)
+        _transition_block(blk * kernel.LANES, w, cfg, st, a, active)
 
 
 def _check_rows(cfg: TransitionConfig, st: TransitionState) -> None:
@@ -598,7 +649,10 @@ def transition_batch(cfg: TransitionConfig, st: TransitionState, actions: np.nda
     types a plain tuple in C but a NamedTuple in Python, which doubled the cost of a single step).
     """
     _check_rows(cfg, st)
-    _transition_serial(tuple(cfg), tuple(st), actions, active)
+    if st.x.shape[0] < kernel.LANES:  # no full SIMD block: the row loop (same bits, less to compile)
+        (_transition_rows_track if cfg.tracking else _transition_rows_stabilize)(tuple(cfg), tuple(st), actions, active)
+    else:
+        _transition_serial(tuple(cfg), tuple(st), actions, active)
 
 
 def transition_batch_parallel(
