@@ -164,8 +164,10 @@ def commands(what: str, checkout: Path, out_dir: Path, args: argparse.Namespace)
     if what == "paper":
         argv = [sys.executable, "-c", _EDT_EVAL, "paper", "--out", str(out_dir), *args.paper_argv]
         return argv, shlex.join(["edt-eval", "paper", "--out", str(out_dir), *args.paper_argv])
-    argv = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *args.tests_argv]
-    return argv, shlex.join(["python", "-m", "pytest", "-q", *args.tests_argv])
+    # tee-sys: pytest still captures each test's output, but lets it through, so the notice that a test's first
+    # use of a kernel prints reaches the captured stderr (with fd capture it would vanish into the test's capture)
+    argv = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--capture=tee-sys", *args.tests_argv]
+    return argv, shlex.join(["python", "-m", "pytest", "-q", "--capture=tee-sys", *args.tests_argv])
 
 
 def measure(label: str, checkout: Path, args: argparse.Namespace, commit: str) -> list[dict[str, Any]]:

@@ -1,6 +1,10 @@
 """The compiled kernel against independent evaluations."""
 
+import ast
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -220,3 +224,37 @@ def test_the_block_carries_the_plant_time():
     after = before.copy()
     kernel.rk4_batch(after, np.array([[1.0, -1.0]]), EDTModel().packed_params.reshape(1, -1), 2.5, 4)
     np.testing.assert_array_equal(x, after)  # the paper's field does not depend on t
+
+
+_SPECIALISATIONS = """
+import numpy as np, gymnasium as gym
+import edt_gym
+from edt_gym import kernel, task
+env = gym.make("EDTDoublePendulum-v0")
+env.reset(seed=0)
+env.step(np.zeros(2, dtype=np.float32))
+env.step(np.zeros(2))
+print({f.py_func.__qualname__: len(f.signatures) for f in (
+    task._load_rows, task._finish_rows, kernel.rk4_single, kernel.rk4_block, kernel.rk4_reference_single,
+    task._transition_serial)})
+"""
+
+
+def test_the_single_environment_compiles_its_code_once_and_no_simd_block(tmp_path):
+    """A cold start of the single environment compiles each row function once (for float32 and float64 actions)
+    and neither the SIMD block (N = 1), nor the reference model ("stabilize"), nor the vector transition.
+
+    (A fresh process with an empty numba cache: a cached caller loads without its callees, and other tests'
+    compiles must not count; about 20 s of compiling on 2 cores.)
+    """
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "EDT_GYM_COMPILE_NOTICE": "0"}
+    proc = subprocess.run([sys.executable, "-c", _SPECIALISATIONS], capture_output=True, text=True, check=True, env=env)
+    counts = ast.literal_eval(proc.stdout.strip().splitlines()[-1])
+    assert counts == {
+        "_load_rows": 1,
+        "_finish_rows": 1,
+        "block_integrators.<locals>.rk4_one": 1,
+        "block_integrators.<locals>.rk4_block": 0,
+        "block_integrators.<locals>.rk4_reference_one": 0,
+        "_transition_serial": 0,
+    }, counts
