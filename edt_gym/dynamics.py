@@ -51,18 +51,13 @@ def _times(t: object, n: int) -> np.ndarray:
     return np.ascontiguousarray(ts)
 
 
-def _writable(arr: np.ndarray) -> np.ndarray:
-    """``arr``, or a copy if it is read-only (numba compiles read-only arrays as another signature)."""
-    return arr if arr.flags.writeable else arr.copy()
-
-
 def _as_batch(value: object, width: int, name: str) -> tuple[np.ndarray, bool]:
     """Coerce to a float64 (N, width) array; the flag says whether the input was one row."""
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim == 1 and arr.shape[0] == width:
-        return _writable(np.ascontiguousarray(arr.reshape(1, width))), True
+        return np.ascontiguousarray(arr.reshape(1, width)), True
     if arr.ndim == 2 and arr.shape[1] == width:
-        return _writable(np.ascontiguousarray(arr)), False
+        return np.ascontiguousarray(arr), False
     raise ValueError(f"{name} must have shape ({width},) or (N, {width}), got {arr.shape}")
 
 
@@ -289,7 +284,7 @@ class EDTModel:
             ``fM`` (2,) or (N, 2) in rad/s^2 and ``gM`` (2, 2) or (N, 2, 2) in rad/s^2/A.
         """
         xms, single = _as_batch(xm, L.N_REFERENCE, "xm")
-        ts = np.array(np.broadcast_to(np.asarray(t, dtype=np.float64), (xms.shape[0],)))  # writable (one signature)
+        ts = np.ascontiguousarray(np.broadcast_to(np.asarray(t, dtype=np.float64), (xms.shape[0],)))
         f = np.empty((xms.shape[0], 2))
         g = np.empty((xms.shape[0], 2, 2))
         kernel.reference_affine_batch(xms, ts, self.reference_radius, self._prm, f, g)
