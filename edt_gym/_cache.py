@@ -14,7 +14,7 @@ would look like a hang.  :class:`CompileNotice`, installed when the package is i
 stderr when numba is about to compile one of the package's functions -- a cache miss: numba emits
 its ``"numba:compile"`` event only then, never for code loaded from the cache:
 
-    edt-gym: compiling the numba kernels (first run only, ~1-2 min on 2 cores; cached afterwards) ...
+    edt-gym: compiling the numba kernels (first run only, ~1 min on 2 cores; cached afterwards) ...
     edt-gym:   task._transition_serial and 21 functions it calls: 48.2 s
     edt-gym: compiled 26 functions in 61.0 s; later runs load them from numba's cache
 
@@ -79,7 +79,7 @@ def drop_stale_caches(package_dir: Path, names: Iterable[str] = COMPILED_MODULES
 # ------------------------------------------------------------------ first-use notice
 #: Environment variable of the notice: "1" always, "0" never, unset (or "auto"): when stderr is a terminal.
 NOTICE_ENV = "EDT_GYM_COMPILE_NOTICE"
-NOTICE_HEADER = "edt-gym: compiling the numba kernels (first run only, ~1-2 min on 2 cores; cached afterwards) ..."
+NOTICE_HEADER = "edt-gym: compiling the numba kernels (first run only, ~1 min on 2 cores; cached afterwards) ..."
 
 
 def notice_enabled(stream: TextIO | None = None) -> bool:
