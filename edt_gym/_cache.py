@@ -15,8 +15,10 @@ stderr when numba is about to compile one of the package's functions -- a cache 
 its ``"numba:compile"`` event only then, never for code loaded from the cache:
 
     edt-gym: compiling the numba kernels (first run only, ~1 min on 2 cores; cached afterwards) ...
-    edt-gym:   task._transition_serial and 21 functions it calls: 48.2 s
-    edt-gym: compiled 26 functions in 61.0 s; later runs load them from numba's cache
+    edt-gym:   kernel.affine_batch: 3.2 s
+    edt-gym:   task._rows_transition.transition_rows and 9 functions it calls: 20.8 s
+    ...
+    edt-gym: compiled 20 functions in 49.1 s; later runs load them from numba's cache
 
 On a terminal a transient spinner shows the function being compiled.  It speaks when
 ``EDT_GYM_COMPILE_NOTICE`` is ``1`` (always, e.g. in CI logs), not when it is ``0``, and when it is unset
