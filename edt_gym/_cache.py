@@ -193,8 +193,9 @@ class CompileNotice(_event.Listener):
 
     def _done(self) -> None:
         if self.compiled:
+            n = self.compiled
             self._write(
-                f"edt-gym: compiled {self.compiled} functions in {self.seconds:.1f} s; "
+                f"edt-gym: compiled {n} function{'s' if n > 1 else ''} in {self.seconds:.1f} s; "
                 "later runs load them from numba's cache"
             )
 
