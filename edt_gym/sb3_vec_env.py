@@ -68,6 +68,8 @@ class EDTVecEnv(VecEnv):
             d["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
             d["termination"] = STATUS_NAMES.get(int(info["status"][i]))
             d["state"] = info["state"][i]
+            if "reference" in info:  # tracking: the reference model's final state (final error, success)
+                d["reference"] = info["reference"][i]
         return obs, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:

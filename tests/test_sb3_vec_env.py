@@ -103,3 +103,21 @@ def test_residual_vec_env_takes_numpy_scalars_and_names_a_bad_scale():
     for bad, err in ((0.0, ValueError), (float("inf"), ValueError), ("0.5", TypeError), (True, TypeError)):
         with pytest.raises(err, match="scale"):
             ResidualVecEnv(EDTVecEnv(2), base, scale=bad)
+
+
+def test_finished_tracking_episodes_report_their_reference_like_the_single_env():
+    """The adapter's info of a finished "track" episode holds the reference model's final state (train.py's
+    final error and success read it; without it they were n/a with ``--vec native``)."""
+    native, dummy = EDTVecEnv(2, task="track", episode_orbits=0.05), _dummy(2, task="track", episode_orbits=0.05)
+    native.seed(4)
+    dummy.seed(4)
+    native.reset()
+    dummy.reset()
+    for _ in range(200):
+        _, _, d1, i1 = native.step(np.zeros((2, 2), np.float32))
+        _, _, d2, i2 = dummy.step(np.zeros((2, 2), np.float32))
+        if d1.any():
+            break
+    assert d1.any() and (d1 == d2).all()
+    for k in np.nonzero(d1)[0]:
+        np.testing.assert_array_equal(i1[k]["reference"], i2[k]["reference"])
