@@ -168,12 +168,12 @@ def test_a_bad_hyperparameter_is_one_line_before_ray(tmp_path, no_ray, override,
 
 
 def test_the_yaml_recipe_is_named_when_it_is_the_culprit(tmp_path, monkeypatch, no_ray):
-    fake = tmp_path / "checkout"
-    (fake / "hyperparams").mkdir(parents=True)
-    shutil.copy(ROOT / "train.py", fake / "train.py")
-    (fake / "hyperparams" / "ppo.yml").write_text("default: {n_steps: 0, residual_scale: 0.5}\n")
-    monkeypatch.setattr(sweep, "TRAIN_SCRIPT", fake / "train.py")
-    monkeypatch.delitem(sys.modules, "_edt_sweep_train", raising=False)  # put back (or dropped) afterwards
+    from edt_lab.training import cli as training
+
+    fake = tmp_path / "hyperparams"
+    fake.mkdir()
+    (fake / "ppo.yml").write_text("default: {n_steps: 0, residual_scale: 0.5}\n")
+    monkeypatch.setattr(training, "HYPERPARAMS_DIR", fake)  # the recipe the training check reads
     with pytest.raises(sweep.SweepError, match=r"hyperparams/ppo.yml \(nominal\): hyperparameter n_steps"):
         sweep.check_recipes("ppo", ["nominal"], [])
 
