@@ -26,7 +26,7 @@ Time and bounds: a policy acting on observations does not see the clock.
 kappa and the EMF depend on t only through the field phase a(t) - node, and
 only when kappa varies (0 < tilt, inclination < pi); the environment then
 observes cos/sin of that phase (``decoded.field_phase``) and the controller
-evaluates its field at :meth:`edt_gym.circuit.CircuitModel.equivalent_time`.
+evaluates its field at :meth:`edt_gym.physics.circuit.CircuitModel.equivalent_time`.
 The bounds come from the observation when it carries them
 (``decoded.bounds``: lo, hi normalised by the action scale), else from the
 controller's own circuit model at the decoded state.
@@ -43,11 +43,11 @@ from baselines.model_following import PAPER_KD as MF_KD
 from baselines.model_following import PAPER_KP as MF_KP
 from baselines.model_following import ModelFollowingController
 from baselines.policy import solve_decoupling
-from edt_gym import layout as L
-from edt_gym.circuit import CircuitModel, DensityProfile
-from edt_gym.dynamics import REFERENCE_RADIUS, EDTModel, wrap_angle
 from edt_gym.observation import DecodedObservation
-from edt_gym.params import Circuit, EDTParams, Field
+from edt_gym.physics import layout as L
+from edt_gym.physics.circuit import CircuitModel, DensityProfile
+from edt_gym.physics.model import REFERENCE_RADIUS, EDTModel, wrap_angle
+from edt_gym.physics.params import Circuit, EDTParams, Field
 
 __all__ = [
     "ConstrainedDecouplingController",

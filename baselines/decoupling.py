@@ -25,10 +25,10 @@ from __future__ import annotations
 import numpy as np
 
 from baselines.policy import ControllerPolicy
-from edt_gym import layout as L
-from edt_gym.dynamics import wrap_angle
 from edt_gym.observation import DecodedObservation
-from edt_gym.params import EDTParams
+from edt_gym.physics import layout as L
+from edt_gym.physics.model import wrap_angle
+from edt_gym.physics.params import EDTParams
 
 __all__ = ["PAPER_KD", "PAPER_KP", "DecouplingController"]
 

@@ -2,7 +2,7 @@
 
 Model-predictive path integral control (Williams et al. 2017, "Information theoretic MPC for
 model-based reinforcement learning", ICRA) on the environment's own compiled transition
-(:func:`edt_gym.task.transition_batch`).  At every decision, for each of the B episodes of the
+(:func:`edt_gym.transition.transition_batch`).  At every decision, for each of the B episodes of the
 batch:
 
 1. draw K perturbed sequences ``v_k = u + eps_k`` of H normalised actions around the plan ``u``
@@ -13,7 +13,7 @@ batch:
    planner never sees an episode's drawn plant parameters or its noise-free state).  On the
    realistic plant (docs/model.md E1-E3) the rollouts are the env's own steps too: the commanded
    currents projected onto the feasible intervals of each step's start (computed for the start
-   states by :func:`edt_gym.task.refresh_rows`), the supplies' energy as the actuation cost, and the
+   states by :func:`edt_gym.transition.refresh_rows`), the supplies' energy as the actuation cost, and the
    episode's field, reconstructed from the observed field phase (cos/sin of a(t) - node) at each
    decision -- a pole phase drawn per episode is observed, not known.  The action
    applied at rollout step t is ``clip(base(x_t) + v_k,t, -a_max, a_max)`` with the paper law as
@@ -47,7 +47,7 @@ one decision steps at most :data:`MAX_ROWS_PER_DECISION` rollout rows (samples x
 per episode; and the planner's arrays for one episode (:attr:`MPPIPolicy.bytes_per_episode`: the
 perturbations, candidates and their temporaries, 4 x samples x horizon x 2 float64, plus samples
 transition rows) stay below :data:`MAX_MEMORY_BYTES`, which also bounds the batch
-(:attr:`MPPIPolicy.max_batch`; :func:`baselines.rollout.evaluate_batched` runs at most that many episodes
+(:attr:`MPPIPolicy.max_batch`; :func:`edt_lab.evaluation.rollout.evaluate_batched` runs at most that many episodes
 at a time).
 """
 
@@ -62,12 +62,12 @@ import numpy as np
 
 from baselines.decoupling import DecouplingController
 from baselines.model_following import ModelFollowingController
-from edt_gym import task as _task
-from edt_gym.circuit import field_terms, pack_field
+from edt_gym import transition as _task
 from edt_gym.env import EDTDoublePendulumEnv
-from edt_gym.kernel import pack_params
 from edt_gym.observation import DecodedObservation, decode_observation
-from edt_gym.params import EARTH_ROTATION_RATE
+from edt_gym.physics.circuit import field_terms, pack_field
+from edt_gym.physics.kernel import pack_params
+from edt_gym.physics.params import EARTH_ROTATION_RATE
 
 __all__ = [
     "BASES",
@@ -109,10 +109,10 @@ def _rollout_step(
 ) -> None:
     """One control interval of every rollout row through the env's compiled transition (in place).
 
-    The one place that calls :func:`edt_gym.task.transition_batch` (or its ``_parallel`` twin,
+    The one place that calls :func:`edt_gym.transition.transition_batch` (or its ``_parallel`` twin,
     ``kernel``): adapt here if its signature changes.  ``cfg``: the evaluated env's transition constants
     (task, max_current, substeps, dt, reward weights, observation bounds, circuit); ``st``: the N
-    rollout rows (:func:`edt_gym.task.make_transition_state`), advanced in place; actions (N, 2)
+    rollout rows (:func:`edt_gym.transition.make_transition_state`), advanced in place; actions (N, 2)
     normalised and finite; active (N,) bool.
     """
     kernel(cfg, st, actions, active)

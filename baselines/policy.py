@@ -24,10 +24,10 @@ from llvmlite import ir
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from edt_gym.dynamics import REFERENCE_RADIUS, EDTModel
 from edt_gym.observation import DecodedObservation, decode_observation
-from edt_gym.params import EDTParams
-from edt_gym.validation import real
+from edt_gym.physics.model import REFERENCE_RADIUS, EDTModel
+from edt_gym.physics.params import EDTParams
+from edt_gym.physics.validation import real
 
 __all__ = [
     "ControllerPolicy",

@@ -1,6 +1,6 @@
 """The one table of named policies: baselines, controllers and residual bases.
 
-``edt-eval env --policy NAME``, :func:`baselines.agent.load_agent` (a trained
+``edt-eval env --policy NAME``, :func:`edt_lab.agents.bundle.load_agent` (a trained
 agent's residual base) and ``train.py --residual NAME`` all read this table,
 so a new controller is one module plus one entry here.
 

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
-from baselines.ship import check_destination
+from edt_lab.agents.ship import check_destination
 
 __all__ = [
     "Parser",
@@ -94,7 +94,7 @@ def check_output(
 
     Refused: a wrong ``suffix`` (e.g. ``".json"``), a directory, an existing file unless ``overwrite``, a
     missing or unwritable folder, a system folder (``/dev``, ``/proc``, ``/sys``); see
-    :func:`baselines.ship.check_destination`.
+    :func:`edt_lab.agents.ship.check_destination`.
     """
     path = Path(path)
     if suffix is not None and path.suffix != suffix:

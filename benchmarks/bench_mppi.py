@@ -1,7 +1,7 @@
 """Return and cost of the MPPI planning reference per scenario, beside the paper's law on the same seeds.
 
 For each scenario: E episodes (seeds ``--seed``, ``--seed`` + 1, ...) of :class:`baselines.mppi.MPPIPolicy`
-in one batched rollout (``baselines.evaluate.evaluate_batched``), and of the scenario's paper law
+in one batched rollout (``edt_lab.evaluation.evaluate_batched``), and of the scenario's paper law
 (decoupling for "stabilize", model-following for "track") on the same seeds.  Printed per policy:
 mean return, mean final angle error (rad), success rate, and for MPPI its cost: transition rows
 stepped per decision and episode (K x H x iterations), wall time per decision and episode (ms; the
@@ -34,10 +34,10 @@ from typing import Any
 import numpy as np
 
 from baselines.decoupling import DecouplingController
-from baselines.evaluate import evaluate_batched
 from baselines.model_following import ModelFollowingController
 from baselines.mppi import MPPIPolicy
 from edt_gym import scenarios
+from edt_lab.evaluation import evaluate_batched
 
 try:  # python -m benchmarks.bench_mppi
     from benchmarks import _cli

@@ -25,9 +25,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from baselines.agent import POLICY_CLASSES
 from baselines.registry import residual_base_names
 from edt_gym.scenarios import SCENARIOS
+from edt_lab.agents.bundle import POLICY_CLASSES
 
 try:  # python -m benchmarks.bench_training
     from benchmarks import _cli

@@ -44,9 +44,9 @@ import numba as nb
 import numpy as np
 
 import edt_gym  # noqa: F401  (registers the environment)
-from edt_gym import kernel
-from edt_gym.dynamics import EDTModel
-from edt_gym.task import paper_initial_state
+from edt_gym.physics import kernel
+from edt_gym.physics.model import EDTModel
+from edt_gym.transition import paper_initial_state
 from edt_gym.vector_env import EDTDoublePendulumVectorEnv
 
 try:  # python -m benchmarks.bench_vector
@@ -91,7 +91,7 @@ _FP_OPS = ("fmul", "fadd", "fsub", "fdiv", "sqrt")
 def stage_op_counts() -> tuple[int, dict[str, int]]:
     """SIMD width and floating-point operations per vector of one RK4 stage, read off LLVM's IR.
 
-    Compiles an uncached copy of the plant stage of :func:`edt_gym.kernel.rk4_block` (numba does not
+    Compiles an uncached copy of the plant stage of :func:`edt_gym.physics.kernel.rk4_block` (numba does not
     keep the IR of cached code) and counts the vector instructions of its loop body; width 1 means
     LLVM did not vectorize it on this machine.
     """
@@ -131,7 +131,7 @@ def _bare_source(width: int, counts: dict[str, int]) -> str:
 def kernel_profile(rounds: int) -> dict[str, float]:
     """Time of one RK4 stage per environment in full SIMD blocks, and of its bare arithmetic.
 
-    The stage is timed through :func:`edt_gym.kernel.rk4_block` (LANES environments, tiny steps so
+    The stage is timed through :func:`edt_gym.physics.kernel.rk4_block` (LANES environments, tiny steps so
     the state stays put and the work is the same); the bare loop repeats the stage's own count of
     multiplications, additions, divisions and square roots on the same SIMD width, with no memory
     traffic, no selects and eight independent dependency chains.

@@ -10,7 +10,7 @@ time much less.  Each command runs with ``EDT_GYM_COMPILE_NOTICE=1``, so its fir
 ``--ref GITREF`` measures another commit too, side by side in the same run (a temporary
 ``git worktree`` of it, removed afterwards), e.g. the commit before a change.
 
-    python benchmarks/cold_start.py [--what paper,tests] [--caches cold,warm] [--tests-args "-x tests/test_env.py"]
+    python benchmarks/cold_start.py [--what paper,tests] [--caches cold,warm] [--tests-args "-x tests/env/test_env.py"]
         [--paper-args "--orbits 3"] [--ref GITREF] [--out cold_start.json [--overwrite]] [--timeout 3600]
 """
 
@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 WHATS = ("paper", "tests")
 CACHES = ("cold", "warm")
 NOTICE_PREFIX = "edt-gym:"
-_EDT_EVAL = "import sys; from baselines.cli import main; sys.exit(main(sys.argv[1:]))"
+_EDT_EVAL = "import sys; from edt_lab.evaluation.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
 class _Parser(argparse.ArgumentParser):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from edt_gym.dynamics import EDTModel
+from edt_gym.physics.model import EDTModel
 
 try:  # python -m benchmarks.conditioning
     from benchmarks import _cli

@@ -16,9 +16,9 @@ import sys
 
 import numpy as np
 
-from baselines import held_out
 from baselines.registry import make_policy, policy_names
 from edt_gym import scenarios
+from edt_lab import seeds as held_out
 
 try:  # python -m benchmarks.power_drift
     from benchmarks import _cli

@@ -7,10 +7,10 @@ For every shipped model trained on ``realistic`` or ``track-realistic`` (``model
 one of them: the residual and the pure PPO agents), the agent and the paper-based laws of its scenario -- the
 paper's laws for the task, the field-informed and the constrained ones (``baselines.registry``'s laws for the
 realistic plant, given the scenario's field and circuit) -- are rolled out on the same ``--episodes``
-episodes seeded ``first-seed``, ``first-seed + 1``, ... (batched, ``baselines.evaluate.evaluate_batched``).
+episodes seeded ``first-seed``, ``first-seed + 1``, ... (batched, ``edt_lab.evaluation.evaluate_batched``).
 These seeds were used neither in training (seeds 0-2 plus rank) nor in selection (50000-50049).  Prints a
 Markdown table (return, final error, success, the supplies' energy) and writes the summaries as JSON;
-``tests/test_models.py`` asserts that each agent beats the best of the laws on return and final error.
+``tests/lab/test_models.py`` asserts that each agent beats the best of the laws on return and final error.
 """
 
 from __future__ import annotations
@@ -19,11 +19,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from baselines import held_out
-from baselines.agent import TrainedAgent, config_path, load_agent, read_config
-from baselines.evaluate import evaluate_batched
 from baselines.registry import make_policy, paper_based_names
 from edt_gym import scenarios
+from edt_lab import seeds as held_out
+from edt_lab.agents.bundle import TrainedAgent, config_path, load_agent, read_config
+from edt_lab.evaluation import evaluate_batched
 
 try:  # python -m benchmarks.realistic_agents
     from benchmarks import _cli

@@ -33,7 +33,7 @@ import numpy as np
 
 from baselines.registry import make_policy, paper_based_names
 from edt_gym import scenarios
-from edt_gym.dynamics import wrap_angle
+from edt_gym.physics.model import wrap_angle
 
 try:  # python -m benchmarks.realistic_baselines
     from benchmarks import _cli

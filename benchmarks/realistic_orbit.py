@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from baselines.decoupling import DecouplingController
-from edt_gym.circuit import CircuitModel, DensityProfile, load_electron_density
-from edt_gym.dynamics import EDTModel
-from edt_gym.params import REFERENCE_TILT, Circuit, Field
-from edt_gym.simulate import simulate
+from edt_gym.physics.circuit import CircuitModel, DensityProfile, load_electron_density
+from edt_gym.physics.model import EDTModel
+from edt_gym.physics.params import REFERENCE_TILT, Circuit, Field
+from edt_gym.physics.simulate import simulate
 
 try:  # python -m benchmarks.realistic_orbit
     from benchmarks import _cli

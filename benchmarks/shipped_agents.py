@@ -3,12 +3,12 @@
     python benchmarks/shipped_agents.py [--episodes 100] [--first-seed 90000] [--out docs/results-residual-ppo.json]
 
 For every ``models/residual-<base>-<scenario>.zip`` (the realistic scenarios' agents are compared with every
-paper-based law in ``benchmarks/realistic_agents.py`` and ``tests/test_models.py`` instead), the agent and its base
+paper-based law in ``benchmarks/realistic_agents.py`` and ``tests/lab/test_models.py`` instead), the agent and its base
 law (``config["residual"]``) are rolled out on the same ``--episodes`` episodes of the agent's scenario,
-seeded ``first-seed``, ``first-seed + 1``, ... (batched, ``baselines.evaluate.evaluate_batched``).  These
+seeded ``first-seed``, ``first-seed + 1``, ... (batched, ``edt_lab.evaluation.evaluate_batched``).  These
 seeds were used neither in training (seeds 0-2 plus rank) nor in selection (50000-50049).  Prints a
 Markdown table (return, final error, success; bold where the agent wins) and writes the summaries as JSON
-``{scenario: {"base": name, "base_metrics": ..., "residual": ...}}``; ``tests/test_models.py`` asserts
+``{scenario: {"base": name, "base_metrics": ..., "residual": ...}}``; ``tests/lab/test_models.py`` asserts
 the same comparisons.
 """
 
@@ -17,11 +17,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from baselines import held_out
-from baselines.agent import TrainedAgent, config_path, load_agent, read_config
-from baselines.evaluate import evaluate_batched
 from baselines.registry import make_policy
 from edt_gym import scenarios
+from edt_lab import seeds as held_out
+from edt_lab.agents.bundle import TrainedAgent, config_path, load_agent, read_config
+from edt_lab.evaluation import evaluate_batched
 
 try:  # python -m benchmarks.shipped_agents
     from benchmarks import _cli

@@ -12,11 +12,26 @@ from edt_gym._cache import drop_stale_caches, install_compile_notice
 drop_stale_caches(Path(__file__).parent)  # before anything compiled is loaded
 install_compile_notice()  # says on stderr when numba compiles the kernels (first use; see edt_gym._cache)
 
-from edt_gym.dynamics import EDTModel  # noqa: E402
 from edt_gym.env import EDTDoublePendulumEnv  # noqa: E402
-from edt_gym.params import EDTParams  # noqa: E402
+from edt_gym.physics.model import EDTModel  # noqa: E402
+from edt_gym.physics.params import Circuit, EDTParams, Field  # noqa: E402
+from edt_gym.physics.simulate import SimulationResult, simulate  # noqa: E402
+from edt_gym.transition import RandomRanges  # noqa: E402
+from edt_gym.vector_env import EDTDoublePendulumVectorEnv  # noqa: E402
 
-__all__ = ["EDTDoublePendulumEnv", "EDTModel", "EDTParams", "__version__"]
+__all__ = [
+    "ENV_ID",
+    "Circuit",
+    "EDTDoublePendulumEnv",
+    "EDTDoublePendulumVectorEnv",
+    "EDTModel",
+    "EDTParams",
+    "Field",
+    "RandomRanges",
+    "SimulationResult",
+    "__version__",
+    "simulate",
+]
 __version__ = "0.1.0"
 
 ENV_ID = "EDTDoublePendulum-v0"

@@ -1,7 +1,7 @@
 """Keep numba's on-disk cache of the compiled modules consistent with their sources.
 
 numba invalidates a cached function only when *its own* source file changes,
-but the compiled transition in ``task.py`` embeds the code of ``kernel.py`` and
+but the compiled transition in ``transition.py`` embeds the code of ``kernel.py`` and
 ``observation.py`` (inlined or linked into its machine code).  After an edit of
 any of them -- a development install -- the cached transition would silently
 keep running the old equations.  :func:`drop_stale_caches`, run when the package
@@ -41,7 +41,14 @@ import numba
 from numba.core import event as _event
 
 #: The modules with ``cache=True`` functions that share compiled code.
-COMPILED_MODULES = ("circuit.py", "kernel.py", "layout.py", "observation.py", "task.py")
+#: Paths relative to the package directory; each folder keeps its own ``__pycache__``.
+COMPILED_MODULES = (
+    "physics/circuit.py",
+    "physics/kernel.py",
+    "physics/layout.py",
+    "observation.py",
+    "transition.py",
+)
 STAMP_NAME = "edt_gym-numba-sources.sha256"
 
 
@@ -55,23 +62,25 @@ def sources_digest(package_dir: Path, names: Iterable[str] = COMPILED_MODULES) -
 
 
 def drop_stale_caches(package_dir: Path, names: Iterable[str] = COMPILED_MODULES) -> bool:
-    """Remove ``package_dir/__pycache__/*.nbi|*.nbc`` if the sources changed since the last call.
+    """Remove the ``*.nbi|*.nbc`` files in the ``__pycache__`` of every folder of ``names`` if the sources changed.
 
     Returns True if the cache was dropped (or there was none to keep).  Errors of a
     read-only directory are ignored.
     """
-    cache = package_dir / "__pycache__"
-    stamp = cache / STAMP_NAME
+    names = tuple(names)
+    stamp = package_dir / "__pycache__" / STAMP_NAME
     digest = sources_digest(package_dir, names)
     try:
         if stamp.read_text() == digest:
             return False
     except OSError:
         pass
+    caches = sorted({(package_dir / name).parent / "__pycache__" for name in names} | {stamp.parent})
     try:
-        cache.mkdir(exist_ok=True)
-        for f in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
-            f.unlink()
+        for cache in caches:
+            cache.mkdir(exist_ok=True)
+            for f in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
+                f.unlink()
         stamp.write_text(digest)
     except OSError:
         pass

@@ -90,7 +90,7 @@ thetaM2 = 0 at rest.  `initial_state="random"` (default): a Keplerian orbit
 with perigee 6600 km, e ~ U(0.15, 0.25), true anomaly ~ U(-pi, pi);
 theta1 = pi + U(+-0.3), theta2 = U(+-0.3), tether rates U(+-1e-4 rad/s);
 reference thetaM1 = pi + U(+-0.15), thetaM2 = U(+-0.1), at rest (ranges:
-:class:`edt_gym.task.RandomRanges`, settable with `random_ranges`).
+:class:`edt_gym.transition.RandomRanges`, settable with `random_ranges`).
 
 ## Episode End
 
@@ -133,20 +133,20 @@ gymnasium.make("EDTDoublePendulum-v0", task="stabilize", dt=30.0, max_current=10
   accelerations (~10 x 3 n^2 per 10 A) exceed the RK4 step's stability region
   (the integrator returned NaN at 2e5 A).
 - `initial_state`: "random" or "paper".
-- `params`: :class:`edt_gym.params.EDTParams` of the plant (ranges documented there).
+- `params`: :class:`edt_gym.physics.params.EDTParams` of the plant (ranges documented there).
 - `episode_orbits`: episode length in orbital periods, > 0, at most
   `MAX_EPISODE_STEPS` = 10^7 control steps (about 4 years at 30 s).
-- `random_ranges`: :class:`edt_gym.task.RandomRanges` for "random" starts (ranges documented there).
+- `random_ranges`: :class:`edt_gym.transition.RandomRanges` for "random" starts (ranges documented there).
 - `param_spread`: {field: relative half-width in [0, 1)}; each episode draws the
   plant's field as nominal * (1 + U(+-half-width)) from the episode seed (model
   mismatch); nominal * (1 +- half-width) must stay inside the field's range of
-  :data:`edt_gym.params.FIELD_BOUNDS`.
+  :data:`edt_gym.physics.params.FIELD_BOUNDS`.
 - `observation_noise`: standard deviation of observation noise (observation units), >= 0.
 - `max_substep`: largest RK4 step inside a control interval, s, in (0, 10], with at
   most `MAX_SUBSTEPS` = 10 000 RK4 steps per control interval (ceil(dt / max_substep);
   more would make one `step` take seconds and ignore Ctrl-C inside the compiled
   kernel).  RK4's error grows as h^4: with zero current the relative energy drift
-  over an orbit is 5.5e-12 at the default 5 s (tests/test_dynamics.py bounds it by
+  over an orbit is 5.5e-12 at the default 5 s (tests/physics/test_dynamics.py bounds it by
   1e-11) and 8.9e-11 at 10 s, 16 times more; coarser steps leave the documented
   accuracy.
 - `angle_error_scale` (rad), `rate_error_scale` (units of n), `current_cost_weight`,
@@ -159,13 +159,13 @@ gymnasium.make("EDTDoublePendulum-v0", task="stabilize", dt=30.0, max_current=10
 docs/model.md's extensions E1-E3 (docs/model.md), off by default (the paper's model
 bit for bit):
 
-- `field`: :class:`edt_gym.params.Field` (E1): the orbit inclined, the dipole
+- `field`: :class:`edt_gym.physics.params.Field` (E1): the orbit inclined, the dipole
   tilted and rotating with the Earth; the Lorentz force is kappa(t) times the
   paper's, kappa(t) = cos(tilt) cos(i) - sin(tilt) sin(i) sin(a(t) - node), a(t)
   = pole_phase + omega_E t, t the episode time.  `random_pole_phase=True` draws
   the field's pole_phase ~ U(-pi, pi) at every reset (after the other draws:
   the initial states stay those of the same seed without it).
-- `circuit`: :class:`edt_gym.params.Circuit` (E2, E3): each tether's motional
+- `circuit`: :class:`edt_gym.physics.params.Circuit` (E2, E3): each tether's motional
   EMF, its resistance and a power-limited supply make the feasible currents an
   interval [lo_k, hi_k] (with the plasma bound, narrower at high altitude).  The
   current applied over a step is the commanded one (action * max_current)
@@ -204,18 +204,18 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from edt_gym import kernel
-from edt_gym import task as _task
-from edt_gym.circuit import field_factor_rows, field_terms, load_electron_density, pack_field
-from edt_gym.dynamics import REFERENCE_RADIUS, EDTModel
+from edt_gym import transition as _task
 from edt_gym.observation import (
     RATE_SCALE,
     DecodedObservation,
     decode_observation,
     encode_observation,
 )
-from edt_gym.params import FIELD_BOUNDS, Circuit, EDTParams, Field, plant_arguments
-from edt_gym.validation import action_array, real, seed_value
+from edt_gym.physics import kernel
+from edt_gym.physics.circuit import field_factor_rows, field_terms, load_electron_density, pack_field
+from edt_gym.physics.model import REFERENCE_RADIUS, EDTModel
+from edt_gym.physics.params import FIELD_BOUNDS, Circuit, EDTParams, Field, plant_arguments
+from edt_gym.physics.validation import action_array, real, seed_value
 
 __all__ = ["DEFAULT_MAX_CURRENT", "NOMINAL_PERIOD", "TASKS", "EDTDoublePendulumEnv", "episode_steps"]
 

@@ -36,8 +36,8 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from edt_gym import layout as L
-from edt_gym.kernel import sincos
+from edt_gym.physics import layout as L
+from edt_gym.physics.kernel import sincos
 
 __all__ = [
     "OBS_SIZE_STABILIZE",

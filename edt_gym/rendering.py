@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from edt_gym import layout as L
-from edt_gym.dynamics import EDTModel
+from edt_gym.physics import layout as L
+from edt_gym.physics.model import EDTModel
 
 __all__ = ["HEIGHT", "KEY_RECT", "WIDTH", "Renderer"]
 

@@ -27,8 +27,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
 
-from edt_gym.task import STATUS_NAMES
-from edt_gym.validation import real
+from edt_gym.physics.validation import real
+from edt_gym.transition import STATUS_NAMES
 from edt_gym.vector_env import EDTDoublePendulumVectorEnv
 from edt_gym.wrappers import combine_actions, with_base_action_space
 

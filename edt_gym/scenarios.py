@@ -34,8 +34,8 @@ from typing import Any
 import gymnasium as gym
 
 from edt_gym.env import DEFAULT_MAX_CURRENT
-from edt_gym.params import REFERENCE_MAX_POWER, REFERENCE_TILT, Circuit, Field
-from edt_gym.task import RandomRanges
+from edt_gym.physics.params import REFERENCE_MAX_POWER, REFERENCE_TILT, Circuit, Field
+from edt_gym.transition import RandomRanges
 
 __all__ = ["REALISTIC_CIRCUIT", "REALISTIC_FIELD", "SCENARIOS", "Scenario", "get", "make"]
 

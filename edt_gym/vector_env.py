@@ -4,8 +4,8 @@
 vectorization_mode="vector_entry_point", **kwargs)`` returns
 :class:`EDTDoublePendulumVectorEnv`.  Physics, observation, cost and
 termination of all N environments run in one call of
-:func:`edt_gym.task.transition_batch` (the plant integrated in SIMD blocks of
-``edt_gym.kernel.LANES`` environments, the blocks multi-threaded over the cores
+:func:`edt_gym.transition.transition_batch` (the plant integrated in SIMD blocks of
+``edt_gym.physics.kernel.LANES`` environments, the blocks multi-threaded over the cores
 from ``parallel_threshold`` environments on); every argument of the single
 environment is accepted, so every scenario of :mod:`edt_gym.scenarios` works.
 
@@ -29,7 +29,7 @@ the ending step, its last observation in ``info["final_obs"]``; the other
 
 ``info`` holds arrays over the environments: ``state`` (N, 8), ``currents``
 (N, 2) A, ``t`` (N,) s, ``status`` (N,) (0 running, 1 tumbling, 2 crash,
-3 escape, 4 diverged; names in :data:`edt_gym.task.STATUS_NAMES`),
+3 escape, 4 diverged; names in :data:`edt_gym.transition.STATUS_NAMES`),
 ``action_clipped`` (N,), the reward's terms ``reward_angle``, ``reward_rate``,
 ``reward_current``, ``reward_termination`` (N,) (as in the single
 environment; 0 for an environment that was not stepped), and ``reference``
@@ -72,12 +72,12 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from edt_gym import task as _task
-from edt_gym.circuit import field_factor_rows, field_terms, pack_field
+from edt_gym import transition as _task
 from edt_gym.env import EDTDoublePendulumEnv
-from edt_gym.kernel import pack_params
 from edt_gym.observation import encode_observation
-from edt_gym.validation import action_array, seed_value
+from edt_gym.physics.circuit import field_factor_rows, field_terms, pack_field
+from edt_gym.physics.kernel import pack_params
+from edt_gym.physics.validation import action_array, seed_value
 
 __all__ = ["EDTDoublePendulumVectorEnv", "ThreadPolicy", "prefer_sleeping_threads"]
 
@@ -257,7 +257,7 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         return self._template.decode_observation(obs)
 
     def _parallel_kernel(self, *args: Any) -> None:
-        """:func:`edt_gym.task.transition_batch_parallel` with the policy's thread count, one launch at a time."""
+        """:func:`edt_gym.transition.transition_batch_parallel` with the policy's thread count, one launch at a time."""
         n = self.thread_policy.count()
         with _PARALLEL_LOCK:
             if getattr(_LAST_SET, "n", None) != n:  # set_num_threads costs microseconds: only on a change

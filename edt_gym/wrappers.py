@@ -29,7 +29,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from edt_gym.validation import real
+from edt_gym.physics.validation import real
 
 __all__ = ["ResidualWrapper", "combine_actions", "with_base_action_space"]
 

@@ -99,7 +99,7 @@ def _random_states(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def _model() -> dict[str, np.ndarray]:
-    from edt_gym.dynamics import EDTModel
+    from edt_gym.physics.model import EDTModel
 
     model = EDTModel()
     x, u, xm = _random_states(64, SEED + 2)
@@ -111,9 +111,9 @@ def _model() -> dict[str, np.ndarray]:
 def _simulations() -> dict[str, np.ndarray]:
     from baselines.decoupling import DecouplingController
     from baselines.model_following import ModelFollowingController
-    from edt_gym.dynamics import EDTModel
-    from edt_gym.simulate import simulate
-    from edt_gym.task import paper_initial_state
+    from edt_gym.physics.model import EDTModel
+    from edt_gym.physics.simulate import simulate
+    from edt_gym.transition import paper_initial_state
 
     model = EDTModel()
     out = {}

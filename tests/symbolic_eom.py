@@ -16,7 +16,7 @@ import numpy as np
 import sympy as sp
 from scipy.integrate import quad
 
-from edt_gym.params import EDTParams
+from edt_gym.physics.params import EDTParams
 
 q = sp.symbols("R_c eta theta1 theta2", real=True)
 dq = sp.symbols("dR_c deta dtheta1 dtheta2", real=True)

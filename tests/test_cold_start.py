@@ -49,7 +49,7 @@ def test_an_existing_out_file_is_refused_before_measuring(tmp_path):
 def test_a_cold_cache_shows_the_notice_and_a_warm_one_does_not(tmp_path):
     """A tiny test subset (two small kernels to compile, ~10 s of compile on 2 cores) cold then warm."""
     out = tmp_path / "r.json"
-    subset = "tests/test_kernel.py -k test_half_tether_integral_symmetric_segment_branch"
+    subset = "tests/physics/test_kernel.py -k test_half_tether_integral_symmetric_segment_branch"
     proc = _run("--what", "tests", "--tests-args", subset, "--out", str(out), timeout=600)
     assert proc.returncode == 0, proc.stderr
     report = json.loads(out.read_text())

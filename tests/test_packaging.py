@@ -81,7 +81,13 @@ def _repository_text_files() -> list[Path]:
 
 def test_the_scan_sees_the_repository():
     names = {p.relative_to(ROOT).as_posix() for p in _repository_text_files()}
-    assert {"README.md", "docs/model.md", "docs/derivation.md", "edt_gym/kernel.py", "tests/conftest.py"} <= names
+    assert {
+        "README.md",
+        "docs/model.md",
+        "docs/derivation.md",
+        "edt_gym/physics/kernel.py",
+        "tests/conftest.py",
+    } <= names
 
 
 def test_no_file_links_outside_the_repository():

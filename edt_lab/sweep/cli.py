@@ -37,7 +37,7 @@ scenario (one with a field or circuit, docs/model.md E1-E3) also the registry's 
 field-informed and constrained ones), and ``mppi`` if the registry has it (``--no-mppi`` skips it,
 ``--mppi-option`` sets its constructor options, ``--mppi-episodes`` evaluates it on the first N held-out
 episodes only: it costs about 10^4 env-steps per decision) -- are rolled out on the same held-out episodes
-with :func:`baselines.evaluate.evaluate_batched` (per-episode results cached in ``OUT/eval/``, keyed by the
+with :func:`edt_lab.evaluation.evaluate_batched` (per-episode results cached in ``OUT/eval/``, keyed by the
 episodes, the options, a digest of the scenario's env arguments and, for a run, the SHA-256 of its ``model.zip``,
 ``model.json`` and statistics file: an edited file is evaluated again, with a note).  The model to ship per
 scenario and trained policy is chosen on 50 validation episodes from ``VALIDATION_SEED`` (:func:`select_models`:
@@ -47,7 +47,7 @@ training seeds: the mean, the interquartile mean (IQM, the 25 % trimmed mean of
 rliable's ``metrics.aggregate_iqm``) and 95 % percentile-bootstrap confidence intervals of both, stratified by
 training seed (``scipy.stats.bootstrap`` with one sample per seed: episodes are resampled within each seed), of
 the return, the final angle error (rad), success (settled and not terminated; its mean is the success rate) and
-the integral of I1^2 + I2^2 dt (A^2 s; metrics as in :mod:`baselines.evaluate`).  The CI is the uncertainty over
+the integral of I1^2 + I2^2 dt (A^2 s; metrics as in :mod:`edt_lab.evaluation`).  The CI is the uncertainty over
 held-out initial conditions given the trained seeds; the spread between seeds is reported beside it as the
 per-seed means.  Written to ``OUT/summary.json``, ``OUT/summary.md`` (Markdown table) and ``OUT/summary.png``;
 a summary of a sweep with other settings (:data:`SUMMARY_SETTINGS`) is refused unless ``--overwrite``.
@@ -611,7 +611,7 @@ def run_trials(pending: list[Run], args: argparse.Namespace, out: Path) -> list[
 
 # ----------------------------------------------------------------- evaluation
 def _episode_values(results: list[Any]) -> dict[str, list[float]]:
-    """Per-episode metrics of ``baselines.evaluate.EpisodeMetrics`` results."""
+    """Per-episode metrics of :class:`edt_lab.evaluation.EpisodeMetrics` results."""
     return {
         "return": [float(r.ret) for r in results],
         "final_error": [float(r.final_error) for r in results],
@@ -664,7 +664,7 @@ def eval_key(env_kwargs: dict[str, Any], episodes: int, **settings: Any) -> dict
 def run_inputs(folder: Path) -> dict[str, str | None]:
     """SHA-256 of everything a run's evaluation reads: ``model.zip``, ``model.json`` and the statistics file it
     names (``vecnormalize``; None without one), so an edited config or file is evaluated again."""
-    from baselines.agent import resolve_inside
+    from edt_lab.agents.bundle import resolve_inside
 
     config = folder / "model.json"
     stats = None
@@ -689,7 +689,7 @@ def evaluate_cached(
     A cache whose key differs (an edited model, config or statistics file, other episodes or env settings) is
     evaluated again, with a one-line note naming what changed.
     """
-    from baselines.evaluate import evaluate_batched
+    from edt_lab.evaluation import evaluate_batched
 
     key = json.loads(json.dumps(key, default=_jsonable))  # as stored: tuples -> lists
     if cache.exists():
@@ -745,7 +745,7 @@ def _make_baseline(
 
 def _load_run_agent(model: Path, run: Run) -> Any:
     """The agent of ``model`` (data only), checked to be the run's scenario (SweepError otherwise)."""
-    from baselines.agent import load_agent
+    from edt_lab.agents.bundle import load_agent
 
     try:
         agent = load_agent(model)

@@ -52,7 +52,7 @@ removes the old run only once the new one is ready to train.
 
 **Resume.**  ``--resume`` loads the checkpoint with SB3's full ``load``, which unpickles
 code from the zip: it requires ``--trust-checkpoint``.  (Evaluation never
-unpickles: :func:`baselines.agent.load_agent` reads the weights only.)  The run
+unpickles: :func:`edt_lab.agents.bundle.load_agent` reads the weights only.)  The run
 continues in the checkpoint's own run folder (the folder of ``model.zip`` /
 ``best_model.zip``, or the parent of ``checkpoints/``) unless ``--out`` names an
 empty or new folder; a folder holding another run is never written.  It is refused
@@ -112,7 +112,8 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from baselines.agent import (
+from baselines.registry import residual_base_names
+from edt_lab.agents.bundle import (
     POLICY_CLASSES,
     check_policy_kwargs,
     config_path,
@@ -124,7 +125,6 @@ from baselines.agent import (
     resolve_inside,
     save_obs_normalizer,
 )
-from baselines.registry import residual_base_names
 
 ROOT = Path(__file__).resolve().parents[2]  # the source checkout: hyperparams/ lives there
 HYPERPARAMS_DIR = ROOT / "hyperparams"
@@ -204,7 +204,8 @@ class Algorithm:
         sb3_class: ``"module:Class"`` of the SB3 algorithm (imported on use).
         off_policy: has a replay buffer (warm-up with base-controller data applies).
         zero_last_layer: makes the initial deterministic policy output zero (residual runs start at the base).
-        policies: the policy class names allowed in ``policy`` (those :func:`baselines.agent.load_agent` rebuilds).
+        policies: the policy class names allowed in ``policy`` (those :func:`edt_lab.agents.bundle.load_agent`
+            rebuilds).
     """
 
     name: str
@@ -684,9 +685,9 @@ class EvalWithMetrics(EvalCallback):
     """SB3's :class:`EvalCallback` plus each episode's final angle error and success, one printed line per
     evaluation (unless ``quiet``) and a last evaluation after training (:meth:`evaluate_last`).
 
-    The final angle error (rad) is :func:`baselines.metrics.angle_errors`' norm at the episode's last step
+    The final angle error (rad) is :func:`edt_lab.evaluation.metrics.angle_errors`' norm at the episode's last step
     (``info["state"]``, and ``info["reference"]`` when tracking; nan where the environment does not report
-    it); success: not terminated and final error <= :data:`baselines.metrics.SETTLE_TOL`.  Both go into
+    it); success: not terminated and final error <= :data:`edt_lab.evaluation.metrics.SETTLE_TOL`.  Both go into
     ``evaluations.npz`` (``final_errors``, ``successes``, shape (evaluations, episodes)) and TensorBoard
     (``eval/final_angle_error``, ``eval/success_rate``).
     """
@@ -743,7 +744,7 @@ class EvalWithMetrics(EvalCallback):
         super()._log_success_callback(locals_, globals_)
         if not locals_["done"]:
             return
-        from baselines.metrics import SETTLE_TOL, angle_errors
+        from edt_lab.evaluation.metrics import SETTLE_TOL, angle_errors
 
         info = locals_["info"]
         state, ref = info.get("state"), info.get("reference")

@@ -10,7 +10,7 @@ EDTDoublePendulum-v0:
   normalize: false
   env_kwargs: {}
   env_wrapper:
-    - baselines.agent.training_env_wrapper:
+    - edt_lab.agents.bundle.training_env_wrapper:
         residual: decoupling
         residual_scale: 0.5
         observe_base: false

@@ -1,0 +1,299 @@
+"""The plant and reference models as a Python API over the compiled kernel.
+
+Argument convention (fixed, as in python-control): a plant state is
+``x = [Rc, eta, theta1, theta2, dRc, deta, dtheta1, dtheta2]`` (m, rad, rad,
+rad, m/s, rad/s, rad/s, rad/s), shape ``(8,)`` or a batch ``(N, 8)``; currents
+``u = [I1, I2]`` (A), shape ``(2,)`` or ``(N, 2)``; a reference state is
+``xM = [thetaM1, thetaM2, dthetaM1, dthetaM2]`` (rad, rad/s), shape ``(4,)``
+or ``(N, 4)``.  Results have the batch shape of the input.  Conventions and
+equations: ``docs/model.md`` and :mod:`edt_gym.physics.kernel`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from edt_gym.physics import kernel
+from edt_gym.physics import layout as L
+from edt_gym.physics.circuit import CircuitModel, DensityProfile, field_terms
+from edt_gym.physics.params import Circuit, EDTParams, Field, plant_arguments
+
+__all__ = [
+    "REFERENCE_RADIUS",
+    "EDTModel",
+    "KeplerOrbit",
+    "orbit_state",
+    "wrap_angle",
+]
+
+#: Radius of the paper's circular reference orbit, m (docs/model.md; period 7457 s).
+REFERENCE_RADIUS = 8_250_000.0
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap an angle (rad) into (-pi, pi]."""
+    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), 2.0 * np.pi)
+    return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
+
+
+def _times(t: object, n: int) -> np.ndarray:
+    """Coerce a time (s), scalar or (n,), to a contiguous float64 (n,) array."""
+    ts = np.asarray(t, dtype=np.float64)
+    if not np.isfinite(ts).all():
+        raise ValueError(f"t must be finite (s), got {t!r}")
+    if ts.ndim == 0:
+        return np.full(n, float(ts))
+    if ts.shape != (n,):
+        raise ValueError(f"t must be a scalar or have shape ({n},), got {ts.shape}")
+    return np.ascontiguousarray(ts)
+
+
+def _as_batch(value: object, width: int, name: str) -> tuple[np.ndarray, bool]:
+    """Coerce to a float64 (N, width) array; the flag says whether the input was one row."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 1 and arr.shape[0] == width:
+        return np.ascontiguousarray(arr.reshape(1, width)), True
+    if arr.ndim == 2 and arr.shape[1] == width:
+        return np.ascontiguousarray(arr), False
+    raise ValueError(f"{name} must have shape ({width},) or (N, {width}), got {arr.shape}")
+
+
+class KeplerOrbit(NamedTuple):
+    """Orbit of the centre of mass at a true anomaly: radius (m), radial rate (m/s), anomaly rate (rad/s)."""
+
+    radius: float
+    radial_rate: float
+    anomaly_rate: float
+
+
+def orbit_state(perigee_radius: float, eccentricity: float, true_anomaly: float, mu: float) -> KeplerOrbit:
+    """Keplerian (point-mass) orbit of C at ``true_anomaly`` (rad) for a perigee radius (m) and eccentricity.
+
+    r = p / (1 + e cos eta), dr = sqrt(mu / p) e sin eta, deta = sqrt(mu p) / r^2
+    with p = r_p (1 + e).  The paper's plant (docs/model.md) is r_p = 6600 km, e = 0.2 at eta = 0.
+    """
+    if not 0.0 <= eccentricity < 1.0:
+        raise ValueError(f"eccentricity must be in [0, 1), got {eccentricity!r}")
+    p = perigee_radius * (1.0 + eccentricity)
+    r = p / (1.0 + eccentricity * math.cos(true_anomaly))
+    return KeplerOrbit(r, math.sqrt(mu / p) * eccentricity * math.sin(true_anomaly), math.sqrt(mu * p) / (r * r))
+
+
+class EDTModel:
+    """Double-pendulum EDT in an elliptic orbit (docs/model.md), with its circular reference model.
+
+    Args:
+        params: physical parameters (defaults: the paper's).
+        field: docs/model.md E1's geometry, :class:`~edt_gym.physics.params.Field` (default ``Field()``: the
+            paper's aligned dipole, kappa = 1, bit for bit the paper's model).
+        circuit: E2/E3, :class:`edt_gym.physics.params.Circuit` (None: the paper's actuator, currents in
+            [-max_current, max_current]); it changes the feasible currents, not the equations of motion.
+        reference_radius: radius of the reference model's circular orbit, m (keyword).
+        profile: electron-density table for E3 (default: the shipped one; read only if ``circuit.plasma``).
+    """
+
+    def __init__(
+        self,
+        params: EDTParams | None = None,
+        field: Field | None = None,
+        circuit: Circuit | None = None,
+        *,
+        reference_radius: float = REFERENCE_RADIUS,
+        profile: DensityProfile | None = None,
+    ) -> None:
+        params, field, circuit = plant_arguments(params, field, circuit)
+        if not (math.isfinite(reference_radius) and reference_radius > params.earth_radius):
+            raise ValueError(f"reference_radius must be finite and above the Earth's radius, got {reference_radius!r}")
+        self.params = params
+        self.field = field
+        self.circuit = circuit
+        self.reference_radius = float(reference_radius)
+        self._prm = kernel.pack_params(params.as_array(), field_terms(field))
+        self.electric = CircuitModel(params, field, circuit, profile)
+
+    def __repr__(self) -> str:
+        return (
+            f"EDTModel(params={self.params!r}, field={self.field!r}, circuit={self.circuit!r}, "
+            f"reference_radius={self.reference_radius!r})"
+        )
+
+    @property
+    def packed_params(self) -> np.ndarray:
+        """The kernel's parameter vector (a copy)."""
+        return self._prm.copy()
+
+    @property
+    def reference_rate(self) -> float:
+        """Mean motion n of the reference orbit, rad/s."""
+        return math.sqrt(self.params.mu / self.reference_radius**3)
+
+    # ------------------------------------------------------------------ plant
+    def field_factor(self, t: np.ndarray | float = 0.0) -> np.ndarray | float:
+        """kappa(t) (docs/model.md E1: B.h = kappa mu_m / r^3, g(x, t) = kappa(t) g(x)) at time(s) t (s), scalar/(N,).
+
+        1.0 for the paper's aligned dipole (the kernel's :func:`edt_gym.physics.kernel.field_factor`).
+        """
+        ts = np.asarray(t, dtype=np.float64)
+        if ts.ndim > 1:
+            raise ValueError(f"t must be a scalar or have shape (N,), got {ts.shape}")
+        flat = np.ascontiguousarray(ts.reshape(-1))
+        out = np.empty(flat.shape[0])
+        kernel.field_factor_batch(flat, self._prm, out)
+        return float(out[0]) if ts.ndim == 0 else out
+
+    def emf(self, x: np.ndarray, t: np.ndarray | float = 0.0) -> np.ndarray:
+        """Motional EMFs (V) of the two tethers (docs/model.md E2), (2,) or (N, 2); positive drives current along e_k.
+
+        ``x`` (8,) or (N, 8), ``t`` (s) scalar or (N,).  :class:`edt_gym.physics.circuit.CircuitModel`.
+        """
+        return self.electric.emf(x, t)
+
+    def current_bounds(self, x: np.ndarray, t: np.ndarray | float, max_current: float) -> tuple[np.ndarray, np.ndarray]:
+        """Feasible currents (lo, hi) in A, each (2,) or (N, 2) (docs/model.md E2, E3; [-max_current, max_current]
+        without a circuit)."""
+        return self.electric.current_bounds(x, t, max_current)
+
+    def supply_power(self, x: np.ndarray, t: np.ndarray | float, currents: np.ndarray) -> np.ndarray:
+        """Power the supplies deliver (W) at currents (A) (2,) or (N, 2): R I^2 - EMF I (docs/model.md E2)."""
+        return self.electric.supply_power(x, t, currents)
+
+    def affine(self, x: np.ndarray, t: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Affine form d^2 q/dt^2 = f(x) + g(x, t) u (paper Eq. 4; g(x, t) = kappa(t) g(x), docs/model.md E1).
+
+        Args:
+            x: state(s), shape (8,) or (N, 8).
+            t: time(s), s, scalar or (N,) (python-control's f(t, x, u) convention; the paper's model ignores it).
+        Returns:
+            ``f`` of shape (4,) or (N, 4) in (m/s^2, rad/s^2, rad/s^2, rad/s^2) and
+            ``g`` of shape (4, 2) or (N, 4, 2), the same per ampere.
+        """
+        xs, single = _as_batch(x, L.N_STATE, "x")
+        f = np.empty((xs.shape[0], 4))
+        g = np.empty((xs.shape[0], 4, 2))
+        kernel.affine_batch(xs, _times(t, xs.shape[0]), self._prm, f, g)
+        return (f[0], g[0]) if single else (f, g)
+
+    def rhs(self, x: np.ndarray, u: np.ndarray, t: np.ndarray | float = 0.0) -> np.ndarray:
+        """dx/dt for state(s) ``x`` (8,) or (N, 8), currents ``u`` (2,) or (N, 2) in A, time(s) ``t`` (s)."""
+        xs, single = _as_batch(x, L.N_STATE, "x")
+        us, _ = _as_batch(u, L.N_CURRENT, "u")
+        if us.shape[0] not in (1, xs.shape[0]):
+            raise ValueError(f"u has {us.shape[0]} rows but x has {xs.shape[0]}")
+        f, g = self.affine(xs, t)
+        dx = np.empty_like(xs)
+        dx[:, : L.N_COORD] = xs[:, L.N_COORD :]
+        dx[:, L.N_COORD :] = f + np.einsum("nij,nj->ni", g, np.broadcast_to(us, (xs.shape[0], 2)))
+        return dx[0] if single else dx
+
+    def positions(self, x: np.ndarray) -> np.ndarray:
+        """Inertial positions P0, P1, P2 (m) of the three satellites: shape (3, 2) or (N, 3, 2)."""
+        xs, single = _as_batch(x, L.N_STATE, "x")
+        p = self.params
+        rc, eta, th1, th2 = xs[:, L.RC], xs[:, L.ETA], xs[:, L.THETA1], xs[:, L.THETA2]
+        phi1 = eta + th1
+        phi2 = phi1 + th2
+        e1 = np.stack([np.cos(phi1), np.sin(phi1)], axis=-1)
+        e2 = np.stack([np.cos(phi2), np.sin(phi2)], axis=-1)
+        c = rc[:, None] * np.stack([np.cos(eta), np.sin(eta)], axis=-1)
+        p0 = c - ((p.m1 + p.m2) * p.l1 * e1 + p.m2 * p.l2 * e2) / p.total_mass
+        p1 = p0 + p.l1 * e1
+        p2 = p1 + p.l2 * e2
+        out = np.stack([p0, p1, p2], axis=1)
+        return out[0] if single else out
+
+    def velocities(self, x: np.ndarray) -> np.ndarray:
+        """Inertial velocities dP_k/dt (m/s) of the three satellites: shape (3, 2) or (N, 3, 2)."""
+        xs, single = _as_batch(x, L.N_STATE, "x")
+        p = self.params
+        rc, eta, drc, deta = xs[:, L.RC], xs[:, L.ETA], xs[:, L.DRC], xs[:, L.DETA]
+        phi1 = eta + xs[:, L.THETA1]
+        phi2 = phi1 + xs[:, L.THETA2]
+        w1 = deta + xs[:, L.DTHETA1]
+        w2 = w1 + xs[:, L.DTHETA2]
+        d1 = w1[:, None] * np.stack([-np.sin(phi1), np.cos(phi1)], axis=-1)  # de1/dt
+        d2 = w2[:, None] * np.stack([-np.sin(phi2), np.cos(phi2)], axis=-1)
+        vc = drc[:, None] * np.stack([np.cos(eta), np.sin(eta)], axis=-1) + (rc * deta)[:, None] * np.stack(
+            [-np.sin(eta), np.cos(eta)], axis=-1
+        )
+        v0 = vc - ((p.m1 + p.m2) * p.l1 * d1 + p.m2 * p.l2 * d2) / p.total_mass
+        v1 = v0 + p.l1 * d1
+        v2 = v1 + p.l2 * d2
+        out = np.stack([v0, v1, v2], axis=1)
+        return out[0] if single else out
+
+    def _kinetic_terms(self, xs: np.ndarray) -> tuple[np.ndarray, ...]:
+        p = self.params
+        mt = p.total_mass
+        a11 = p.m0 * (p.m1 + p.m2) * p.l1**2 / mt
+        a22 = p.m2 * (p.m0 + p.m1) * p.l2**2 / mt
+        a12 = p.m0 * p.m2 * p.l1 * p.l2 / mt * np.cos(xs[:, L.THETA2])
+        w1 = xs[:, L.DETA] + xs[:, L.DTHETA1]
+        w2 = w1 + xs[:, L.DTHETA2]
+        return a11, a22, a12, w1, w2
+
+    def energy(self, x: np.ndarray) -> np.ndarray | float:
+        """Total energy T + V (J) with exact point-mass gravity; scalar or (N,)."""
+        xs, single = _as_batch(x, L.N_STATE, "x")
+        p = self.params
+        a11, a22, a12, w1, w2 = self._kinetic_terms(xs)
+        t_orbit = 0.5 * p.total_mass * (xs[:, L.DRC] ** 2 + (xs[:, L.RC] * xs[:, L.DETA]) ** 2)
+        t_int = 0.5 * (a11 * w1**2 + 2.0 * a12 * w1 * w2 + a22 * w2**2)
+        r = np.linalg.norm(self.positions(xs), axis=-1)
+        v = -p.mu * (p.m0 / r[:, 0] + p.m1 / r[:, 1] + p.m2 / r[:, 2])
+        e = t_orbit + t_int + v
+        return float(e[0]) if single else e
+
+    def angular_momentum(self, x: np.ndarray) -> np.ndarray | float:
+        """Angular momentum about Earth's centre along the orbit normal (kg m^2/s); scalar or (N,)."""
+        xs, single = _as_batch(x, L.N_STATE, "x")
+        p = self.params
+        a11, a22, a12, w1, w2 = self._kinetic_terms(xs)
+        h = p.total_mass * xs[:, L.RC] ** 2 * xs[:, L.DETA] + a11 * w1 + a12 * (w1 + w2) + a22 * w2
+        return float(h[0]) if single else h
+
+    def lorentz_forces(self, x: np.ndarray, u: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """Lumped Lorentz forces F0, F11, F21, F2 (N) of paper Eq. 3 for one state at time t (s): shape (4, 2).
+
+        Inertial frame; the magnitudes come from the kernel (:func:`edt_gym.physics.kernel.lorentz_per_ampere`,
+        the arithmetic of the equations of motion, with the field of :func:`edt_gym.physics.kernel.field_factor`).
+        """
+        xs, _ = _as_batch(x, L.N_STATE, "x")
+        us, _ = _as_batch(u, L.N_CURRENT, "u")
+        x0 = xs[0]
+        j0, j11, j21, j2 = kernel.lorentz_per_ampere(
+            float(x0[L.RC]), float(x0[L.THETA1]), float(x0[L.THETA2]), float(t), self._prm
+        )
+        phi1 = x0[L.ETA] + x0[L.THETA1]
+        phi2 = phi1 + x0[L.THETA2]
+        n1 = np.array([math.sin(phi1), -math.cos(phi1)])  # e1 x z
+        n2 = np.array([math.sin(phi2), -math.cos(phi2)])
+        i1, i2 = us[0]
+        return np.array([i1 * j0 * n1, i1 * j11 * n1, i2 * j21 * n2, i2 * j2 * n2])
+
+    # -------------------------------------------------------------- reference
+    def reference_affine(self, xm: np.ndarray, t: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Circular reference model d^2 thetaM = fM(xM, t) + gM(xM, t) uM (docs/model.md).
+
+        Args:
+            xm: reference state(s) (4,) or (N, 4).
+            t: time(s), s, scalar or (N,) (the orbit phase eta = n t).
+        Returns:
+            ``fM`` (2,) or (N, 2) in rad/s^2 and ``gM`` (2, 2) or (N, 2, 2) in rad/s^2/A.
+        """
+        xms, single = _as_batch(xm, L.N_REFERENCE, "xm")
+        ts = np.ascontiguousarray(np.broadcast_to(np.asarray(t, dtype=np.float64), (xms.shape[0],)))
+        f = np.empty((xms.shape[0], 2))
+        g = np.empty((xms.shape[0], 2, 2))
+        kernel.reference_affine_batch(xms, ts, self.reference_radius, self._prm, f, g)
+        return (f[0], g[0]) if single else (f, g)
+
+    def reference_rhs(self, xm: np.ndarray, t: np.ndarray | float = 0.0, um: np.ndarray | None = None) -> np.ndarray:
+        """dxM/dt of the reference model; ``um`` (A) defaults to zero (the paper's unforced reference)."""
+        xms, single = _as_batch(xm, L.N_REFERENCE, "xm")
+        f, g = self.reference_affine(xms, t)
+        acc = f if um is None else f + np.einsum("nij,nj->ni", g, np.broadcast_to(_as_batch(um, 2, "um")[0], f.shape))
+        out = np.concatenate([xms[:, 2:], acc], axis=1)
+        return out[0] if single else out

@@ -1,0 +1,700 @@
+"""Trained agents saved by ``train.py``, loaded as policies on the raw environment -- as data, never as code.
+
+``train.py`` saves ``NAME.zip`` (the SB3 model) and beside it ``NAME.json``
+(the config: algorithm, scenario and environment arguments, residual base,
+scale, whether the base action is observed, the policy class and its keyword
+arguments, the observation-normalisation statistics file).  :func:`load_agent`
+rebuilds the whole chain -- base controller, residual combination,
+normalisation -- so that the agent acts on the *unwrapped* environment's
+observations like every other policy and ``edt-eval env --policy NAME.zip``
+evaluates it exactly like the baselines.
+
+Security: loading unpickles nothing.  SB3's own ``load`` unpickles the zip's
+``data`` entry (cloudpickle: arbitrary code) and VecNormalize files are
+pickles.  Here the policy network is rebuilt from the JSON config (policy class
+and activation function by name from allow-lists, spaces from the environment
+config) and only the weights are read: the zip's ``policy.pth`` through
+``torch.load(weights_only=True)``.  Normalisation statistics are an ``.npz``
+read with ``allow_pickle=False``.  Every path in the config is resolved inside
+the model's own folder (no absolute paths, no ``..``, no symlink leaving it).
+
+Resources: a model file cannot exhaust the evaluator.  Before anything is allocated, the sizes are
+bounded -- the files on disk (:data:`MAX_CONFIG_BYTES`, :data:`MAX_MODEL_BYTES`), the zip's central
+directory (:data:`MAX_ZIP_ENTRIES` entries) and the uncompressed size of ``policy.pth`` it declares
+(:data:`MAX_WEIGHTS_BYTES`; zipfile never inflates a member beyond its declared size), the network's
+shape (:data:`MAX_LAYERS` hidden layers of at most :data:`MAX_WIDTH` units, :data:`MAX_PARAMETERS`
+parameters counted from ``net_arch`` and the spaces, :data:`MAX_CRITICS` critics) and the episode of its
+environment (:data:`MAX_MODEL_EPISODE_STEPS` control steps).  After loading, the weights must be finite,
+the normalisation statistics finite with var > 0 and of the observation's shape, and present when the
+config says the model was trained on normalised observations; the config's ``scenario`` label must
+describe its ``env_kwargs`` (the scenario of that name builds the same environment).
+"""
+
+from __future__ import annotations
+
+import io
+import itertools
+import json
+import math
+import struct
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.registry import make_policy, residual_base_names
+from edt_gym.wrappers import combine_actions
+
+__all__ = [
+    "ACTIVATIONS",
+    "MAX_CONFIG_BYTES",
+    "MAX_CRITICS",
+    "MAX_LAYERS",
+    "MAX_MODEL_BYTES",
+    "MAX_MODEL_EPISODE_STEPS",
+    "MAX_NORMALIZER_BYTES",
+    "MAX_PARAMETERS",
+    "MAX_WEIGHTS_BYTES",
+    "MAX_WIDTH",
+    "MAX_ZIP_ENTRIES",
+    "POLICY_CLASSES",
+    "POLICY_KWARGS",
+    "RESIDUAL_BASES",
+    "ObsNormalizer",
+    "TrainedAgent",
+    "check_scenario_label",
+    "config_path",
+    "env_config_of",
+    "env_kwargs_from_json",
+    "load_agent",
+    "load_obs_normalizer",
+    "make_base_policy",
+    "network_parameters",
+    "policy_kwargs_from_config",
+    "policy_kwargs_to_config",
+    "read_config",
+    "resolve_inside",
+    "save_obs_normalizer",
+    "training_env_wrapper",
+]
+
+RESIDUAL_BASES = ("none", *residual_base_names())
+
+#: Policy classes a config may name, per algorithm: ``{algo: {name: "module:Class"}}`` (imported on use).
+POLICY_CLASSES: dict[str, dict[str, str]] = {
+    "sac": {"MlpPolicy": "stable_baselines3.sac.policies:SACPolicy"},
+    "td3": {"MlpPolicy": "stable_baselines3.td3.policies:TD3Policy"},
+    "ppo": {"MlpPolicy": "stable_baselines3.common.policies:ActorCriticPolicy"},
+}
+
+#: Activation functions a config may name (``torch.nn`` classes).
+ACTIVATIONS = ("ReLU", "Tanh", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid")
+
+NORMALIZER_KEYS = ("mean", "var", "count", "epsilon", "clip_obs")
+
+# Bounds of a loaded model (module docstring); the shipped models are far below them (largest: sac-saturated,
+# 3.1 MB on disk, policy.pth 1.4 MB, 2 x 256 units, 348 424 parameters, 498 steps per episode).
+#: Largest model config (JSON), bytes.
+MAX_CONFIG_BYTES = 1 << 20
+#: Largest model zip on disk, bytes.
+MAX_MODEL_BYTES = 256 << 20
+#: Most entries in a model zip's central directory (an SB3 zip has 6 to 8).
+MAX_ZIP_ENTRIES = 64
+#: Largest uncompressed ``policy.pth`` (declared in the zip's directory), bytes.
+MAX_WEIGHTS_BYTES = 128 << 20
+#: Largest normalisation-statistics file, on disk and uncompressed, bytes.
+MAX_NORMALIZER_BYTES = 1 << 20
+#: Most hidden layers in one network of ``net_arch``.
+MAX_LAYERS = 32
+#: Most units in one hidden layer.
+MAX_WIDTH = 4096
+#: Most parameters of the whole policy (actor, critics and target networks), counted from ``net_arch``.
+MAX_PARAMETERS = 20_000_000
+#: Most critics (``n_critics``) of SAC / TD3.
+MAX_CRITICS = 16
+#: Most control steps of an episode of a model's environment (the shipped ones have 498 or 125).
+MAX_MODEL_EPISODE_STEPS = 100_000
+
+
+def _is_real(v: Any) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def _check_net_arch(v: Any) -> bool:
+    def layers(x: Any) -> bool:
+        return (
+            isinstance(x, list)
+            and len(x) <= MAX_LAYERS
+            and all(isinstance(n, int) and not isinstance(n, bool) and 0 < n <= MAX_WIDTH for n in x)
+        )
+
+    if isinstance(v, dict):
+        return bool(v) and set(v) <= {"pi", "qf", "vf"} and all(layers(x) for x in v.values())
+    return layers(v)
+
+
+#: ``policy_kwargs`` keys a config (and ``train.py``'s hyperparameters) may use, with their checks.
+POLICY_KWARGS: dict[str, tuple[str, Any]] = {
+    "net_arch": (
+        f"a list of at most {MAX_LAYERS} ints in [1, {MAX_WIDTH}] or a dict of such lists (pi, qf, vf)",
+        _check_net_arch,
+    ),
+    "activation_fn": (f"one of {', '.join(ACTIVATIONS)}", lambda v: v in ACTIVATIONS),
+    "log_std_init": ("a finite number", _is_real),
+    "use_sde": ("a bool", lambda v: isinstance(v, bool)),
+    "use_expln": ("a bool", lambda v: isinstance(v, bool)),
+    "full_std": ("a bool", lambda v: isinstance(v, bool)),
+    "squash_output": ("a bool", lambda v: isinstance(v, bool)),
+    "ortho_init": ("a bool", lambda v: isinstance(v, bool)),
+    "share_features_extractor": ("a bool", lambda v: isinstance(v, bool)),
+    "clip_mean": ("a positive number", lambda v: _is_real(v) and v > 0),
+    "n_critics": (
+        f"an int in [1, {MAX_CRITICS}]",
+        lambda v: isinstance(v, int) and not isinstance(v, bool) and 0 < v <= MAX_CRITICS,
+    ),
+}
+
+
+def make_base_policy(name: str, max_current: float):
+    """The residual base controller by name (nominal paper model), for an env with ``max_current`` (A).
+
+    A thin wrapper of :func:`baselines.registry.make_policy` restricted to residual bases.
+    """
+    if name not in RESIDUAL_BASES[1:]:
+        raise ValueError(f"unknown residual base {name!r}; choose from {', '.join(RESIDUAL_BASES[1:])}")
+    return make_policy(name, max_current)
+
+
+def training_env_wrapper(
+    env: Any,
+    residual: str = "decoupling",
+    residual_scale: float = 0.5,
+    observe_base: bool = False,
+    reward_scale: float = 0.01,
+):
+    """Wrap one environment as ``train.py`` trains on it: residual on a base law, rewards scaled.
+
+    For other trainers, e.g. RL Zoo's ``env_wrapper`` (``hyperparams/zoo/*.yml``).  ``residual``: a
+    residual base name or "none"; ``residual_scale``: residual authority in normalised action units;
+    ``reward_scale``: factor on the rewards (they reach -100 per step; keep targets O(1)).
+    """
+    import gymnasium as gym
+
+    from edt_gym.wrappers import ResidualWrapper
+
+    if residual not in RESIDUAL_BASES:
+        raise ValueError(f"residual must be one of {', '.join(RESIDUAL_BASES)}, got {residual!r}")
+    if not _is_real(reward_scale) or reward_scale <= 0:
+        raise ValueError(f"reward_scale must be a positive number, got {reward_scale!r}")
+    if residual != "none":
+        u = env.unwrapped
+        base = make_policy(residual, u.max_current, task=u.task)
+        env = ResidualWrapper(env, base, residual_scale, observe_base)
+    if reward_scale != 1.0:
+        env = gym.wrappers.TransformReward(env, lambda r: reward_scale * r)
+    return env
+
+
+def check_policy_kwargs(kwargs: Any, where: str) -> dict[str, Any]:
+    """``kwargs`` if every key is allowed and well-typed (``ValueError`` naming ``where`` and the key)."""
+    if not isinstance(kwargs, dict):
+        raise ValueError(f"{where}: policy_kwargs must be a mapping, got {type(kwargs).__name__}")
+    for key, value in kwargs.items():
+        if key not in POLICY_KWARGS:
+            raise ValueError(f"{where}: policy_kwargs key {key!r} is not allowed; allowed: {', '.join(POLICY_KWARGS)}")
+        what, ok = POLICY_KWARGS[key]
+        if not ok(value):
+            raise ValueError(f"{where}: policy_kwargs[{key!r}] must be {what}, got {value!r}")
+    return dict(kwargs)
+
+
+def policy_kwargs_from_config(kwargs: dict[str, Any], where: str = "policy_kwargs") -> dict[str, Any]:
+    """Checked config ``policy_kwargs`` with ``activation_fn`` turned from its name into the ``torch.nn`` class."""
+    import torch as th
+
+    out = check_policy_kwargs(kwargs, where)
+    if "activation_fn" in out:
+        out["activation_fn"] = getattr(th.nn, out["activation_fn"])
+    return out
+
+
+def policy_kwargs_to_config(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """SB3 ``policy_kwargs`` as JSON data (``activation_fn`` by class name); ``ValueError`` on unsupported keys."""
+    out = dict(kwargs)
+    if "activation_fn" in out and not isinstance(out["activation_fn"], str):
+        out["activation_fn"] = out["activation_fn"].__name__
+    return check_policy_kwargs(out, "policy_kwargs")
+
+
+def config_path(model_path: str | Path) -> Path:
+    """The config of a saved model: ``NAME.json`` beside ``NAME.zip`` (checkpoints have their own)."""
+    return Path(model_path).with_suffix(".json")
+
+
+def resolve_inside(folder: Path, relative: Any, key: str, where: Path) -> Path:
+    """``folder / relative`` if it stays inside ``folder`` (``ValueError`` naming ``where`` and ``key`` otherwise).
+
+    Refused: non-strings, absolute paths, any ``..`` component, and paths whose
+    resolved target (symlinks followed) lies outside ``folder``.
+    """
+    if not isinstance(relative, str) or not relative:
+        raise ValueError(f"config {str(where)!r}: {key!r} must be a file name, got {relative!r}")
+    rel = Path(relative)
+    if rel.is_absolute() or relative.startswith(("/", "\\")) or ".." in rel.parts or ".." in relative.split("\\"):
+        raise ValueError(f"config {str(where)!r}: {key!r} must name a file inside the model's folder, got {relative!r}")
+    base = folder.resolve()
+    target = (folder / rel).resolve()
+    if not target.is_relative_to(base):
+        raise ValueError(f"config {str(where)!r}: {key!r} leaves the model's folder (symlink?), got {relative!r}")
+    return target
+
+
+_CONFIG_SCHEMA: dict[str, tuple[str, Any]] = {
+    "algo": (f"one of {', '.join(POLICY_CLASSES)}", lambda v: v in POLICY_CLASSES),
+    "scenario": ("a string", lambda v: isinstance(v, str)),
+    "residual": (f"one of {', '.join(RESIDUAL_BASES)}", lambda v: v in RESIDUAL_BASES),
+    "residual_scale": ("a positive number", lambda v: _is_real(v) and v > 0),
+    "observe_base": ("a bool", lambda v: isinstance(v, bool)),
+    "env_kwargs": ("a mapping", lambda v: isinstance(v, dict)),
+    "vecnormalize": ("null or a file name", lambda v: v is None or isinstance(v, str)),
+    "policy": ("a mapping with 'class' and 'policy_kwargs'", lambda v: isinstance(v, dict)),
+}
+
+
+def read_config(cfg_file: str | Path) -> dict[str, Any]:
+    """Read and validate a model config (``ValueError`` naming the file and the key on any defect)."""
+    cfg_file = Path(cfg_file)
+    try:
+        size = cfg_file.stat().st_size
+        if size > MAX_CONFIG_BYTES:
+            raise ValueError(f"config {str(cfg_file)!r} has {size:,} bytes, more than {MAX_CONFIG_BYTES:,}")
+        config = json.loads(cfg_file.read_text())
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"cannot read config {str(cfg_file)!r}: {e}") from None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"config {str(cfg_file)!r} is not valid JSON: {e}") from None
+    except RecursionError:
+        raise ValueError(f"config {str(cfg_file)!r} is nested too deeply to be a model config") from None
+    if not isinstance(config, dict):
+        raise ValueError(f"config {str(cfg_file)!r} must be a JSON object, got {type(config).__name__}")
+    for key, (what, ok) in _CONFIG_SCHEMA.items():
+        if key not in config:
+            raise ValueError(f"config {str(cfg_file)!r} lacks the key {key!r}")
+        if not ok(config[key]):
+            raise ValueError(f"config {str(cfg_file)!r}: {key!r} must be {what}, got {config[key]!r}")
+    env = config["env_kwargs"]
+    if env.get("task") not in ("stabilize", "track"):
+        raise ValueError(f"config {str(cfg_file)!r}: 'env_kwargs.task' must be 'stabilize' or 'track'")
+    if not (_is_real(env.get("max_current")) and env["max_current"] > 0):
+        raise ValueError(f"config {str(cfg_file)!r}: 'env_kwargs.max_current' must be a positive number")
+    if config["residual"] == "model-following" and env["task"] != "track":
+        raise ValueError(f"config {str(cfg_file)!r}: 'residual' model-following needs env_kwargs.task 'track'")
+    _check_episode_length(env, cfg_file)
+    hyper = config.get("hyperparams")
+    if isinstance(hyper, dict) and hyper.get("normalize") is True and config["vecnormalize"] is None:
+        raise ValueError(
+            f"config {str(cfg_file)!r}: 'hyperparams.normalize' says the model was trained on normalised "
+            "observations, but 'vecnormalize' is null (its statistics file is missing)"
+        )
+    policy = config["policy"]
+    for key in ("class", "policy_kwargs"):
+        if key not in policy:
+            raise ValueError(f"config {str(cfg_file)!r} lacks the key 'policy.{key}'")
+    allowed = POLICY_CLASSES[config["algo"]]
+    if policy["class"] not in allowed:
+        raise ValueError(
+            f"config {str(cfg_file)!r}: 'policy.class' {policy['class']!r} is not allowed for {config['algo']}; "
+            f"choose from {', '.join(allowed)}"
+        )
+    check_policy_kwargs(policy["policy_kwargs"], f"config {str(cfg_file)!r}: 'policy.policy_kwargs'")
+    return config
+
+
+def _check_episode_length(env: dict[str, Any], cfg_file: Path) -> None:
+    """At most :data:`MAX_MODEL_EPISODE_STEPS` control steps per episode of the config's ``env_kwargs``."""
+    from edt_gym.env import NOMINAL_PERIOD
+
+    orbits, dt = env.get("episode_orbits", 2.0), env.get("dt", 30.0)
+    if not (_is_real(orbits) and orbits > 0):
+        raise ValueError(f"config {str(cfg_file)!r}: 'env_kwargs.episode_orbits' must be a positive number")
+    if not (_is_real(dt) and dt > 0):
+        raise ValueError(f"config {str(cfg_file)!r}: 'env_kwargs.dt' must be a positive number")
+    steps = orbits * NOMINAL_PERIOD / dt  # edt_gym.env.episode_steps before its ceil (which overflows at inf)
+    if not steps <= MAX_MODEL_EPISODE_STEPS:
+        raise ValueError(
+            f"config {str(cfg_file)!r}: 'env_kwargs.episode_orbits' {orbits:g} at dt {dt:g} s makes more than "
+            f"{MAX_MODEL_EPISODE_STEPS:,} control steps per episode"
+        )
+
+
+def check_scenario_label(config: dict[str, Any], cfg_file: str | Path) -> None:
+    """The config's ``scenario`` must name a scenario that builds the environment of its ``env_kwargs``.
+
+    ``ValueError`` naming both (and the first differing argument) otherwise: a model must not be reported
+    under a scenario it was not trained on.
+    """
+    import gymnasium as gym
+
+    from edt_gym import scenarios
+
+    label, env = config["scenario"], config["env_kwargs"]
+    where = f"config {str(cfg_file)!r}"
+    inner = env.get("scenario", label)
+    if inner != label:
+        raise ValueError(f"{where}: 'scenario' {label!r} contradicts 'env_kwargs.scenario' {inner!r}")
+    if label not in scenarios.SCENARIOS:
+        raise ValueError(f"{where}: 'scenario' {label!r} is not a known scenario ({', '.join(scenarios.SCENARIOS)})")
+    try:
+        saved = gym.make("EDTDoublePendulum-v0", **env_kwargs_from_json(env, where))
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{where}: invalid 'env_kwargs': {e}") from None
+    mine, theirs = env_config_of(saved), env_config_of(scenarios.make(label))
+    saved.close()
+    diff = [k for k in sorted(set(mine) | set(theirs)) if mine.get(k) != theirs.get(k)]
+    if diff:
+        key = diff[0]
+        raise ValueError(
+            f"{where}: 'scenario' {label!r} contradicts its 'env_kwargs' ({key}: {mine.get(key)!r} in the config, "
+            f"{theirs.get(key)!r} in scenario {label!r})"
+        )
+
+
+#: Environment arguments saved only when they differ from the paper's defaults (older configs lack them).
+_OPTIONAL_ENV_KEYS = ("field", "circuit", "random_pole_phase", "angle_error_scale", "rate_error_scale",
+                      "current_cost_weight", "cost_cap")  # fmt: skip
+
+
+def env_config_of(env) -> dict[str, Any]:
+    """JSON-friendly resolved arguments of a built environment (what a model's config records as ``env_kwargs``).
+
+    The realistic model's ``field`` / ``circuit`` / ``random_pole_phase`` and the reward weights are recorded
+    when they differ from the defaults, so a model trained on ``realistic`` is rebuilt on that plant.
+    """
+    from dataclasses import asdict
+
+    from edt_gym.env import EDTDoublePendulumEnv
+
+    u = env.unwrapped
+    cfg: dict[str, Any] = {
+        "task": u.task,
+        "dt": u.dt,
+        "max_current": u.max_current,
+        "initial_state": u.initial_state,
+        "episode_orbits": u.episode_orbits,
+        "params": u.nominal_params.to_dict(),
+        "random_ranges": asdict(u.random_ranges),
+        "param_spread": dict(u.param_spread),
+        "observation_noise": u.observation_noise,
+        "max_substep": u.max_substep,
+    }
+    default = EDTDoublePendulumEnv()
+    for key in _OPTIONAL_ENV_KEYS:
+        value = getattr(u, key)
+        if value != getattr(default, key):
+            cfg[key] = asdict(value) if hasattr(value, "__dataclass_fields__") else value
+    default.close()
+    return json.loads(json.dumps(cfg))  # tuples -> lists, as in a saved config
+
+
+def env_kwargs_from_json(config: Any, where: str) -> dict[str, Any]:
+    """Keyword arguments of ``EDTDoublePendulum-v0`` from a config's ``env_kwargs`` (plain JSON values).
+
+    ``ValueError`` naming ``where`` for a malformed entry.
+    """
+    from edt_gym.physics.params import Circuit, EDTParams, Field
+    from edt_gym.transition import RandomRanges
+
+    if not isinstance(config, dict):
+        raise ValueError(f"{where}: env_kwargs must be an object, got {type(config).__name__}")
+    kwargs = {k: v for k, v in config.items() if k != "scenario"}
+    try:
+        if isinstance(kwargs.get("params"), dict):
+            kwargs["params"] = EDTParams(**kwargs["params"])
+        if isinstance(kwargs.get("random_ranges"), dict):
+            rr = {k: tuple(v) if isinstance(v, list) else v for k, v in kwargs["random_ranges"].items()}
+            kwargs["random_ranges"] = RandomRanges(**rr)
+        if isinstance(kwargs.get("field"), dict):
+            kwargs["field"] = Field(**kwargs["field"])
+        if isinstance(kwargs.get("circuit"), dict):
+            kwargs["circuit"] = Circuit(**kwargs["circuit"])
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{where}: bad env_kwargs: {e}") from None
+    return kwargs
+
+
+def agent_spaces(config: dict[str, Any]):
+    """Observation and action spaces of the agent's network, rebuilt from the config (env task, observe_base)."""
+    from gymnasium import spaces
+
+    from edt_gym.observation import observation_bounds
+    from edt_gym.wrappers import with_base_action_space
+
+    env_kwargs = config["env_kwargs"]
+    if any(key in env_kwargs for key in ("field", "circuit", "random_pole_phase")):
+        # the realistic model's observation carries extra entries: take the space from the env itself
+        from edt_gym.env import EDTDoublePendulumEnv
+
+        obs_space = EDTDoublePendulumEnv(**env_kwargs_from_json(env_kwargs, "config")).observation_space
+    else:
+        low, high = observation_bounds(env_kwargs["task"] == "track")
+        obs_space = spaces.Box(low, high, dtype=np.float32)
+    if config["residual"] != "none" and config["observe_base"]:
+        obs_space = with_base_action_space(obs_space)
+    return obs_space, spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+
+#: SB3's ``net_arch`` when a policy's ``policy_kwargs`` give none.
+_DEFAULT_NET_ARCH = {"ppo": [64, 64], "sac": [256, 256], "td3": [400, 300]}
+
+
+def network_parameters(algo: str, policy_kwargs: dict[str, Any], obs_dim: int, act_dim: int) -> int:
+    """The number of parameters of the SB3 policy ``algo`` builds from checked ``policy_kwargs`` for
+    observations of ``obs_dim`` and actions of ``act_dim`` entries (all its networks: PPO's actor and value
+    net; SAC's / TD3's actor, ``n_critics`` critics and their target copies; TD3's target actor), computed
+    from the shape alone so that a network too large to build is refused before any allocation.
+    """
+    arch = policy_kwargs.get("net_arch", _DEFAULT_NET_ARCH[algo])
+    if isinstance(arch, dict):
+        pi, vf, qf = arch.get("pi", []), arch.get("vf", []), arch.get("qf", [])
+    else:
+        pi = vf = qf = arch
+
+    def mlp(n_in: int, layers: list[int], n_out: int) -> int:
+        sizes = [n_in, *layers] + ([n_out] if n_out else [])
+        return sum((a + 1) * b for a, b in itertools.pairwise(sizes))
+
+    latent_pi = pi[-1] if pi else obs_dim
+    # the log-std of the action noise: gSDE's (latent, act) or (latent, 1) matrix, else PPO's vector / SAC's head
+    sde = latent_pi * (act_dim if policy_kwargs.get("full_std", True) else 1)
+    use_sde = bool(policy_kwargs.get("use_sde", False))
+    if algo == "ppo":
+        return mlp(obs_dim, pi, act_dim) + mlp(obs_dim, vf, 1) + (sde if use_sde else act_dim)
+    critics = 2 * int(policy_kwargs.get("n_critics", 2)) * mlp(obs_dim + act_dim, qf, 1)  # critics + targets
+    if algo == "sac":
+        log_std = sde if use_sde else (latent_pi + 1) * act_dim
+        return mlp(obs_dim, pi, 0) + (latent_pi + 1) * act_dim + log_std + critics  # mu and log_std heads
+    return 2 * mlp(obs_dim, pi, act_dim) + critics  # td3: actor and its target
+
+
+def build_policy(config: dict[str, Any], where: str = "config"):
+    """An untrained SB3 policy network of the config's class and ``policy_kwargs`` (allow-listed, no pickle).
+
+    ``ValueError`` if it would have more than :data:`MAX_PARAMETERS` parameters (counted before building it).
+    """
+    import importlib
+
+    module, name = POLICY_CLASSES[config["algo"]][config["policy"]["class"]].split(":")
+    cls = getattr(importlib.import_module(module), name)
+    obs_space, act_space = agent_spaces(config)
+    checked = check_policy_kwargs(config["policy"]["policy_kwargs"], f"{where}: 'policy.policy_kwargs'")
+    count = network_parameters(config["algo"], checked, obs_space.shape[0], act_space.shape[0])
+    if count > MAX_PARAMETERS:
+        raise ValueError(
+            f"{where}: 'policy.policy_kwargs' net_arch {checked.get('net_arch')} makes {count:,} parameters, "
+            f"more than {MAX_PARAMETERS:,}"
+        )
+    kwargs = policy_kwargs_from_config(checked, f"{where}: 'policy.policy_kwargs'")
+    try:
+        return cls(obs_space, act_space, lambda _: 0.0, **kwargs)
+    except (TypeError, ValueError, AssertionError) as e:
+        raise ValueError(f"{where}: cannot build {config['policy']['class']} with these policy_kwargs: {e}") from None
+
+
+def load_policy_weights(policy: Any, zip_path: Path) -> None:
+    """Load ``policy.pth`` of an SB3 zip into ``policy`` (``torch.load(weights_only=True)``; ``data`` is not read)."""
+    import torch as th
+
+    where = f"model {str(zip_path)!r}"
+    try:
+        size = zip_path.stat().st_size
+        if size > MAX_MODEL_BYTES:
+            raise ValueError(f"{where} has {size:,} bytes, more than {MAX_MODEL_BYTES:,}")
+        _check_zip_directory(zip_path, where)
+        with zipfile.ZipFile(zip_path) as zf:
+            info = zf.getinfo("policy.pth")
+            if info.file_size > MAX_WEIGHTS_BYTES:
+                raise ValueError(
+                    f"{where}: policy.pth declares {info.file_size:,} bytes uncompressed, more than "
+                    f"{MAX_WEIGHTS_BYTES:,}"
+                )
+            raw = zf.read(info)
+    except (zipfile.BadZipFile, KeyError, OSError, EOFError, NotImplementedError, RuntimeError) as e:
+        raise ValueError(f"{where} is not an SB3 zip with a policy.pth entry: {e}") from None
+    try:
+        state = th.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises UnpicklingError, RuntimeError, ... on bad data
+        raise ValueError(f"model {str(zip_path)!r}: policy.pth is not a plain tensor state dict: {e}") from None
+    try:
+        policy.load_state_dict(state)
+    except (RuntimeError, TypeError, KeyError) as e:
+        first = str(e).strip().splitlines()[0]
+        raise ValueError(f"model {str(zip_path)!r}: weights do not fit the network of its config: {first}") from None
+    for key, tensor in policy.state_dict().items():
+        if tensor.is_floating_point() and not bool(th.isfinite(tensor).all()):
+            raise ValueError(f"model {str(zip_path)!r}: weight {key!r} of policy.pth is not finite (NaN or inf)")
+    policy.set_training_mode(False)
+
+
+def _check_zip_directory(path: Path, where: str) -> None:
+    """The zip's end-of-central-directory record announces at most :data:`MAX_ZIP_ENTRIES` entries (read before
+    ``zipfile`` parses, and allocates, the whole directory); ``ValueError`` otherwise or without the record."""
+    tail_len = 22 + 0xFFFF  # the record (22 bytes) and at most a 64 KiB comment
+    with open(path, "rb") as f:
+        f.seek(0, 2)
+        size = f.tell()
+        f.seek(max(0, size - tail_len))
+        tail = f.read()
+    start = tail.rfind(b"PK\x05\x06")
+    if start < 0 or len(tail) - start < 22:
+        raise ValueError(f"{where} is not a zip file (no end-of-central-directory record)")
+    entries, directory = struct.unpack("<HI", tail[start + 10 : start + 16])
+    if entries > MAX_ZIP_ENTRIES or directory > MAX_ZIP_ENTRIES * 1024:  # also catches ZIP64's 0xFFFF markers
+        raise ValueError(
+            f"{where}: its zip directory lists {entries:,} entries in {directory:,} bytes, more than "
+            f"{MAX_ZIP_ENTRIES} entries / {MAX_ZIP_ENTRIES * 1024:,} bytes"
+        )
+
+
+class ObsNormalizer:
+    """VecNormalize's observation normalisation from its statistics: ``clip((obs - mean) / sqrt(var + eps), +-clip)``.
+
+    Args:
+        mean, var: running mean and variance, shape (obs_dim,).
+        count: number of samples behind them (kept to resume training).
+        epsilon: added to ``var`` (avoids a division by zero).
+        clip_obs: bound of the normalised observation.
+    """
+
+    def __init__(self, mean: np.ndarray, var: np.ndarray, count: float, epsilon: float, clip_obs: float) -> None:
+        self.mean = np.asarray(mean, dtype=np.float64)
+        self.var = np.asarray(var, dtype=np.float64)
+        self.count = float(count)
+        self.epsilon = float(epsilon)
+        self.clip_obs = float(clip_obs)
+
+    def normalize_obs(self, obs: np.ndarray) -> np.ndarray:
+        """Normalised observations, same shape as ``obs`` (..., obs_dim), float32."""
+        out = np.clip((obs - self.mean) / np.sqrt(self.var + self.epsilon), -self.clip_obs, self.clip_obs)
+        return out.astype(np.float32)
+
+
+def save_obs_normalizer(vec_normalize: Any, path: str | Path) -> None:
+    """Write a VecNormalize's observation statistics as ``.npz`` (plain arrays, no pickle), atomically."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    rms = vec_normalize.obs_rms
+    np.savez(
+        tmp,
+        mean=np.asarray(rms.mean, np.float64),
+        var=np.asarray(rms.var, np.float64),
+        count=np.float64(rms.count),
+        epsilon=np.float64(vec_normalize.epsilon),
+        clip_obs=np.float64(vec_normalize.clip_obs),
+    )
+    tmp.replace(path)
+
+
+def load_obs_normalizer(path: str | Path, obs_dim: int) -> ObsNormalizer:
+    """Read statistics written by :func:`save_obs_normalizer` (``allow_pickle=False``; ``ValueError`` if malformed)."""
+    path = Path(path)
+    where = f"normalisation file {str(path)!r}"
+    try:
+        size = path.stat().st_size
+        if size > MAX_NORMALIZER_BYTES:
+            raise ValueError(f"{where} has {size:,} bytes, more than {MAX_NORMALIZER_BYTES:,}")
+        _check_zip_directory(path, where)
+        with zipfile.ZipFile(path) as zf:
+            declared = sum(i.file_size for i in zf.infolist())
+        if declared > MAX_NORMALIZER_BYTES:
+            raise ValueError(f"{where} declares {declared:,} bytes uncompressed, more than {MAX_NORMALIZER_BYTES:,}")
+        with np.load(path, allow_pickle=False) as data:
+            values = {k: np.asarray(data[k], dtype=np.float64) for k in NORMALIZER_KEYS}
+    except KeyError as e:
+        raise ValueError(f"{where} lacks {e}") from None
+    except (OSError, ValueError, EOFError, MemoryError, TypeError, zipfile.BadZipFile) as e:
+        if isinstance(e, ValueError) and str(e).startswith(where):
+            raise
+        raise ValueError(f"{where} is not a plain .npz: {e}") from None
+    if values["mean"].shape != (obs_dim,) or values["var"].shape != (obs_dim,):
+        raise ValueError(
+            f"{where}: mean/var must have the observation's shape ({obs_dim},), got {values['mean'].shape} / "
+            f"{values['var'].shape}"
+        )
+    for key in ("count", "epsilon", "clip_obs"):
+        if values[key].shape != ():
+            raise ValueError(f"{where}: {key!r} must be a scalar, got shape {values[key].shape}")
+    if not all(np.all(np.isfinite(v)) for v in values.values()):
+        raise ValueError(f"{where}: statistics must be finite (no NaN or inf)")
+    if np.any(values["var"] <= 0):
+        raise ValueError(f"{where}: var must be > 0 (a zero variance scales its entry by 1 / sqrt(epsilon))")
+    if values["epsilon"] < 0 or values["clip_obs"] <= 0 or values["count"] <= 0:
+        raise ValueError(f"{where}: epsilon must be >= 0, clip_obs and count > 0")
+    return ObsNormalizer(
+        values["mean"], values["var"], float(values["count"]), float(values["epsilon"]), float(values["clip_obs"])
+    )
+
+
+class TrainedAgent:
+    """A trained SB3 policy network with its residual base and normalisation, as an SB3-style policy.
+
+    Args:
+        model: the SB3 policy network (``predict(obs, deterministic=...)``), e.g. an ``SACPolicy``.
+        config: the config dict saved by ``train.py``.
+        obs_normalizer: an :class:`ObsNormalizer` (or anything with ``normalize_obs``) or None.
+    """
+
+    def __init__(self, model: Any, config: dict[str, Any], obs_normalizer: Any = None) -> None:
+        self.model = model
+        self.config = config
+        self.obs_normalizer = obs_normalizer
+        residual = config["residual"]
+        self.base = None if residual == "none" else make_base_policy(residual, config["env_kwargs"]["max_current"])
+        self.scale = float(config.get("residual_scale", 1.0))
+        self.observe_base = bool(config.get("observe_base", False))
+
+    def reset(self) -> None:
+        if self.base is not None:
+            self.base.reset()
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """Actions in [-1, 1], shape (2,) or (n, 2), for raw environment observations (11,) / (n, 11) (21 on track)."""
+        obs = np.asarray(observation, dtype=np.float32)
+        base = None
+        model_obs = obs
+        if self.base is not None:
+            base, _ = self.base.predict(obs)
+            if self.observe_base:
+                model_obs = np.concatenate([obs, base], axis=-1).astype(np.float32)
+        if self.obs_normalizer is not None:
+            model_obs = self.obs_normalizer.normalize_obs(model_obs).astype(np.float32)
+        action, _ = self.model.predict(model_obs, deterministic=deterministic)
+        if base is not None:
+            action, _ = combine_actions(base, action, self.scale)
+        return np.asarray(action, dtype=np.float32), None
+
+
+def load_agent(path: str | Path) -> TrainedAgent:
+    """Load ``NAME.zip`` with its ``NAME.json`` config, as data (nothing is unpickled; see the module docstring).
+
+    ``ValueError`` with the file and the key on a missing or malformed model, config or statistics file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"no model file {str(path)!r}")
+    cfg_file = config_path(path)
+    if not cfg_file.is_file():
+        raise ValueError(f"model {str(path)!r} has no config {str(cfg_file)!r} beside it (saved by train.py)")
+    config = read_config(cfg_file)
+    check_scenario_label(config, cfg_file)
+    normalizer = None
+    if config["vecnormalize"] is not None:
+        stats = resolve_inside(path.parent, config["vecnormalize"], "vecnormalize", cfg_file)
+        if stats.suffix != ".npz":
+            raise ValueError(f"config {str(cfg_file)!r}: 'vecnormalize' must name an .npz file, got {stats.name!r}")
+        if not stats.is_file():
+            raise ValueError(f"config {str(cfg_file)!r}: 'vecnormalize' file {stats.name!r} does not exist")
+        normalizer = load_obs_normalizer(stats, agent_spaces(config)[0].shape[0])
+    policy = build_policy(config, f"config {str(cfg_file)!r}")
+    load_policy_weights(policy, path)
+    return TrainedAgent(policy, config, normalizer)

@@ -1,0 +1,189 @@
+"""Episode metrics of ``edt-eval env``: angle errors, settling time, per-episode results and their summary.
+
+The angle error of an episode is the Euclidean norm of the task's two wrapped angle errors (rad):
+"stabilize": (theta1 - pi, theta2); "track": (thetaM1 - theta1, thetaM2 - theta2) (docs/model.md, tasks).
+Per episode (then averaged over episodes):
+
+- ``return``: sum of the environment's rewards;
+- ``final_error``: angle error at the last step, rad;
+- ``settling_time``: first time after which the angle error stays below ``SETTLE_TOL`` = 0.02 rad to the end
+  of the episode, s (averaged over the episodes that settle; null if none does);
+- ``peak_current``: largest |I_k| applied, A;
+- ``current_sq_integral``: integral of I1^2 + I2^2 over the episode, A^2 s (proportional to the ohmic energy);
+- ``success``: the episode was not terminated and settled.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from edt_gym.physics.model import wrap_angle
+
+__all__ = [
+    "SETTLE_TOL",
+    "SUMMARY_KEYS",
+    "EpisodeMetrics",
+    "SummaryAccumulator",
+    "angle_errors",
+    "episode_metrics",
+    "settling_time",
+    "summarise",
+]
+
+SETTLE_TOL = 0.02  # rad
+
+#: Keys of a policy's summary (JSON of ``edt-eval env``), with their units.
+SUMMARY_KEYS: dict[str, str] = {
+    "mean_return": "-",
+    "std_return": "-",
+    "mean_final_error": "rad",
+    "mean_settling_time": "s",
+    "mean_peak_current": "A",
+    "mean_current_sq_integral": "A^2 s",
+    "mean_supply_energy": "J",
+    "success_rate": "-",
+}
+
+
+def angle_errors(task: str, x: np.ndarray, xm: np.ndarray | None) -> np.ndarray:
+    """The task's wrapped angle errors (N, 2), rad, for plant states (N, 8) and reference states (N, 4)."""
+    if task == "track":
+        return wrap_angle(xm[:, :2] - x[:, 2:4])
+    return np.stack([wrap_angle(x[:, 2] - np.pi), wrap_angle(x[:, 3])], axis=-1)
+
+
+def settling_time(t: np.ndarray, err: np.ndarray, tol: float = SETTLE_TOL) -> float:
+    """First time (s) after which ``err`` stays <= tol to the end; nan if the last value exceeds tol."""
+    above = np.nonzero(err > tol)[0]
+    if above.size == 0:
+        return float(t[0])
+    if above[-1] == len(err) - 1:
+        return math.nan
+    return float(t[above[-1] + 1])
+
+
+@dataclass
+class EpisodeMetrics:
+    """One episode's figures (units in the module docstring); ``trace`` holds t (L+1,), x (L+1, 8),
+    xm (L+1, 4) and u (L+1, 2) (``u[k]``: the currents applied up to sample k), on the realistic plant also
+    bounds (L+1, 2, 2) (``bounds[k, j]``: lo, hi of tether j's feasible current over that step, A; ``bounds[0]``
+    nan), or is empty."""
+
+    ret: float
+    final_error: float
+    settling_time: float
+    peak_current: float
+    current_sq_integral: float
+    terminated: bool
+    trace: dict[str, np.ndarray] = field(default_factory=dict)
+    #: energy the tethers' supplies delivered, J: sum over steps and tethers of max(P_k, 0) dt (nan without a
+    #: circuit, i.e. on the paper's model, whose actuator has no supply to charge)
+    supply_energy: float = math.nan
+
+    @property
+    def success(self) -> bool:
+        return not self.terminated and math.isfinite(self.settling_time)
+
+
+def episode_metrics(
+    task: str, dt: float, ret: float, terminated: bool, t: np.ndarray, x: np.ndarray, xm: np.ndarray, u: np.ndarray
+) -> EpisodeMetrics:
+    """The metrics of one recorded episode (arrays as in :class:`EpisodeMetrics`; ``dt`` in s)."""
+    err = np.linalg.norm(angle_errors(task, x, xm), axis=-1)
+    return EpisodeMetrics(
+        ret=float(ret),
+        final_error=float(err[-1]),
+        settling_time=settling_time(t, err),
+        peak_current=float(np.abs(u).max()),
+        current_sq_integral=float(np.sum(u[1:] ** 2) * dt),  # currents held over each step
+        terminated=bool(terminated),
+        trace={"t": t, "x": x, "xm": xm, "u": u},
+    )
+
+
+class SummaryAccumulator:
+    """Streaming sums of per-episode figures, so that a summary of any number of episodes takes O(1) memory."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.n_settled = 0
+        self.n_success = 0
+        self.ret_mean = 0.0
+        self.ret_m2 = 0.0  # sum of squared deviations from the mean
+        self.sums = dict.fromkeys(("final_error", "settling_time", "peak", "isq", "energy"), 0.0)
+        self.n_energy = 0
+
+    def add(
+        self,
+        ret: np.ndarray,
+        final_error: np.ndarray,
+        settling: np.ndarray,
+        peak: np.ndarray,
+        isq: np.ndarray,
+        terminated: np.ndarray,
+        energy: np.ndarray | None = None,
+    ) -> None:
+        """Add a batch of episodes (arrays of shape (n,); ``settling`` nan where the episode did not settle).
+
+        The sums run episode by episode in order, so the summary does not depend on how the episodes were
+        batched (Welford's update for the return's mean and variance).
+        """
+        if energy is None:
+            energy = np.full(len(np.asarray(ret)), math.nan)
+        columns = (ret, final_error, settling, peak, isq, terminated, energy)
+        for r, fe, st, pk, iq, term, en in zip(*(np.asarray(c).tolist() for c in columns), strict=True):
+            self.n += 1
+            delta = r - self.ret_mean
+            self.ret_mean += delta / self.n
+            self.ret_m2 += delta * (r - self.ret_mean)
+            self.sums["final_error"] += fe
+            self.sums["peak"] += pk
+            self.sums["isq"] += iq
+            if math.isfinite(en):
+                self.n_energy += 1
+                self.sums["energy"] += en
+            if math.isfinite(st):
+                self.n_settled += 1
+                self.sums["settling_time"] += st
+                self.n_success += not term
+
+    def add_episodes(self, results: Iterable[EpisodeMetrics]) -> None:
+        results = list(results)
+        self.add(
+            np.array([r.ret for r in results]),
+            np.array([r.final_error for r in results]),
+            np.array([r.settling_time for r in results]),
+            np.array([r.peak_current for r in results]),
+            np.array([r.current_sq_integral for r in results]),
+            np.array([r.terminated for r in results], dtype=bool),
+            np.array([r.supply_energy for r in results], dtype=np.float64),
+        )
+
+    def summary(self) -> dict[str, Any]:
+        """The summary dict (keys :data:`SUMMARY_KEYS`)."""
+        if self.n == 0:
+            raise ValueError("no episodes to summarise")
+        n = self.n
+        return {
+            "mean_return": self.ret_mean,
+            "std_return": math.sqrt(self.ret_m2 / n),
+            "mean_final_error": self.sums["final_error"] / n,
+            "mean_settling_time": self.sums["settling_time"] / self.n_settled if self.n_settled else None,
+            "mean_peak_current": self.sums["peak"] / n,
+            "mean_current_sq_integral": self.sums["isq"] / n,
+            # only with a circuit (docs/model.md E2): the energy the supplies delivered
+            "mean_supply_energy": self.sums["energy"] / self.n_energy if self.n_energy == n else None,
+            "success_rate": self.n_success / n,
+        }
+
+
+def summarise(results: Iterable[EpisodeMetrics]) -> dict[str, Any]:
+    """Summary (keys :data:`SUMMARY_KEYS`) of a list of episodes."""
+    acc = SummaryAccumulator()
+    acc.add_episodes(results)
+    return acc.summary()

@@ -1,0 +1,69 @@
+"""Named scenarios: they build, carry their arguments, and mismatch draws are reproducible."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edt_gym import scenarios
+
+
+@pytest.mark.parametrize("name", list(scenarios.SCENARIOS))
+def test_every_scenario_builds_and_steps(name):
+    env = scenarios.make(name)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    obs, *_ = env.step(np.zeros(2, np.float32))
+    assert np.isfinite(obs).all()
+    assert env.unwrapped.task == scenarios.get(name).task == ("track" if name.startswith("track-") else "stabilize")
+    assert env.unwrapped.max_current == scenarios.get(name).max_current  # read off the arguments, no env built
+
+
+def test_scenario_arguments():
+    sat = scenarios.make("saturated").unwrapped
+    assert sat.max_current == 3.0
+    assert sat.random_ranges.theta1 == 0.5 and sat.random_ranges.theta2 == 0.5
+    for seed in range(20):
+        sat.reset(seed=seed)
+        x = sat.state
+        assert abs(x[2] - np.pi) <= 0.5 and abs(x[3]) <= 0.5
+    assert scenarios.make("coarse").unwrapped.dt == 120.0
+    assert scenarios.make("noisy").unwrapped.observation_noise == 0.01
+    assert scenarios.make("track-mismatch").unwrapped.param_spread == {"m1": 0.3, "m2": 0.3, "l1": 0.05, "l2": 0.05}
+    assert scenarios.make("nominal", dt=60.0).unwrapped.dt == 60.0  # overrides
+
+
+def test_mismatch_draws_are_reproducible_from_the_seed():
+    a, b = scenarios.make("mismatch").unwrapped, scenarios.make("mismatch").unwrapped
+    draws = []
+    for seed in (3, 4, 3):
+        a.reset(seed=seed)
+        b.reset(seed=seed)
+        assert a.params == b.params
+        draws.append(a.params)
+    assert draws[0] == draws[2] != draws[1]
+    p = draws[1]
+    assert 35.0 <= p.m1 <= 65.0 and 35.0 <= p.m2 <= 65.0
+    assert 47_500.0 <= p.l1 <= 52_500.0 and p.m0 == 100_000.0
+
+
+def test_noisy_observations_differ_from_the_state_but_are_seeded():
+    env = scenarios.make("noisy")
+    o1, i1 = env.reset(seed=1)
+    clean = scenarios.make("nominal")
+    o0, i0 = clean.reset(seed=1)
+    np.testing.assert_array_equal(i1["state"], i0["state"])
+    assert 0.001 < np.std(o1 - o0) < 0.05
+    o2, _ = env.reset(seed=1)
+    np.testing.assert_array_equal(o1, o2)
+
+
+def test_unknown_scenario():
+    with pytest.raises(ValueError, match="unknown scenario 'hard'"):
+        scenarios.get("hard")
+
+
+def test_readme_lists_every_scenario_with_its_purpose():
+    readme = (Path(__file__).parents[2] / "README.md").read_text()
+    for name in scenarios.SCENARIOS:
+        assert f"`{name}`" in readme, name

@@ -1,0 +1,125 @@
+"""The shipped agents: residual PPO on a paper law against that base law, on held-out seeds.
+
+Each ``models/residual-<base>-<scenario>.zip`` was trained with the fast PPO recipe
+(``hyperparams/ppo.yml``; training seeds 0-2 of a sweep, episodes seeded seed + rank), chosen as the
+final model that wins most of the three criteria against its base on validation seeds 50000-50049
+(``sweep.py``'s selection), and is tested here on seeds 90000-90099, used neither in training nor in
+selection.  The assertions are the issue's criteria: return, final error and success rate (settled
+episodes) each better than the base's.  The agents of the realistic scenarios (residual and pure PPO,
+chosen against the best paper-based law on validation) must beat every paper-based law of their scenario
+-- the paper's, the field-informed and the constrained ones -- on return and final error
+(``benchmarks/realistic_agents.py`` prints the same comparison).
+"""
+
+import functools
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines.registry import make_policy, paper_based_names
+from edt_gym import scenarios
+from edt_lab.agents.bundle import load_agent
+from edt_lab.evaluation import evaluate_batched
+
+MODELS = Path(__file__).parents[2] / "models"
+HELD_OUT_SEED = 90_000  # seeds 90000-90099: used neither in training (seeds 0-2 + rank) nor in selection (50000-)
+EPISODES = 100
+
+
+def _held_out(scenario: str, base_name: str = "decoupling"):
+    task = scenarios.get(scenario).task
+    kwargs = scenarios.get(scenario).env_kwargs()
+    base_policy = make_policy(base_name, scenarios.get(scenario).max_current, task=task)
+    base, _ = evaluate_batched(kwargs, base_policy, EPISODES, HELD_OUT_SEED)
+    agent = load_agent(MODELS / f"residual-{base_name}-{scenario}.zip")
+    assert agent.config["scenario"] == scenario and agent.config["residual"] == base_name
+    assert agent.config["seed"] in (0, 1, 2) and "50000-50049" in agent.config["selection"]
+    residual, _ = evaluate_batched(kwargs, agent, EPISODES, HELD_OUT_SEED)
+    return base, residual
+
+
+@pytest.mark.parametrize(
+    ("scenario", "base_name"),
+    [
+        ("saturated", "decoupling"),
+        ("mismatch", "decoupling"),
+        ("noisy", "decoupling"),
+        ("coarse", "decoupling"),
+        ("track-saturated", "model-following"),
+    ],
+)
+def test_shipped_residual_agent_beats_its_base_on_return_final_error_and_success(scenario, base_name):
+    base, residual = _held_out(scenario, base_name)
+    assert residual["mean_return"] > base["mean_return"]
+    assert residual["mean_final_error"] < base["mean_final_error"]
+    assert residual["success_rate"] > base["success_rate"]
+
+
+def test_shipped_pure_rl_agent_loads_and_acts():
+    agent = load_agent(MODELS / "sac-saturated.zip")
+    assert agent.base is None
+    obs, _ = scenarios.make("saturated").reset(seed=HELD_OUT_SEED)
+    action, _ = agent.predict(obs)
+    assert action.shape == (2,) and abs(action).max() <= 1.0
+
+
+@pytest.mark.parametrize(
+    ("name", "algo"),
+    [("residual-decoupling-saturated", "PPO"), ("residual-decoupling-noisy", "PPO"), ("sac-saturated", "SAC")],
+)
+def test_data_loader_acts_exactly_like_sb3_load(name, algo):
+    # SB3's full load (it unpickles) is used here only on the trusted shipped file, as the reference
+    import stable_baselines3
+
+    path = MODELS / f"{name}.zip"
+    agent = load_agent(path)
+    reference = getattr(stable_baselines3, algo).load(path, device="cpu")
+    env = scenarios.make(json.loads(path.with_suffix(".json").read_text())["scenario"])
+    obs = [env.reset(seed=HELD_OUT_SEED + i)[0] for i in range(4)]
+    obs += [env.observation_space.sample() for _ in range(4)]
+    batch = np.stack(obs).astype(np.float32)
+    if agent.obs_normalizer is not None:
+        batch = agent.obs_normalizer.normalize_obs(batch).astype(np.float32)
+    ours, _ = agent.model.predict(batch, deterministic=True)
+    theirs, _ = reference.predict(batch, deterministic=True)
+    np.testing.assert_array_equal(ours, theirs)
+    assert agent.model.observation_space == reference.observation_space
+
+
+@functools.cache
+def _laws_on_held_out(scenario: str) -> dict[str, dict]:
+    """Every paper-based law's summary on the held-out episodes of ``scenario`` (once per scenario)."""
+    spec = scenarios.get(scenario)
+    kwargs = spec.env_kwargs()
+    laws = {}
+    for name in paper_based_names(spec.task, realistic=True):  # the list sweep.py and the benchmarks compare
+        policy = make_policy(name, spec.max_current, task=spec.task, env_kwargs=kwargs)
+        laws[name], _ = evaluate_batched(kwargs, policy, EPISODES, HELD_OUT_SEED)
+    return laws
+
+
+@pytest.mark.parametrize(
+    ("model", "scenario"),
+    [
+        ("residual-decoupling-realistic.zip", "realistic"),
+        ("ppo-realistic.zip", "realistic"),
+        ("residual-model-following-track-realistic.zip", "track-realistic"),
+        ("ppo-track-realistic.zip", "track-realistic"),
+    ],
+)
+def test_realistic_agent_beats_the_best_paper_based_law_on_return_and_final_error(model, scenario):
+    """On the realistic plant (docs/model.md E1-E3) every paper-based law -- the paper's, the field-informed
+    and the constrained ones -- is the bar, on the same held-out episodes."""
+    kwargs = scenarios.get(scenario).env_kwargs()
+    laws = _laws_on_held_out(scenario)
+    assert {"constrained-decoupling", "informed-decoupling"} <= set(laws)  # and the model-following ones for "track"
+    agent = load_agent(MODELS / model)
+    assert agent.config["scenario"] == scenario and agent.config["seed"] in (0, 1, 2)
+    assert "50000-50049" in agent.config["selection"]
+    assert agent.config["env_kwargs"]["circuit"]["max_power"] == 5000.0  # trained on the realistic plant
+    ours, _ = evaluate_batched(kwargs, agent, EPISODES, HELD_OUT_SEED)
+    assert ours["mean_return"] > max(s["mean_return"] for s in laws.values())
+    assert ours["mean_final_error"] < min(s["mean_final_error"] for s in laws.values())
+    assert ours["mean_supply_energy"] is not None  # the realistic plant's supplies are charged
