@@ -16,7 +16,7 @@ its ``"numba:compile"`` event only then, never for code loaded from the cache:
 
     edt-gym: compiling the numba kernels (first run only, ~1 min on 2 cores; cached afterwards) ...
     edt-gym:   kernel.affine_batch: 3.2 s
-    edt-gym:   task._rows_transition.transition_rows and 9 functions it calls: 20.8 s
+    edt-gym:   transition._rows_transition.transition_rows and 9 functions it calls: 20.8 s
     ...
     edt-gym: compiled 20 functions in 49.1 s; later runs load them from numba's cache
 
@@ -108,8 +108,8 @@ def notice_enabled(stream: TextIO | None = None) -> bool:
 
 
 def _short_name(py_func: Any) -> str:
-    """``module.qualname`` without the package prefix and closures' ``<locals>`` (e.g. ``task._transition_serial``)."""
-    module = py_func.__module__.removeprefix("edt_gym.")
+    """``module.qualname`` without the package prefixes and closures' ``<locals>`` (e.g. ``kernel.rk4_one``)."""
+    module = py_func.__module__.removeprefix("edt_gym.").removeprefix("physics.")
     return f"{module}.{py_func.__qualname__.replace('.<locals>', '')}"
 
 

@@ -52,7 +52,7 @@ def test_py_typed_present_and_installed(pyproject, package):
 def test_density_data_is_package_data(pyproject):
     patterns = pyproject["tool"]["setuptools"]["package-data"]["edt_gym"]
     for name in ("electron_density.csv", "README.md"):
-        path = ROOT / "edt_gym" / "data" / name
+        path = ROOT / "edt_gym" / "physics" / "data" / name
         assert path.is_file()
         assert any(path.relative_to(ROOT / "edt_gym").match(p) for p in patterns), name
 

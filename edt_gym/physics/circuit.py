@@ -200,7 +200,7 @@ def load_electron_density(path: str | Path | None = None) -> DensityProfile:
             finite and positive, fewer than two rows.
     """
     if path is None:
-        source = resources.files("edt_gym") / "data" / "electron_density.csv"
+        source = resources.files("edt_gym.physics") / "data" / "electron_density.csv"
         if not source.is_file():
             raise FileNotFoundError(f"the electron-density table {source} is missing from the installation")
         text = source.read_text(encoding="utf-8")
