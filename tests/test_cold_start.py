@@ -46,6 +46,7 @@ def test_an_existing_out_file_is_refused_before_measuring(tmp_path):
     assert out.read_text() == "earlier results"
 
 
+@pytest.mark.slow
 def test_a_cold_cache_shows_the_notice_and_a_warm_one_does_not(tmp_path):
     """A tiny test subset (two small kernels to compile, ~10 s of compile on 2 cores) cold then warm."""
     out = tmp_path / "r.json"

@@ -57,6 +57,7 @@ def _random_problem(rng, n, singular=False):
     return b, rhs, lo, hi
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("singular", [False, True])
 def test_box_least_squares_beats_brute_force_grid(singular):
     rng = np.random.default_rng(1 if singular else 0)
@@ -113,6 +114,7 @@ def _states(rng, n):
     return x
 
 
+@pytest.mark.slow
 def test_informed_law_with_the_paper_field_is_the_paper_law():
     rng = np.random.default_rng(4)
     x = _states(rng, 30)
@@ -138,6 +140,7 @@ def test_informed_decoupling_gives_v_under_the_tilted_field():
     assert np.allclose(u * kappa[:, None], paper, rtol=1e-12, atol=0)
 
 
+@pytest.mark.slow
 def test_informed_model_following_gives_the_error_dynamics():
     rng = np.random.default_rng(6)
     x = _states(rng, 40)
@@ -155,6 +158,7 @@ def test_informed_model_following_gives_the_error_dynamics():
     assert np.allclose(dde, -ctrl.kp * e - ctrl.kd * de, rtol=1e-8, atol=1e-18)
 
 
+@pytest.mark.slow
 def test_constrained_decoupling_in_the_feasible_box_and_better_than_clipping():
     rng = np.random.default_rng(7)
     x = _states(rng, 60)
@@ -219,6 +223,7 @@ def test_policies_read_the_field_phase_and_bounds_from_observations():
         ctrl.currents_from_decoded(_Decoded(x, None))
 
 
+@pytest.mark.slow
 def test_predict_on_paper_observations():
     import gymnasium as gym
 

@@ -27,6 +27,7 @@ def ideal_run():
     return run_paper_scenario("decoupling", orbits=3.0)
 
 
+@pytest.mark.slow
 def test_continuous_time_theta1_stays_at_pi_and_theta2_follows_closed_form(ideal_run):
     r = ideal_run
     assert r.t[-1] >= 3 * 7457.0
@@ -71,6 +72,7 @@ def test_predict_single_and_batched_equals_physical_api_on_decoded_states():
         np.testing.assert_allclose(single, actions[i], rtol=1e-6, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_sampled_data_in_env_stabilises_random_starts_and_beats_zero():
     def factory():
         return gym.make("EDTDoublePendulum-v0", task="stabilize")

@@ -18,6 +18,7 @@ def ideal_run():
     return run_paper_scenario("model-following", orbits=3.0)
 
 
+@pytest.mark.slow
 def test_error_follows_closed_form(ideal_run):
     r = ideal_run
     e = wrap_angle(r.xm[:, :2] - r.x[:, 2:4])
@@ -61,6 +62,7 @@ def test_predict_single_and_batched_equals_physical_api_on_decoded_states():
         ctrl.predict(obs[0][:11])
 
 
+@pytest.mark.slow
 def test_sampled_data_in_env_tracks_from_random_starts_and_beats_zero():
     def factory():
         return gym.make("EDTDoublePendulum-v0", task="track")

@@ -51,6 +51,7 @@ def _actions(kw, policy, episodes: int, seed: int) -> np.ndarray:
     return np.stack(recorder.actions)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("scenario", "base"), [("nominal", None), ("saturated", "auto"), ("track-saturated", "auto")])
 def test_beats_zero_current(scenario, base):
     kw = _kwargs(scenario)

@@ -122,6 +122,7 @@ def test_pickle_round_trip_continues_identically():
         assert r1 == r2
 
 
+@pytest.mark.slow
 def test_random_policy_keeps_observations_and_rewards_finite():
     env = gym.make(ENV_ID, task="track")
     env.reset(seed=0)

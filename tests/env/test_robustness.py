@@ -337,6 +337,7 @@ print("ok")
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("layer", ["workqueue", "default"])
 def test_two_vector_envs_stepped_from_two_threads_do_not_abort(layer):
     import os

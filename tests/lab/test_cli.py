@@ -40,6 +40,7 @@ def no_simulation(monkeypatch):
     monkeypatch.setattr(cli, "evaluate_policy_metrics", refuse)
 
 
+@pytest.mark.slow
 def test_paper_with_default_out_creates_the_folder_and_refuses_to_clobber(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["paper", "--orbits", "0.01"]) == 0

@@ -28,6 +28,7 @@ def tiny_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_shipped_copy_acts_like_the_original_and_keeps_its_statistics(tiny_run, tmp_path):
     src = tiny_run / "model.zip"
     (tmp_path / "models").mkdir()

@@ -203,6 +203,7 @@ def smoke(tmp_path_factory):
     return out, stdout
 
 
+@pytest.mark.slow
 def test_smoke_sweep_summary_has_mean_iqm_and_ci_per_policy(smoke):
     out, stdout = smoke
     summary = json.loads((out / "summary.json").read_text())
@@ -282,6 +283,7 @@ def test_smoke_finished_run_with_other_settings_is_an_error(smoke):
     assert rc == 2 and "timesteps=64, the sweep asks 128" in err
 
 
+@pytest.mark.slow
 def test_smoke_mppi_is_evaluated_on_the_first_mppi_episodes(smoke, tmp_path):
     from baselines.registry import POLICIES
 

@@ -44,6 +44,7 @@ def residual_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_residual_smoke_run_saves_model_config_and_logs(residual_run):
     out = residual_run
     for name in ("model.zip", "model.json", "best_model.zip", "best_model.json", "eval/evaluations.npz"):
@@ -87,6 +88,7 @@ def test_edt_eval_loads_the_saved_agent(residual_run, tmp_path):
     np.testing.assert_allclose(action, np.clip(base + 1.0 * residual, -1, 1), rtol=1e-6, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_untrained_residual_agent_is_exactly_the_base_controller(tmp_path):
     # learning_starts beyond the run: no gradient step, so the saved model is the zero-initialised one
     out = tmp_path / "untrained"
@@ -105,6 +107,7 @@ def test_untrained_residual_agent_is_exactly_the_base_controller(tmp_path):
     assert agent_runs[0].ret == base_runs[0].ret
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("algo", "extra"),
     [
@@ -168,6 +171,7 @@ def test_checkpoints_and_best_model_have_their_own_configs(residual_run):
     assert not list(residual_run.rglob("*.tmp*"))  # atomic writes leave no temporary files
 
 
+@pytest.mark.slow
 def test_out_folder_holding_a_run_is_not_clobbered(residual_run):
     before = {p: p.stat().st_mtime_ns for p in residual_run.rglob("*") if p.is_file()}
     proc = run_train("--timesteps", "100", "--out", str(residual_run), "--hyperparams", *FAST)
@@ -175,6 +179,7 @@ def test_out_folder_holding_a_run_is_not_clobbered(residual_run):
     assert {p: p.stat().st_mtime_ns for p in residual_run.rglob("*") if p.is_file()} == before
 
 
+@pytest.mark.slow
 def test_overwrite_replaces_the_whole_run(tmp_path):
     out = tmp_path / "run"
     out.mkdir()
@@ -196,6 +201,7 @@ def test_overwrite_replaces_the_whole_run(tmp_path):
     assert load_agent(out / "model.zip").config["algo"] == "ppo"
 
 
+@pytest.mark.slow
 def test_sigint_saves_the_current_model_and_exits_cleanly(tmp_path):
     out = tmp_path / "interrupted"
     cmd = [*TRAIN, "--no-progress", "--quiet", "--timesteps", "1000000", "--out", str(out)]
@@ -221,6 +227,7 @@ def test_sigint_saves_the_current_model_and_exits_cleanly(tmp_path):
     assert agent.predict(np.zeros(11, np.float32))[0].shape == (2,)
 
 
+@pytest.mark.slow
 def test_resume_needs_trust_and_records_the_models_hyperparameters(residual_run, tmp_path):
     ckpt = residual_run / "checkpoints" / "model_300_steps.zip"
     out = tmp_path / "resumed"
@@ -334,6 +341,7 @@ def test_bad_arguments_one_line(bad_argument_results, case):
     assert BAD_ARGS[case][1] in stderr and stderr.count("\n") == 1, stderr
 
 
+@pytest.mark.slow
 def test_help_shows_defaults_scenarios_and_residual_bases():
     proc = subprocess.run(  # the thin script still works for users: python train.py ...
         [sys.executable, str(ROOT / "train.py"), "--help"], capture_output=True, text=True, cwd=ROOT, timeout=120
@@ -345,6 +353,7 @@ def test_help_shows_defaults_scenarios_and_residual_bases():
     assert "track-saturated" in text and "model-following" in text and "coarse" in text
 
 
+@pytest.mark.slow
 def test_native_vec_training_smoke_run(tmp_path):
     out = tmp_path / "native"
     proc = run_train(

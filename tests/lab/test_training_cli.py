@@ -55,6 +55,7 @@ def tiny_run(tmp_path_factory):
     return out, proc
 
 
+@pytest.mark.slow
 def test_short_run_leaves_best_model_checkpoint_and_evaluations(tiny_run):
     out, _ = tiny_run
     assert (out / "best_model.zip").is_file() and (out / "best_model.json").is_file()
@@ -83,6 +84,7 @@ def test_short_run_prints_one_line_per_evaluation_and_the_tensorboard_command(ti
     assert f"TensorBoard: tensorboard --logdir {out / 'tb'}" in proc.stdout
 
 
+@pytest.mark.slow
 def test_quiet_prints_no_evaluation_lines(tmp_path):
     out = tmp_path / "quiet"
     proc = run_train("--quiet", "--timesteps", "40", "--out", str(out), *TINY_SAC, "eval_freq=20")
@@ -93,6 +95,7 @@ def test_quiet_prints_no_evaluation_lines(tmp_path):
         assert list(ev["timesteps"]) == [20, 40]
 
 
+@pytest.mark.slow
 def test_a_run_without_normalisation_records_it_and_loads(tmp_path):
     """``--no-normalize`` is what the config records (it recorded the YAML's True, so load_agent refused it)."""
     from edt_lab.agents.bundle import load_agent
@@ -117,6 +120,7 @@ def test_run_frequencies_rule():
     assert cli.planned_steps("sac", {}, 3, 100) == 102 and cli.planned_steps("sac", {}, 2, 100) == 100
 
 
+@pytest.mark.slow
 def test_final_evaluation_when_none_falls_on_the_last_step(tmp_path):
     # eval_freq given (as given: 30 steps), 50 steps: evaluations at 30 and (the last one) at 50
     out = tmp_path / "last"
@@ -150,6 +154,7 @@ def ppo_runs(tmp_path_factory):
     return work, work / "runs" / "saturated-decoupling-ppo-s3", work / "runs" / "saturated-decoupling-ppo-s0"
 
 
+@pytest.mark.slow
 def test_resume_continues_in_its_own_run_with_its_settings(ppo_runs):
     work, run3, run0 = ppo_runs
     other = files_of(run0)
@@ -199,6 +204,7 @@ def test_resume_refuses_contradictions_and_writes_nothing(resume_refusals, name)
     assert after == before
 
 
+@pytest.mark.slow
 def test_resume_from_an_older_checkpoint_would_replace_the_final_model(tmp_path):
     run = tmp_path / "run"
     proc = run_train("--quiet", "--timesteps", "128", "--out", str(run), *TINY_PPO)  # checkpoints at 64 and 128
@@ -347,6 +353,7 @@ def test_broken_or_unsafe_recipe_is_refused_in_one_line(case, tmp_path, monkeypa
     assert not pwned.exists() and not out.exists()  # the tag ran no code, nothing written
 
 
+@pytest.mark.slow
 def test_sac_residual_with_gsde_starts_at_the_base_law(tmp_path):
     # gSDE's SAC actor has mu = Sequential(Linear, Hardtanh) and a log-std parameter: the zeroing must handle it
     out = tmp_path / "sde"

@@ -165,6 +165,7 @@ def test_env_reference_trajectory_matches_dop853_over_one_orbit():
     assert np.ptp(moved) > 0.01  # the reference librates: not trivially equal
 
 
+@pytest.mark.slow
 def test_reference_model_equals_symbolic_theta_rows():
     model = EDTModel()
     rng = np.random.default_rng(4)

@@ -241,6 +241,7 @@ print({f.py_func.__qualname__: len(f.signatures) for f in (
 """
 
 
+@pytest.mark.slow
 def test_the_single_environment_compiles_its_code_once_and_no_simd_block(tmp_path):
     """A cold start of the single environment compiles each row function once (for float32 and float64 actions)
     and neither the SIMD block (N = 1), nor the reference model ("stabilize"), nor the vector transition.
