@@ -1,7 +1,7 @@
 """The shipped agents of the realistic scenarios against every paper-based law, on the held-out seeds.
 
     python benchmarks/realistic_agents.py [--episodes 100] [--first-seed 90000]
-                                          [--out docs/results-realistic-agents.json]
+                                          [--out docs/results/results-realistic-agents.json]
 
 For every shipped model trained on ``realistic`` or ``track-realistic`` (``models/*.zip`` whose config names
 one of them: the residual and the pure PPO agents), the agent and the paper-based laws of its scenario -- the
@@ -93,7 +93,7 @@ def markdown(results: dict[str, dict[str, Any]]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = _cli.Parser(description=__doc__.splitlines()[0])
-    held_out.add_arguments(parser, ROOT / "models", ROOT / "docs" / "results-realistic-agents.json")
+    held_out.add_arguments(parser, ROOT / "models", ROOT / "docs" / "results" / "results-realistic-agents.json")
     args = parser.parse_args(argv)
     held_out.check_arguments(parser, args)
     _cli.check_output(parser, args.out, args.overwrite, suffix=".json")

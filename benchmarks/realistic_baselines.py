@@ -1,7 +1,7 @@
 """Baselines on the realistic scenarios (docs/model.md E1-E3): paper, field-informed, constrained laws, MPPI, zero.
 
     python benchmarks/realistic_baselines.py [--episodes 100] [--mppi-episodes 20] [--first-seed 90000]
-                                             [--out docs/realistic-baselines.json]
+                                             [--out docs/results/realistic-baselines.json]
 
 Each policy runs ``--episodes`` episodes of ``realistic`` (the decoupling laws)
 and ``track-realistic`` (the model-following and the decoupling laws) from the held-out seeds
@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=_cli.positive_int, default=100)
     parser.add_argument("--mppi-episodes", type=_cli.positive_int, default=20)
     parser.add_argument("--first-seed", type=_cli.nonnegative_int, default=90000)
-    parser.add_argument("--out", type=Path, default=Path("docs/realistic-baselines.json"))
+    parser.add_argument("--out", type=Path, default=Path("docs/results/realistic-baselines.json"))
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     args = parser.parse_args(argv)
     _cli.check_output(parser, args.out, args.overwrite, suffix=".json")

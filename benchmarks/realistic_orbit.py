@@ -1,6 +1,6 @@
 """One orbit of the paper's decoupling scenario seen by the realistic model (docs/model.md E1-E3).
 
-    python benchmarks/realistic_orbit.py [--out docs/realistic-orbit.png] [--overwrite] [--inclination-deg 30]
+    python benchmarks/realistic_orbit.py [--out docs/results/realistic-orbit.png] [--overwrite] [--inclination-deg 30]
                                          [--pole-phase-deg 0] [--max-power 5000] [--density CSV]
 
 The paper's closed loop (its plant, its decoupling law evaluated at every RK4
@@ -134,7 +134,7 @@ def plot(data: dict, out: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = _cli.Parser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("docs/realistic-orbit.png"), help="the figure (.png)")
+    parser.add_argument("--out", type=Path, default=Path("docs/results/realistic-orbit.png"), help="the figure (.png)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing figure and its JSON")
     parser.add_argument("--inclination-deg", type=_cli.finite_float, default=30.0)
     parser.add_argument("--pole-phase-deg", type=_cli.finite_float, default=0.0)

@@ -1,6 +1,7 @@
-"""The shipped residual agents against their base laws on the held-out seeds (the README's shipped table).
+"""The shipped residual agents against their base laws on the held-out seeds (the shipped table of docs/results.md).
 
-    python benchmarks/shipped_agents.py [--episodes 100] [--first-seed 90000] [--out docs/results-residual-ppo.json]
+    python benchmarks/shipped_agents.py [--episodes 100] [--first-seed 90000]
+                                        [--out docs/results/results-residual-ppo.json]
 
 For every ``models/residual-<base>-<scenario>.zip`` (the realistic scenarios' agents are compared with every
 paper-based law in ``benchmarks/realistic_agents.py`` and ``tests/lab/test_models.py`` instead), the agent and its base
@@ -92,7 +93,7 @@ def markdown(results: dict[str, dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = _cli.Parser(description=__doc__.splitlines()[0])
-    held_out.add_arguments(parser, ROOT / "models", ROOT / "docs" / "results-residual-ppo.json")
+    held_out.add_arguments(parser, ROOT / "models", ROOT / "docs" / "results" / "results-residual-ppo.json")
     args = parser.parse_args(argv)
     held_out.check_arguments(parser, args)
     _cli.check_output(parser, args.out, args.overwrite, suffix=".json")
