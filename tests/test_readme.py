@@ -1,4 +1,5 @@
-"""The README's Quickstart code block runs and prints exactly the output the README shows."""
+"""The README's Quickstart code block runs and prints exactly the output the README shows; its install block and
+two commands are .ci/run's; the video block of docs/getting-started.md runs as written."""
 
 import re
 import subprocess
@@ -44,11 +45,13 @@ def test_ci_runs_the_readme_install_block_and_commands_line_for_line():
 
 
 def test_video_block_writes_the_episode_it_names(tmp_path):
-    """The README's "Recording a video" block, run as written in an empty folder, writes videos/edt-episode-0.mp4."""
+    """The "Recording a video" block of docs/getting-started.md, run as written in an empty folder, writes
+    videos/edt-episode-0.mp4."""
     import pytest
 
     pytest.importorskip("moviepy", reason="the [video] extra is not installed")
-    code = re.search(r"```python\n(.*?)```", _section((ROOT / "README.md").read_text(), "Recording a video"), re.S)
+    page = (ROOT / "docs" / "getting-started.md").read_text()
+    code = re.search(r"```python\n(.*?)```", _section(page, "Recording a video"), re.S)
     assert code
     proc = subprocess.run(
         [sys.executable, "-c", code.group(1)], cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False

@@ -63,7 +63,9 @@ def test_unknown_scenario():
         scenarios.get("hard")
 
 
-def test_readme_lists_every_scenario_with_its_purpose():
-    readme = (Path(__file__).parents[2] / "README.md").read_text()
+def test_docs_list_every_scenario_with_its_purpose():
+    """docs/scenarios.md's table has a row for every scenario (the README links to it)."""
+    page = (Path(__file__).parents[2] / "docs" / "scenarios.md").read_text()
+    rows = {line.split("|")[1].strip() for line in page.splitlines() if line.startswith("| `")}
     for name in scenarios.SCENARIOS:
-        assert f"`{name}`" in readme, name
+        assert f"`{name}`" in rows, name
