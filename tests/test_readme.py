@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).parents[1]
 
 
@@ -44,6 +46,7 @@ def test_ci_runs_the_readme_install_block_and_commands_line_for_line():
         position = ci.index(line, position + 1)
 
 
+@pytest.mark.slow
 def test_video_block_writes_the_episode_it_names(tmp_path):
     """The "Recording a video" block of docs/getting-started.md, run as written in an empty folder, writes
     videos/edt-episode-0.mp4."""
