@@ -63,10 +63,8 @@ import numpy as np
 from baselines.decoupling import DecouplingController
 from baselines.model_following import ModelFollowingController
 from edt_gym import transition as _task
-from edt_gym.env import EDTDoublePendulumEnv
+from edt_gym.config import EnvConfig, packed_plant
 from edt_gym.observation import DecodedObservation, decode_observation
-from edt_gym.physics.circuit import field_terms, pack_field
-from edt_gym.physics.kernel import pack_params
 from edt_gym.physics.params import EARTH_ROTATION_RATE
 
 __all__ = [
@@ -148,10 +146,10 @@ class MPPIPolicy:
     over episodes, with SB3's ``predict`` (module docstring).
 
     Args:
-        env_kwargs: keyword arguments of the evaluated ``EDTDoublePendulum-v0`` (e.g. a scenario's
-            ``env_kwargs()``): task, dt, max_current, episode_orbits, nominal ``params``, ... .  The
-            planner copies its transition constants, nominal parameters and episode length; it
-            ignores ``param_spread`` and ``observation_noise`` (it is not clairvoyant).
+        config: the evaluated environment's :class:`edt_gym.config.EnvConfig` (e.g. a scenario's
+            ``config``), or its keyword arguments (a mapping; ``render_mode`` ignored), or None (the
+            default environment).  The planner copies its transition constants, nominal parameters and
+            episode length; it ignores ``param_spread`` and ``observation_noise`` (it is not clairvoyant).
         samples: candidate sequences K per episode and iteration (in [2, MAX_SAMPLES]).
         horizon: planning horizon H, control steps (in [1, MAX_HORIZON]; e.g. 30 steps of 30 s = 0.12 orbit).
         sigma: standard deviation of the perturbations, normalised action units (in [MIN_SIGMA, MAX_SIGMA]).
@@ -171,7 +169,7 @@ class MPPIPolicy:
 
     def __init__(
         self,
-        env_kwargs: Mapping[str, Any] | None = None,
+        config: EnvConfig | Mapping[str, Any] | None = None,
         samples: int = 256,
         horizon: int = 30,
         sigma: float = 0.3,
@@ -183,14 +181,18 @@ class MPPIPolicy:
         seed: int | None = 0,
         parallel: bool = False,
     ) -> None:
-        if env_kwargs is None:
-            env_kwargs = {}
-        if not isinstance(env_kwargs, Mapping):
-            raise TypeError(f"env_kwargs must be a mapping of environment arguments, got {type(env_kwargs).__name__}")
-        env_kwargs = {k: v for k, v in env_kwargs.items() if k != "render_mode"}
-        self.env_kwargs = env_kwargs
-        self._env = EDTDoublePendulumEnv(**env_kwargs)  # validates the arguments, owns the constants
-        env = self._env
+        if config is None:
+            config = EnvConfig()
+        elif isinstance(config, Mapping):
+            config = EnvConfig(**{k: v for k, v in config.items() if k != "render_mode"})
+        elif not isinstance(config, EnvConfig):
+            raise TypeError(
+                "config must be an EnvConfig or a mapping of environment arguments (env_kwargs), "
+                f"got {type(config).__name__}"
+            )
+        #: The evaluated environment's configuration.
+        self.config = env = config
+        self._compiled = config.transition_config()  # the env's transition constants
         self.samples = _check_int("samples", samples, 2, MAX_SAMPLES)
         self.horizon = _check_int("horizon", horizon, 1, MAX_HORIZON)
         self.sigma = _check_float("sigma", sigma, high=MAX_SIGMA, low=MIN_SIGMA)
@@ -203,8 +205,7 @@ class MPPIPolicy:
                 f"samples x horizon x iterations = {rows:,} rollout rows per decision, more than "
                 f"{MAX_ROWS_PER_DECISION:,}: lower samples, horizon or iterations"
             )
-        n_obs = env.observation_space.shape[0]
-        row = _task.make_transition_state(1, n_obs, env.model.packed_params, pack_field(env.field))
+        row = config.transition_state(1, self._compiled)
         #: Bytes of the planner's arrays per episode of a batch (module docstring, "Bounds").
         self.bytes_per_episode = self.samples * (4 * self.horizon * 2 * 8 + sum(a.nbytes for a in row))
         if self.bytes_per_episode > MAX_MEMORY_BYTES:
@@ -240,23 +241,28 @@ class MPPIPolicy:
         self.base = base
         self._law = None
         if base == "decoupling":
-            self._law = DecouplingController(params=env.nominal_params, max_current=max_current)
+            self._law = DecouplingController(params=env.params, max_current=max_current)
         elif base == "model-following":
-            self._law = ModelFollowingController(params=env.nominal_params, max_current=max_current)
+            self._law = ModelFollowingController(params=env.params, max_current=max_current)
         self.tracking = env.tracking
         self.dt = env.dt
         self.episode_steps = env.max_episode_steps
-        self.n_obs = env.observation_space.shape[0]
-        self._nominal_prm = env.model.packed_params.copy()
-        self._nominal_fld = pack_field(env.field)
+        self.n_obs = self._compiled.low.shape[0]
+        self._nominal_prm, self._nominal_fld = packed_plant(env.params, env.field)
         self._batch = -1
         self.reset()
 
     def __repr__(self) -> str:
         return (
-            f"MPPIPolicy(task={self._env.task!r}, samples={self.samples}, horizon={self.horizon}, sigma={self.sigma}, "
-            f"temperature={self.temperature}, iterations={self.iterations}, base={self.base!r}, seed={self.seed})"
+            f"MPPIPolicy(task={self.config.task!r}, samples={self.samples}, horizon={self.horizon}, "
+            f"sigma={self.sigma}, temperature={self.temperature}, iterations={self.iterations}, base={self.base!r}, "
+            f"seed={self.seed})"
         )
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        """The evaluated environment's keyword arguments (``config.to_kwargs()``)."""
+        return self.config.to_kwargs()
 
     @property
     def packed_params(self) -> np.ndarray:
@@ -287,7 +293,7 @@ class MPPIPolicy:
         self._count = np.zeros(b, dtype=np.int64)
         self._rngs: list[np.random.Generator | None] = [None] * b
         self._kernel = _task.transition_batch_parallel if self.parallel else _task.transition_batch
-        self._cfg = self._env.transition_config._replace(max_steps=self.episode_steps)
+        self._cfg = self._compiled._replace(max_steps=self.episode_steps)
         self._st = _task.make_transition_state(n, self.n_obs, self._nominal_prm, self._nominal_fld)
 
     def _start_row(self, i: int, obs_row: np.ndarray) -> None:
@@ -306,7 +312,7 @@ class MPPIPolicy:
             return np.zeros((xs.shape[0], 2))
         with np.errstate(all="ignore"):
             reference = xms if self.tracking else None
-            u = self._law.currents_from_decoded(DecodedObservation(xs, reference)) / self._env.max_current
+            u = self._law.currents_from_decoded(DecodedObservation(xs, reference)) / self.config.max_current
         return np.nan_to_num(u, nan=0.0, posinf=0.0, neginf=0.0)
 
     def _set_field_phase(self, phase: np.ndarray) -> None:
@@ -316,12 +322,10 @@ class MPPIPolicy:
         observation carries when kappa varies (e.g. a pole phase drawn per episode): the planner's
         field is the nominal one with the pole phase that puts the phase at ``phase[b]`` now.
         """
-        k, field, st = self.samples, self._env.field, self._st
-        base = self._env.nominal_params.as_array()
+        k, field, params, st = self.samples, self.config.field, self.config.params, self._st
         for i, (ph, t) in enumerate(zip(phase, self._count * self.dt, strict=True)):
             f = field.replace(pole_phase=field.node + float(ph) - EARTH_ROTATION_RATE * float(t))
-            st.prm[i * k : (i + 1) * k] = pack_params(base, field_terms(f))
-            st.fld[i * k : (i + 1) * k] = pack_field(f)
+            st.prm[i * k : (i + 1) * k], st.fld[i * k : (i + 1) * k] = packed_plant(params, f)
 
     def _costs(self, x0: np.ndarray, xm0: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Horizon costs (B, K) of candidate sequences v (B, K, H, 2) from states x0 (B, 8), xm0 (B, 4)."""
@@ -390,7 +394,7 @@ class MPPIPolicy:
         if obs.ndim not in (1, 2) or obs.shape[-1] != self.n_obs:
             raise ValueError(
                 f"observation must have shape ({self.n_obs},) or (B, {self.n_obs}) for task "
-                f"{self._env.task!r}, got {obs.shape}"
+                f"{self.config.task!r}, got {obs.shape}"
             )
         single = obs.ndim == 1
         obs2 = obs.reshape(-1, self.n_obs)

@@ -9,15 +9,18 @@ Each entry is a :class:`PolicySpec`: a factory ``factory(max_current, seed,
 also the action scale; ``seed``: for stochastic policies), whether it needs the
 "track" task's observations (``needs_reference``), and whether it can serve as
 a residual base (a deterministic, memoryless law on the nominal model).
-A factory that also accepts ``env_kwargs`` (the evaluated environment's
-keyword arguments, e.g. ``"mppi"``) is given them by the CLI.
+A factory that also accepts ``config`` (the evaluated environment's
+:class:`edt_gym.config.EnvConfig`, e.g. ``"mppi"``) is given it by :func:`make_policy`.
+
+The current limit reaches every policy by one route: ``make_policy(name, config)`` reads
+``config.max_current`` (a bare float limit is still accepted, for a policy built without an environment).
 """
 
 from __future__ import annotations
 
 import inspect
 import typing
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
@@ -32,7 +35,8 @@ from baselines.decoupling import DecouplingController
 from baselines.model_following import ModelFollowingController
 from baselines.mppi import MPPIPolicy
 from baselines.policy import RandomPolicy, ZeroPolicy
-from edt_gym.env import DEFAULT_MAX_CURRENT
+from edt_gym.config import EnvConfig
+from edt_gym.physics.validation import is_real
 
 __all__ = [
     "POLICIES",
@@ -54,7 +58,8 @@ class PolicySpec:
     Attributes:
         name: the registry key (as on the command line).
         factory: ``factory(max_current: float, seed: int | None, **options)`` -> an object with
-            SB3's ``predict(observation, state=None, episode_start=None, deterministic=True)``.
+            SB3's ``predict(observation, state=None, episode_start=None, deterministic=True)``; a factory
+            with a ``config`` parameter gets the evaluated environment's ``EnvConfig`` (None if unknown).
         needs_reference: it acts on "track" observations only (21 entries).
         residual_base: usable as the base of a residual agent (``train.py --residual``).
         description: one line for ``--help``.
@@ -86,52 +91,46 @@ def _model_following(max_current: float, seed: int | None = None, **options: Any
     return ModelFollowingController(max_current=max_current, **options)
 
 
-def _mppi(
-    max_current: float, seed: int | None = None, env_kwargs: dict[str, Any] | None = None, **options: Any
-) -> MPPIPolicy:
-    """MPPI planning on the env of ``env_kwargs`` (default: the default env with ``max_current``)."""
-    env_kwargs = {"max_current": max_current} if env_kwargs is None else dict(env_kwargs)
-    env_limit = float(env_kwargs.get("max_current", DEFAULT_MAX_CURRENT))
-    if env_limit != float(max_current):
-        raise ValueError(f"max_current ({max_current} A) differs from env_kwargs['max_current'] ({env_limit} A)")
-    return MPPIPolicy(env_kwargs, seed=seed, **options)
+def _mppi(max_current: float, seed: int | None = None, config: EnvConfig | None = None, **options: Any) -> MPPIPolicy:
+    """MPPI planning on the env of ``config`` (None: the default env with ``max_current``)."""
+    return MPPIPolicy(EnvConfig(max_current=max_current) if config is None else config, seed=seed, **options)
 
 
-def _known_model(env_kwargs: dict[str, Any] | None, options: dict[str, Any], circuit: bool) -> dict[str, Any]:
+def _known_model(config: EnvConfig | None, options: dict[str, Any], circuit: bool) -> dict[str, Any]:
     """The field (and circuit) a field-informed law knows: the evaluated env's, else the ``realistic`` scenarios'."""
-    if env_kwargs is None:
+    if config is None:
         from edt_gym.scenarios import REALISTIC_CIRCUIT, REALISTIC_FIELD
 
         known: dict[str, Any] = {"field": REALISTIC_FIELD, "circuit": REALISTIC_CIRCUIT}
     else:
-        known = {"field": env_kwargs.get("field"), "circuit": env_kwargs.get("circuit")}
+        known = {"field": config.field, "circuit": config.circuit}
     if not circuit:
         known.pop("circuit")
     return {**known, **options}
 
 
 def _informed_decoupling(
-    max_current: float, seed: int | None = None, env_kwargs: dict[str, Any] | None = None, **options: Any
+    max_current: float, seed: int | None = None, config: EnvConfig | None = None, **options: Any
 ) -> InformedDecouplingController:
-    return InformedDecouplingController(max_current=max_current, **_known_model(env_kwargs, options, False))
+    return InformedDecouplingController(max_current=max_current, **_known_model(config, options, False))
 
 
 def _constrained_decoupling(
-    max_current: float, seed: int | None = None, env_kwargs: dict[str, Any] | None = None, **options: Any
+    max_current: float, seed: int | None = None, config: EnvConfig | None = None, **options: Any
 ) -> ConstrainedDecouplingController:
-    return ConstrainedDecouplingController(max_current=max_current, **_known_model(env_kwargs, options, True))
+    return ConstrainedDecouplingController(max_current=max_current, **_known_model(config, options, True))
 
 
 def _informed_model_following(
-    max_current: float, seed: int | None = None, env_kwargs: dict[str, Any] | None = None, **options: Any
+    max_current: float, seed: int | None = None, config: EnvConfig | None = None, **options: Any
 ) -> InformedModelFollowingController:
-    return InformedModelFollowingController(max_current=max_current, **_known_model(env_kwargs, options, False))
+    return InformedModelFollowingController(max_current=max_current, **_known_model(config, options, False))
 
 
 def _constrained_model_following(
-    max_current: float, seed: int | None = None, env_kwargs: dict[str, Any] | None = None, **options: Any
+    max_current: float, seed: int | None = None, config: EnvConfig | None = None, **options: Any
 ) -> ConstrainedModelFollowingController:
-    return ConstrainedModelFollowingController(max_current=max_current, **_known_model(env_kwargs, options, True))
+    return ConstrainedModelFollowingController(max_current=max_current, **_known_model(config, options, True))
 
 
 _SPECS = (
@@ -198,33 +197,66 @@ def get_policy_spec(name: str) -> PolicySpec:
         raise ValueError(f"unknown policy {name!r}; choose from {', '.join(POLICIES)}") from None
 
 
+def _environment(env: EnvConfig | float, env_kwargs: Mapping[str, Any] | None) -> tuple[EnvConfig | None, Any]:
+    """``(config or None, max_current)`` of ``make_policy``'s environment argument (module docstring)."""
+    if isinstance(env, EnvConfig):
+        if env_kwargs is not None:
+            raise TypeError("make_policy: pass the environment as an EnvConfig or as env_kwargs, not both")
+        return env, env.max_current
+    if not is_real(env):
+        raise TypeError(
+            f"make_policy: the environment must be an edt_gym.EnvConfig or a current limit max_current (A), "
+            f"got {type(env).__name__} {env!r}"
+        )
+    if env_kwargs is None:
+        return None, env  # a bare current limit, checked by the policy
+    if not isinstance(env_kwargs, Mapping):
+        raise TypeError(f"env_kwargs must be a mapping of environment arguments, got {type(env_kwargs).__name__}")
+    config = EnvConfig(**{k: v for k, v in env_kwargs.items() if k != "render_mode"})
+    if float(env) != config.max_current:
+        raise ValueError(
+            f"max_current ({env} A) differs from env_kwargs['max_current'] ({config.max_current} A): "
+            "pass the environment's EnvConfig alone"
+        )
+    return config, config.max_current
+
+
 def make_policy(
     name: str,
-    max_current: float,
+    config_or_max_current: EnvConfig | float,
     *,
     task: str | None = None,
     seed: int | None = None,
-    env_kwargs: dict[str, Any] | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
     **options: Any,
 ):
-    """Build the policy ``name`` for an environment with current limit ``max_current`` (A).
+    """Build the policy ``name`` for the environment ``config_or_max_current``: its
+    :class:`~edt_gym.config.EnvConfig`, or a bare current limit ``max_current`` (A, for a law built without
+    an environment).
 
-    ``task``: if given, a policy that needs the reference model is refused for "stabilize"
-    (``ValueError`` naming the task).  ``env_kwargs``: the evaluated environment's arguments, given to
-    factories that plan on the environment (they take an ``env_kwargs`` parameter, e.g. "mppi") and
-    ignored by the others.  ``options`` go to the factory (e.g. gains).
+    With a config, the policy's current limit (and action scale) is ``config.max_current``, ``task`` defaults
+    to ``config.task``, and factories that plan on or know the environment (a ``config`` parameter: "mppi",
+    the field-informed laws) get it.  ``task``: a policy that needs the reference model is refused for
+    "stabilize" (``ValueError`` naming the task).  ``env_kwargs`` (compatibility): the environment's keyword
+    arguments beside a float limit, which must equal their ``max_current``; built into a config.
+    ``options`` go to the factory (e.g. gains).
     """
     spec = get_policy_spec(name)
+    config, max_current = _environment(config_or_max_current, env_kwargs)
     if task is not None and task not in ("stabilize", "track"):
         raise ValueError(f"task must be 'stabilize' or 'track', got {task!r}")
+    if config is not None:
+        if task is not None and task != config.task:
+            raise ValueError(f"task {task!r} differs from the environment's task {config.task!r}")
+        task = config.task
     if spec.needs_reference and task == "stabilize":
         raise ValueError(f"policy {name!r} needs task 'track' (it follows the reference model)")
-    if env_kwargs is not None and "env_kwargs" in inspect.signature(spec.factory).parameters:
-        options["env_kwargs"] = env_kwargs
+    if config is not None and "config" in inspect.signature(spec.factory).parameters:
+        options["config"] = config
     return spec.factory(max_current, seed, **options)
 
 
-_FIXED = ("self", "max_current", "seed", "env_kwargs")  # set by the caller of the factory, not options
+_FIXED = ("self", "max_current", "seed", "config", "env_kwargs")  # set by the caller of the factory, not options
 
 
 def policy_options(name: str) -> dict[str, Any]:

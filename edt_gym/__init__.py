@@ -12,6 +12,7 @@ from edt_gym._cache import drop_stale_caches, install_compile_notice
 drop_stale_caches(Path(__file__).parent)  # before anything compiled is loaded
 install_compile_notice()  # says on stderr when numba compiles the kernels (first use; see edt_gym._cache)
 
+from edt_gym.config import EnvConfig  # noqa: E402
 from edt_gym.env import EDTDoublePendulumEnv  # noqa: E402
 from edt_gym.physics.model import EDTModel  # noqa: E402
 from edt_gym.physics.params import Circuit, EDTParams, Field  # noqa: E402
@@ -26,6 +27,7 @@ __all__ = [
     "EDTDoublePendulumVectorEnv",
     "EDTModel",
     "EDTParams",
+    "EnvConfig",
     "Field",
     "RandomRanges",
     "SimulationResult",

@@ -119,6 +119,11 @@ gymnasium.make("EDTDoublePendulum-v0", task="stabilize", dt=30.0, max_current=10
                field=None, circuit=None, random_pole_phase=False)
 ```
 
+The arguments are those of :class:`edt_gym.config.EnvConfig` (plus `render_mode`): the
+environment validates them once by building one, or takes a built one,
+`EDTDoublePendulumEnv(config)` / `gymnasium.make("EDTDoublePendulum-v0", config=config)`
+(not both; `env.unwrapped.config` is the environment's).
+
 - `task`: "stabilize" or "track".
 - `dt`: control interval, s, in (0, 600] (default 30 s: the closed-loop time
   constants are ~1000 s, and the paper's laws sampled at 30 s keep a steady error
@@ -196,8 +201,7 @@ raises `TypeError`/`ValueError` naming it and its range at construction.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import fields
+import operator
 from typing import Any
 
 import gymnasium as gym
@@ -205,152 +209,85 @@ import numpy as np
 from gymnasium import spaces
 
 from edt_gym import transition as _task
+from edt_gym.config import (
+    DEFAULT_MAX_CURRENT,
+    INITIAL_STATES,
+    MAX_CURRENT,
+    MAX_DT,
+    MAX_EPISODE_STEPS,
+    MAX_SUBSTEP,
+    MAX_SUBSTEPS,
+    NOMINAL_PERIOD,
+    TASKS,
+    EnvConfig,
+    episode_steps,
+    packed_plant,
+)
 from edt_gym.observation import (
-    RATE_SCALE,
     DecodedObservation,
     decode_observation,
     encode_observation,
 )
-from edt_gym.physics import kernel
-from edt_gym.physics.circuit import field_factor_rows, field_terms, load_electron_density, pack_field
-from edt_gym.physics.model import REFERENCE_RADIUS, EDTModel
-from edt_gym.physics.params import FIELD_BOUNDS, Circuit, EDTParams, Field, plant_arguments
-from edt_gym.physics.validation import action_array, real, seed_value
+from edt_gym.physics.circuit import field_factor_rows
+from edt_gym.physics.model import EDTModel
+from edt_gym.physics.params import EDTParams, Field
+from edt_gym.physics.validation import action_array, seed_value
 
-__all__ = ["DEFAULT_MAX_CURRENT", "NOMINAL_PERIOD", "TASKS", "EDTDoublePendulumEnv", "episode_steps"]
+__all__ = ["DEFAULT_MAX_CURRENT", "NOMINAL_PERIOD", "TASKS", "EDTDoublePendulumEnv", "EnvConfig", "episode_steps"]
 
-TASKS = ("stabilize", "track")
-INITIAL_STATES = ("random", "paper")
-#: Period of the nominal orbit (a = 8250 km), s: the unit of ``episode_orbits``.
-NOMINAL_PERIOD = 2.0 * math.pi * math.sqrt(REFERENCE_RADIUS**3 / EDTParams().mu)
-
-
-#: Largest number of control steps of an episode (``episode_orbits`` is bounded by it).
-MAX_EPISODE_STEPS = 10**7
-#: Largest number of RK4 steps per control interval (``dt / max_substep`` is bounded by it).
-MAX_SUBSTEPS = 10_000
-MAX_DT = 600.0  # s
-MAX_CURRENT = 100.0  # A
-DEFAULT_MAX_CURRENT = 10.0  # A, the paper's current limit (the ``max_current`` default)
-MAX_SUBSTEP = 10.0  # s
+# re-exported from edt_gym.config (their home), where older code imports them from
+_REEXPORTED = (INITIAL_STATES, MAX_CURRENT, MAX_DT, MAX_EPISODE_STEPS, MAX_SUBSTEP, MAX_SUBSTEPS)
 MAX_ANGLE = 1.0e6  # rad: |angles| of an explicit reset state (the kernel's sin/cos is exact below 1.6e6)
 
 
-def episode_steps(dt: float, episode_orbits: float) -> int:
-    """Number of control steps of an episode of ``episode_orbits`` nominal periods at interval ``dt`` (s)."""
-    return max(1, math.ceil(episode_orbits * NOMINAL_PERIOD / dt - 1e-9))
+def resolve_config(config: EnvConfig | None, kwargs: dict[str, Any], owner: str) -> EnvConfig:
+    """The :class:`EnvConfig` of an environment built from ``config`` or from keyword arguments (not both).
 
-
-def _check_param_spread(param_spread: Mapping[str, float] | None, params: EDTParams) -> dict[str, float]:
-    if param_spread is None:
-        return {}
-    if not isinstance(param_spread, Mapping):
+    Raises:
+        TypeError: both given, or ``config`` not an ``EnvConfig`` (e.g. a positional task string).
+    """
+    if config is None:
+        return EnvConfig(**kwargs)
+    if not isinstance(config, EnvConfig):
         raise TypeError(
-            f"param_spread must be a mapping of EDTParams fields to floats, got {type(param_spread).__name__}"
+            f"{owner}: config must be an edt_gym.EnvConfig or None, got {type(config).__name__} {config!r} "
+            "(pass the environment's arguments by keyword)"
         )
-    names = [f.name for f in fields(EDTParams)]
-    out = {}
-    for key, value in param_spread.items():
-        if key not in names:
-            raise ValueError(f"param_spread names unknown EDTParams field {key!r}; fields are {names}")
-        w = real(f"param_spread[{key!r}]", value, ge=0.0, lt=1.0, why="a relative half-width")
-        low, high = FIELD_BOUNDS[key]
-        nominal = getattr(params, key)
-        if nominal * (1.0 - w) < low or nominal * (1.0 + w) > high:
-            raise ValueError(
-                f"param_spread[{key!r}] = {w!r} draws EDTParams.{key} in [{nominal * (1 - w):g}, "
-                f"{nominal * (1 + w):g}], outside its range [{low:g}, {high:g}]"
-            )
-        out[key] = w
-    if "m1" in out or "m2" in out:  # the worst ratio m2 / m1 of the draws must be a valid plant too
-        try:
-            params.replace(m1=params.m1 * (1.0 - out.get("m1", 0.0)), m2=params.m2 * (1.0 + out.get("m2", 0.0)))
-        except ValueError as err:
-            raise ValueError(f"param_spread {out} can draw an invalid plant: {err}") from None
-    return {k: out[k] for k in names if k in out}  # fixed draw order
+    if kwargs:
+        raise TypeError(
+            f"{owner}: pass either config or the environment's keyword arguments, not both "
+            f"(got config and {sorted(kwargs)}; use config.replace(...) to change a config)"
+        )
+    return config
+
+
+def _view(name: str, doc: str) -> property:
+    """A read-only attribute of the environment that reads ``self.config.<name>``."""
+    return property(operator.attrgetter(f"_env_config.{name}"), doc=doc)
 
 
 class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
-    """Gymnasium environment of the double-pendulum EDT (see the module docstring)."""
+    """Gymnasium environment of the double-pendulum EDT (see the module docstring).
+
+    ``EDTDoublePendulumEnv(config=None, *, render_mode=None, **kwargs)``: an :class:`edt_gym.config.EnvConfig`
+    or its keyword arguments (the module docstring's "Arguments"; ``gymnasium.make`` passes them), not both.
+    ``env.config`` is the validated configuration; ``env.dt``, ``env.max_current``, ``env.task``, ... read it.
+    """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}  # noqa: RUF012 (Gymnasium's convention)
 
-    def __init__(
-        self,
-        task: str = "stabilize",
-        dt: float = _task.DT_REF,
-        max_current: float = DEFAULT_MAX_CURRENT,
-        initial_state: str = "random",
-        params: EDTParams | None = None,
-        episode_orbits: float = 2.0,
-        random_ranges: _task.RandomRanges | None = None,
-        param_spread: Mapping[str, float] | None = None,
-        observation_noise: float = 0.0,
-        max_substep: float = 5.0,
-        render_mode: str | None = None,
-        angle_error_scale: float = _task.SIGMA_ANGLE,
-        rate_error_scale: float = 0.1,  # units of RATE_SCALE: SIGMA_RATE = 0.1 RATE_SCALE
-        current_cost_weight: float = _task.RHO_CURRENT,
-        cost_cap: float = _task.COST_CAP,
-        field: Field | None = None,
-        circuit: Circuit | None = None,
-        random_pole_phase: bool = False,
-    ) -> None:
-        if task not in TASKS:
-            raise ValueError(f"task must be one of {TASKS}, got {task!r}")
-        if initial_state not in INITIAL_STATES:
-            raise ValueError(f"initial_state must be one of {INITIAL_STATES}, got {initial_state!r}")
-        params, field, circuit = plant_arguments(params, field, circuit)
-        if random_ranges is None:
-            random_ranges = _task.RandomRanges()
-        if not isinstance(random_ranges, _task.RandomRanges):
-            raise TypeError(f"random_ranges must be a RandomRanges, got {type(random_ranges).__name__}")
+    def __init__(self, config: EnvConfig | None = None, *, render_mode: str | None = None, **kwargs: Any) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        self.observation_noise = real("observation_noise", observation_noise, ge=0.0)
-        if not isinstance(random_pole_phase, (bool, np.bool_)):
-            raise TypeError(f"random_pole_phase must be a bool, got {type(random_pole_phase).__name__}")
-        self.task = task
-        self.tracking = task == "track"
-        self.dt = real("dt", dt, gt=0.0, le=MAX_DT, unit="s")
-        self.max_current = real("max_current", max_current, gt=0.0, le=MAX_CURRENT, unit="A",
-                                why="the rigid-tether model's validity region; see the Arguments section")  # fmt: skip
-        self.episode_orbits = real("episode_orbits", episode_orbits, gt=0.0)
-        if self.episode_orbits * NOMINAL_PERIOD / self.dt > MAX_EPISODE_STEPS:
-            raise ValueError(
-                f"episode_orbits = {episode_orbits!r} at dt = {self.dt:g} s makes more than "
-                f"{MAX_EPISODE_STEPS:,} steps per episode; at most {MAX_EPISODE_STEPS * self.dt / NOMINAL_PERIOD:g}"
-            )
-        self.max_substep = real("max_substep", max_substep, gt=0.0, le=MAX_SUBSTEP, unit="s",
-                                why="coarser RK4 steps leave the documented accuracy")  # fmt: skip
-        if self.dt / self.max_substep > MAX_SUBSTEPS:
-            raise ValueError(
-                f"max_substep = {max_substep!r} s makes more than {MAX_SUBSTEPS:,} RK4 steps per control interval "
-                f"of {self.dt:g} s; it must be >= dt / {MAX_SUBSTEPS} = {self.dt / MAX_SUBSTEPS:g} s"
-            )
-        self.initial_state = initial_state
-        self.nominal_params = params
-        self.random_ranges = random_ranges
-        self.param_spread = _check_param_spread(param_spread, params)
+        cfg = resolve_config(config, kwargs, type(self).__name__)
+        self._env_config = cfg
         self.render_mode = render_mode
-
-        self.max_episode_steps = episode_steps(self.dt, self.episode_orbits)
-        # the reward's weights (module docstring, "Rewards")
-        self.angle_error_scale = real("angle_error_scale", angle_error_scale, gt=0.0, unit="rad")
-        self.rate_error_scale = real("rate_error_scale", rate_error_scale, gt=0.0, unit="n")
-        self.current_cost_weight = real("current_cost_weight", current_cost_weight, ge=0.0)
-        self.cost_cap = real("cost_cap", cost_cap, gt=0.0)
-        # the realistic model (docs/model.md E1-E3; module docstring, "The realistic model")
-        self.field = field
-        self.circuit = circuit
-        self.random_pole_phase = bool(random_pole_phase)
-        self._profile = load_electron_density() if circuit is not None and circuit.plasma else None
-        self._config = _task.make_transition_config(
-            self.tracking, self.max_current, REFERENCE_RADIUS, self.dt, self.max_substep, self.max_episode_steps,
-            self.angle_error_scale, self.rate_error_scale * RATE_SCALE, self.current_cost_weight, self.cost_cap,
-            circuit, field.kappa_varies, self._profile,
-        )  # fmt: skip
+        self._config = cfg.transition_config()  # the compiled transition's constants
         self._nsub = self._config.nsub  # RK4 substeps per step (benchmarks read it)
+        # read at every step: plain attributes, not the config's views
+        self._tracking, self._noise_std = cfg.tracking, cfg.observation_noise
+        self._has_circuit = cfg.circuit is not None
+        self._reports_field = cfg.field.kappa_varies or cfg.random_pole_phase
 
         low, high = self._config.low, self._config.high
         self._low, self._high = low, high
@@ -358,18 +295,43 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
         # state and outputs as one-row batches: the step runs the vector environment's kernel with N = 1
-        self._state = _task.make_transition_state(
-            1, low.shape[0], kernel.pack_params(params.as_array(), field_terms(field)), pack_field(field)
-        )
+        self._state = cfg.transition_state(1, self._config)
         st = self._state
         self._x, self._xm, self._t, self._steps, self._obs = st.x, st.xm, st.t, st.steps, st.obs
         self._currents, self._codes, self._clipped = st.currents, st.status, st.clipped
         x, xm = _task.paper_initial_state(self.tracking)
         self._x[0], self._xm[0] = x, xm
         self._active = np.ones(1, dtype=np.bool_)
-        self._set_params(params, field)
+        self._set_params(cfg.params, cfg.field)
         self._ended = False  # the last step ended the episode: step() refuses until reset()
         self._renderer = None
+
+    # ------------------------------------------------------------ configuration (read-only views)
+    @property
+    def config(self) -> EnvConfig:
+        """The environment's validated configuration (frozen; ``config.replace(...)`` makes a changed copy)."""
+        return self._env_config
+
+    task = _view("task", "The task, 'stabilize' or 'track'.")
+    tracking = _view("tracking", 'task == "track".')
+    dt = _view("dt", "Control interval, s.")
+    max_current = _view("max_current", "Current of a unit action, A.")
+    initial_state = _view("initial_state", '"random" or "paper".')
+    nominal_params = _view("params", "The nominal plant's parameters (``config.params``).")
+    episode_orbits = _view("episode_orbits", "Episode length in nominal orbital periods.")
+    max_episode_steps = _view("max_episode_steps", "Control steps of an episode (the truncation).")
+    random_ranges = _view("random_ranges", "The ranges of random starts.")
+    param_spread = _view("param_spread", "Relative half-widths of the drawn plant fields (read-only mapping).")
+    observation_noise = _view("observation_noise", "Standard deviation of the observation noise.")
+    max_substep = _view("max_substep", "Largest RK4 step, s.")
+    angle_error_scale = _view("angle_error_scale", "The reward's angle scale, rad.")
+    rate_error_scale = _view("rate_error_scale", "The reward's rate scale, units of the mean motion n.")
+    current_cost_weight = _view("current_cost_weight", "The reward's current (energy) weight.")
+    cost_cap = _view("cost_cap", "The per-step cost cap.")
+    field = _view("field", "The field (docs/model.md E1; Field() is the paper's).")
+    circuit = _view("circuit", "The circuit (docs/model.md E2, E3) or None (the paper's actuator).")
+    random_pole_phase = _view("random_pole_phase", "The pole phase is drawn at every reset.")
+    _profile = _view("density_profile", "E3's electron-density table, or None.")
 
     # ------------------------------------------------------------------ API
     @property
@@ -511,8 +473,7 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
     # -------------------------------------------------------------- helpers
     def _set_params(self, params: EDTParams, field: Field) -> None:
         self.model = EDTModel(params, field, self.circuit, profile=self._profile)
-        self._state.prm[0] = self.model.packed_params
-        self._state.fld[0] = self.model.electric.packed_field
+        self._state.prm[0], self._state.fld[0] = packed_plant(params, field)
         self._prm = self._state.prm
 
     @staticmethod
@@ -544,8 +505,8 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _observation(self) -> np.ndarray:
         obs = self._obs[0].copy()
-        if self.observation_noise > 0.0:
-            _task.add_observation_noise(obs, self.np_random, self.observation_noise, self._low, self._high)
+        if self._noise_std > 0.0:
+            _task.add_observation_noise(obs, self.np_random, self._noise_std, self._low, self._high)
         return obs
 
     def _info(self, termination: str | None) -> dict[str, Any]:
@@ -555,15 +516,15 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
             "t": self.t,
             "termination": termination,
         }
-        if self.tracking:
+        if self._tracking:
             info["reference"] = self._xm[0].copy()
-        if self.circuit is not None:
+        if self._has_circuit:
             st = self._state
             info["commanded_currents"] = st.command[0].copy()
             info["supply_power"] = st.power[0].copy()
             info["emf"] = st.emf[0].copy()
             info["current_bounds"] = st.bounds[0].reshape(2, 2).copy()
-        if self.field.kappa_varies or self.random_pole_phase:
+        if self._reports_field:
             kappa = np.empty(1)
             field_factor_rows(self._t, self._state.fld, kappa)
             info["field_factor"] = float(kappa[0])

@@ -27,6 +27,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
 
+from edt_gym.config import EnvConfig
 from edt_gym.physics.validation import real
 from edt_gym.transition import STATUS_NAMES
 from edt_gym.vector_env import EDTDoublePendulumVectorEnv
@@ -40,11 +41,14 @@ class EDTVecEnv(VecEnv):
 
     Args:
         num_envs: number of environments.
-        **kwargs: arguments of the single environment (e.g. a scenario's ``env_kwargs()``).
+        config: the environments' :class:`edt_gym.config.EnvConfig` (e.g. a scenario's ``config``), or None:
+        **kwargs: then the single environment's arguments (e.g. a scenario's ``env_kwargs()``); not both.
     """
 
-    def __init__(self, num_envs: int, **kwargs: Any) -> None:
-        self.venv = EDTDoublePendulumVectorEnv(num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
+    def __init__(self, num_envs: int, config: EnvConfig | None = None, **kwargs: Any) -> None:
+        self.venv = EDTDoublePendulumVectorEnv(
+            num_envs, autoreset_mode=AutoresetMode.SAME_STEP, config=config, **kwargs
+        )
         super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
         self._actions: np.ndarray | None = None
 

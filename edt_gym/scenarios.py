@@ -1,8 +1,9 @@
 """Named presets of environment arguments: a ladder from the paper's setting to harder ones.
 
 Used by ``train.py --scenario NAME`` and ``edt-eval env --scenario NAME``.
-Every scenario is a set of keyword arguments of ``EDTDoublePendulum-v0``;
-:func:`make` builds it through ``gymnasium.make``.  The paper's laws always keep
+Every scenario is a set of keyword arguments of ``EDTDoublePendulum-v0``, resolved once
+into an :class:`edt_gym.config.EnvConfig` (:attr:`Scenario.config`; :meth:`Scenario.env_config`
+with changes); :func:`make` builds it through ``gymnasium.make``.  The paper's laws always keep
 the nominal (paper) model, whatever the plant is; the field-informed and constrained
 laws of ``baselines.constrained`` know the scenario's field and circuit.
 
@@ -28,12 +29,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from types import MappingProxyType
 from typing import Any
 
 import gymnasium as gym
 
-from edt_gym.env import DEFAULT_MAX_CURRENT
+from edt_gym.config import EnvConfig
 from edt_gym.physics.params import REFERENCE_MAX_POWER, REFERENCE_TILT, Circuit, Field
 from edt_gym.transition import RandomRanges
 
@@ -44,20 +46,30 @@ ENV_ID = "EDTDoublePendulum-v0"
 
 @dataclass(frozen=True)
 class Scenario:
-    """A named set of environment arguments."""
+    """A named set of environment arguments (``kwargs``), resolved once into :attr:`config`."""
 
     name: str
     purpose: str
     kwargs: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
 
+    @cached_property
+    def config(self) -> EnvConfig:
+        """The scenario's environment configuration (built and validated once)."""
+        return EnvConfig(**self.kwargs)
+
     @property
     def task(self) -> str:
-        return self.kwargs.get("task", "stabilize")
+        """The scenario's task, "stabilize" or "track"."""
+        return self.config.task
 
     @property
     def max_current(self) -> float:
-        """The environment's current limit (A): the scenario's ``max_current`` or the environment's default."""
-        return float(self.kwargs.get("max_current", DEFAULT_MAX_CURRENT))
+        """The environment's current limit (A), ``config.max_current``."""
+        return self.config.max_current
+
+    def env_config(self, **overrides: Any) -> EnvConfig:
+        """The scenario's :attr:`config`, with ``overrides`` (environment arguments) applied and validated."""
+        return self.config.replace(**overrides) if overrides else self.config
 
     def env_kwargs(self, **overrides: Any) -> dict[str, Any]:
         """The scenario's keyword arguments, updated with ``overrides``."""
@@ -113,6 +125,6 @@ def get(name: str) -> Scenario:
         raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}") from None
 
 
-def make(name: str, **overrides: Any) -> gym.Env:
-    """``gymnasium.make`` of the scenario's environment, with keyword ``overrides``."""
-    return gym.make(ENV_ID, **get(name).env_kwargs(**overrides))
+def make(name: str, *, render_mode: str | None = None, **overrides: Any) -> gym.Env:
+    """``gymnasium.make`` of the scenario's environment (its :meth:`Scenario.env_config` with ``overrides``)."""
+    return gym.make(ENV_ID, config=get(name).env_config(**overrides), render_mode=render_mode)

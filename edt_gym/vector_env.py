@@ -73,10 +73,11 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from edt_gym import transition as _task
-from edt_gym.env import EDTDoublePendulumEnv
-from edt_gym.observation import encode_observation
-from edt_gym.physics.circuit import field_factor_rows, field_terms, pack_field
-from edt_gym.physics.kernel import pack_params
+from edt_gym.config import EnvConfig, packed_plant
+from edt_gym.env import EDTDoublePendulumEnv, resolve_config
+from edt_gym.observation import DecodedObservation, decode_observation, encode_observation
+from edt_gym.physics.circuit import field_factor_rows
+from edt_gym.physics.model import EDTModel
 from edt_gym.physics.validation import action_array, seed_value
 
 __all__ = ["EDTDoublePendulumVectorEnv", "ThreadPolicy", "prefer_sleeping_threads"]
@@ -185,8 +186,9 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         parallel_threshold: from this many environments on, the kernel runs multi-threaded.
         num_threads: ``"auto"`` (default: adapted to the machine's load, see :class:`ThreadPolicy`)
             or a fixed thread count of the multi-threaded kernel.
-        **kwargs: the single environment's arguments (validated by it); ``render_mode``
-            may be None or "rgb_array" (a tuple of frames, one per environment).
+        config: an :class:`edt_gym.config.EnvConfig` of every environment, or None: then ``**kwargs``
+            are the single environment's arguments (validated once into ``self.config``); not both.
+        render_mode: None or "rgb_array" (a tuple of frames, one per environment).
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012
@@ -197,6 +199,9 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         parallel_threshold: int = 64,
         num_threads: int | str = "auto",
+        config: EnvConfig | None = None,
+        *,
+        render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
@@ -207,33 +212,33 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
             raise ValueError(
                 f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}"
             ) from None
-        if kwargs.get("render_mode") not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {kwargs['render_mode']!r}")
-        self._template = EDTDoublePendulumEnv(**kwargs)  # validates every argument, owns the constants
-        t = self._template
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        cfg = resolve_config(config, kwargs, type(self).__name__)
+        self.config = cfg
+        self._config = cfg.transition_config()  # the compiled transition's constants
         self.num_envs = int(num_envs)
         self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
         self.autoreset_mode = autoreset_mode
-        self.render_mode = t.render_mode
-        self.single_observation_space = t.observation_space
-        self.single_action_space = t.action_space
-        self.observation_space = batch_space(t.observation_space, self.num_envs)
-        self.action_space = batch_space(t.action_space, self.num_envs)
-        self.task, self.tracking, self.dt, self.max_current = t.task, t.tracking, t.dt, t.max_current
-        self.max_episode_steps = t.max_episode_steps
+        self.render_mode = render_mode
+        self.single_observation_space = gym.spaces.Box(self._config.low, self._config.high, dtype=np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.task, self.tracking, self.dt, self.max_current = cfg.task, cfg.tracking, cfg.dt, cfg.max_current
+        self.max_episode_steps = cfg.max_episode_steps
         if isinstance(parallel_threshold, bool) or not isinstance(parallel_threshold, (int, np.integer)):
             raise TypeError(f"parallel_threshold must be an integer, got {type(parallel_threshold).__name__}")
         self.thread_policy = ThreadPolicy(num_threads)
         self._kernel = self._parallel_kernel if self.num_envs >= parallel_threshold else _task.transition_batch
 
-        n, n_obs = self.num_envs, t.observation_space.shape[0]
-        self._config = t.transition_config  # the template's constants, built by task.make_transition_config
-        self._state = _task.make_transition_state(n, n_obs, t.model.packed_params, t.model.electric.packed_field)
+        n = self.num_envs
+        self._state = cfg.transition_state(n, self._config)
         st = self._state
         self._x, self._xm, self._t, self._steps, self._prm, self._obs = st.x, st.xm, st.t, st.steps, st.prm, st.obs
         self._currents, self._codes, self._clipped = st.currents, st.status, st.clipped
-        self._params = [t.nominal_params] * n
-        self._fields = [t.field] * n
+        self._params = [cfg.params] * n
+        self._fields = [cfg.field] * n
         self._done = np.zeros(n, dtype=np.bool_)  # the episode ended at the last step
         self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
         self._mask = np.ones(n, dtype=np.bool_)  # the `_key` masks of info: every env has every key
@@ -252,9 +257,9 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         """A copy of the plant states (N, 8)."""
         return self._x.copy()
 
-    def decode_observation(self, obs: np.ndarray):
+    def decode_observation(self, obs: np.ndarray) -> DecodedObservation:
         """Physical states of a batch of observations (see :mod:`edt_gym.observation`)."""
-        return self._template.decode_observation(obs)
+        return decode_observation(obs)
 
     def _parallel_kernel(self, *args: Any) -> None:
         """:func:`edt_gym.transition.transition_batch_parallel` with the policy's thread count, one launch at a time."""
@@ -266,18 +271,17 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
             _task.transition_batch_parallel(*args)
 
     def _reset_one(self, i: int, seed: int | None) -> None:
-        t = self._template
+        c = self.config
         rng = seeding.np_random(seed)[0] if seed is not None else self._rngs[i]
         params, x, xm = _task.draw_episode(
-            rng, t.nominal_params, t.param_spread, t.initial_state, t.random_ranges, self.tracking
+            rng, c.params, c.param_spread, c.initial_state, c.random_ranges, self.tracking
         )
-        field = _task.draw_field(rng, t.field, t.random_pole_phase)
+        field = _task.draw_field(rng, c.field, c.random_pole_phase)
         self._rngs[i] = rng  # only once the draw succeeded
         if params is not self._params[i] or field is not self._fields[i]:
             self._params[i] = params
             self._fields[i] = field
-            self._prm[i] = pack_params(params.as_array(), field_terms(field))
-            self._state.fld[i] = pack_field(field)
+            self._prm[i], self._state.fld[i] = packed_plant(params, field)
         self._x[i], self._xm[i] = x, xm
         self._t[i] = 0.0
         self._steps[i] = 0
@@ -293,9 +297,9 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         self._noise(i)
 
     def _noise(self, i: int) -> None:
-        t, cfg = self._template, self._config
-        if t.observation_noise > 0.0:
-            _task.add_observation_noise(self._obs[i], self._rngs[i], t.observation_noise, cfg.low, cfg.high)
+        sigma, cfg = self.config.observation_noise, self._config
+        if sigma > 0.0:
+            _task.add_observation_noise(self._obs[i], self._rngs[i], sigma, cfg.low, cfg.high)
 
     def _infos(self) -> dict[str, Any]:
         m = self._mask
@@ -318,13 +322,13 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         if self.tracking:
             info["reference"] = self._xm.copy()
             info["_reference"] = m
-        t, st = self._template, self._state
-        if t.circuit is not None:
+        c, st = self.config, self._state
+        if c.circuit is not None:
             info["commanded_currents"], info["_commanded_currents"] = st.command.copy(), m
             info["supply_power"], info["_supply_power"] = st.power.copy(), m
             info["emf"], info["_emf"] = st.emf.copy(), m
             info["current_bounds"], info["_current_bounds"] = st.bounds.reshape(-1, 2, 2).copy(), m
-        if t.field.kappa_varies or t.random_pole_phase:
+        if c.field.kappa_varies or c.random_pole_phase:
             kappa = np.empty(self.num_envs)
             field_factor_rows(self._t, st.fld, kappa)
             info["field_factor"], info["_field_factor"] = kappa, m
@@ -387,7 +391,6 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         a = action_array("actions", actions, (self.num_envs, 2))
         if not _task.actions_finite(a):
             raise ValueError("actions must be finite")
-        t = self._template
         mode = self.autoreset_mode
         if mode == AutoresetMode.SAME_STEP:
             active = self._all
@@ -396,7 +399,7 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         st = self._state
         self._kernel(self._config, st, a, active)
         rewards, terminated, truncated = st.reward.copy(), st.terminated.copy(), st.truncated.copy()
-        if t.observation_noise > 0.0:
+        if self.config.observation_noise > 0.0:
             for i in np.nonzero(active)[0]:
                 self._noise(int(i))
         ended = terminated | truncated
@@ -421,11 +424,10 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         if self._renderer is None:
             from edt_gym.rendering import Renderer
 
-            self._renderer = Renderer("rgb_array", self._template.metadata["render_fps"])
-        t = self._template
+            self._renderer = Renderer("rgb_array", EDTDoublePendulumEnv.metadata["render_fps"])
         frames = []
         for i in range(self.num_envs):
-            model = type(t.model)(self._params[i])
+            model = EDTModel(self._params[i])
             xm = self._xm[i] if self.tracking else None
             frames.append(self._renderer.draw(model, self._x[i], self._currents[i], self.max_current, self._t[i], xm))
         return tuple(frames)
