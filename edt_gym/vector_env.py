@@ -7,7 +7,8 @@ termination of all N environments run in one call of
 :func:`edt_gym.transition.transition_batch` (the plant integrated in SIMD blocks of
 ``edt_gym.physics.kernel.LANES`` environments, the blocks multi-threaded over the cores
 from ``parallel_threshold`` environments on); every argument of the single
-environment is accepted, so every scenario of :mod:`edt_gym.scenarios` works.
+environment is accepted, or its :class:`edt_gym.config.EnvConfig` as ``config=`` (not both),
+so every scenario of :mod:`edt_gym.scenarios` works (``config=scenarios.get(name).config``).
 
 Seeding rule (the same as ``SyncVectorEnv``): ``reset(seed=s)`` seeds
 environment i with ``s + i``; ``reset(seed=[s0, s1, ...])`` seeds each
