@@ -124,6 +124,17 @@ def test_equal_configs_compare_and_hash_equal():
     assert len({s.config for s in scenarios.SCENARIOS.values()}) == len(scenarios.SCENARIOS)
 
 
+def test_pickle_and_deepcopy_keep_the_config():
+    """Subprocess vector envs and gymnasium's spec copies pickle / deep-copy the config."""
+    import copy
+    import pickle
+
+    cfg = scenarios.get("realistic").config.replace(param_spread={"m1": 0.3})
+    cfg.density_profile  # noqa: B018  (a cached property: the copies must not depend on it)
+    for copied in (pickle.loads(pickle.dumps(cfg)), copy.deepcopy(cfg)):
+        assert copied == cfg and hash(copied) == hash(cfg) and copied.param_spread == {"m1": 0.3}
+
+
 def test_param_spread_is_read_only():
     spread = EnvConfig(param_spread={"m1": 0.3}).param_spread
     with pytest.raises(TypeError):
