@@ -195,7 +195,20 @@ raises `TypeError`/`ValueError` naming it and its range at construction.
 
 ## Version History
 
-- v0: initial release.
+The id changes (v1, ...) only when the behaviour of an existing argument's value
+changes; what a release adds is off by default, and the paper's defaults stay bit
+for bit what v0 gave first (tests/test_bitwise_defaults.py compares every commit
+with the recording).
+
+- v0, edt-gym 0.1.0 (2026-12-14): the paper's in-plane model and tasks
+  ("stabilize", "track"), the exact Lorentz integral, RK4 substeps, the native
+  vector environment, `param_spread`, `observation_noise`.
+- v0, unreleased since: the reward's weights as constructor arguments and its
+  terms in `info`; the realistic model (`field`, `circuit`, `random_pole_phase`;
+  the observation grows only when they are given); the "diverged" termination
+  (finite outputs where the integration fails); `numpy` scalars accepted
+  everywhere; `config=` (an `edt_gym.EnvConfig`, the same arguments validated
+  once) beside the keyword arguments; results identical on every x86-64 CPU.
 """
 
 from __future__ import annotations
