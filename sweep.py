@@ -1,4 +1,5 @@
-"""Sweep train.py's recipe on Ray Tune (the code is :mod:`edt_lab.sweep.cli`; also the console script ``edt-sweep``).
+"""Sweep train.py's recipe on Ray Tune (the code is the package :mod:`edt_lab.sweep`; its command line
+:mod:`edt_lab.sweep.cli`, also the console script ``edt-sweep``).
 
 python sweep.py --help
 """

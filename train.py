@@ -1,7 +1,7 @@
 """Train an agent on an edt-gym scenario with Stable-Baselines3: ``python train.py --help``.
 
-A thin script kept for ``python train.py ...``; the code is :mod:`edt_lab.training.cli` (console script
-``edt-train``).
+A thin script kept for ``python train.py ...``; the code is the package :mod:`edt_lab.training` (its command
+line :mod:`edt_lab.training.cli`; also the console script ``edt-train`` and ``python -m edt_lab.training``).
 """
 
 import sys

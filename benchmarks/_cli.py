@@ -2,7 +2,9 @@
 
 Each benchmark builds its parser with :class:`Parser`, declares its numbers with the argparse types below
 (``type=positive_int``, ...) and checks each file it will write with :func:`check_output` before it starts,
-so that a bad value or an unusable path never costs a run and never ends in a traceback.  Import it as
+so that a bad value or an unusable path never costs a run and never ends in a traceback.  The scripts that
+report shipped agents on the held-out seeds (:mod:`edt_lab.seeds`) share :func:`add_held_out_arguments`,
+:func:`check_held_out_arguments` and :func:`write_results`.  Import it as
 
     try:  # python -m benchmarks.NAME
         from benchmarks import _cli
@@ -13,21 +15,28 @@ so that a bad value or an unusable path never costs a run and never ends in a tr
 from __future__ import annotations
 
 import argparse
+import datetime as dt
+import json
 import math
-import sys
+import platform
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
+from edt_lab._cli import print_error
 from edt_lab.agents.ship import check_destination
+from edt_lab.seeds import EVAL_SEED_OFFSET, HELD_OUT_SEED, is_held_out
 
 __all__ = [
     "Parser",
+    "add_held_out_arguments",
+    "check_held_out_arguments",
     "check_output",
     "fail",
     "finite_float",
     "nonnegative_int",
     "positive_float",
     "positive_int",
+    "write_results",
 ]
 
 
@@ -107,5 +116,43 @@ def check_output(
 
 def fail(prog: str, message: str) -> NoReturn:
     """Print ``PROG: error: MESSAGE`` as one line on stderr and exit with status 2."""
-    print(f"{prog}: error: {' '.join(str(message).split())}", file=sys.stderr)
+    print_error(prog, " ".join(str(message).split()))
     raise SystemExit(2)
+
+
+def add_held_out_arguments(parser: argparse.ArgumentParser, models: Path, out: Path) -> None:
+    """Add ``--episodes``, ``--first-seed``, ``--models`` (default ``models``), ``--out`` (default ``out``) and
+    ``--overwrite``."""
+    parser.add_argument("--episodes", type=int, default=100, help="held-out episodes")
+    parser.add_argument("--first-seed", type=int, default=HELD_OUT_SEED, help="seed of the first episode")
+    parser.add_argument("--models", type=Path, default=models, help="folder of the shipped models")
+    parser.add_argument("--out", type=Path, default=out, help="JSON file to write")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+
+
+def check_held_out_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``parser.error`` (one line, exit 2) unless the episodes are held out and ``--out`` may be written."""
+    if args.out.exists() and not args.overwrite:
+        parser.error(f"--out {str(args.out)!r} exists; pass --overwrite to replace it")
+    if args.episodes < 1:
+        parser.error("--episodes must be >= 1")
+    if not is_held_out(args.first_seed, args.episodes):
+        parser.error(
+            f"--first-seed must keep the episodes in [{HELD_OUT_SEED}, {EVAL_SEED_OFFSET}): lower seeds are training "
+            f"or validation seeds, higher ones train.py's evaluation seeds; got {args.first_seed}"
+        )
+    if args.out.is_dir():
+        parser.error(f"--out {str(args.out)!r} is a directory")
+
+
+def write_results(args: argparse.Namespace, command: list[str], results: dict[str, Any]) -> None:
+    """Write ``{"meta": {command, date, machine, episodes, seeds}, **results}`` to ``args.out`` and say so."""
+    meta = {
+        "command": " ".join(command),
+        "date": f"{dt.datetime.now(dt.timezone.utc):%Y-%m-%dT%H:%M:%SZ}",
+        "machine": f"{platform.machine()}, {platform.processor() or platform.platform()}",
+        "episodes": args.episodes,
+        "seeds": [args.first_seed, args.first_seed + args.episodes - 1],
+    }
+    args.out.write_text(json.dumps({"meta": meta, **results}, indent=2))
+    print(f"wrote {args.out}")

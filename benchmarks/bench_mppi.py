@@ -38,6 +38,7 @@ from baselines.model_following import ModelFollowingController
 from baselines.mppi import MPPIPolicy
 from edt_gym import scenarios
 from edt_lab.evaluation import evaluate_batched
+from edt_lab.seeds import HELD_OUT_SEED
 
 try:  # python -m benchmarks.bench_mppi
     from benchmarks import _cli
@@ -130,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     p = _cli.Parser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", nargs="+", default=list(DEFAULT_SCENARIOS), help="scenario names")
     p.add_argument("--episodes", type=_cli.positive_int, default=8)
-    p.add_argument("--seed", type=_cli.nonnegative_int, default=90000, help="seed of the first episode")
+    p.add_argument("--seed", type=_cli.nonnegative_int, default=HELD_OUT_SEED, help="seed of the first episode")
     p.add_argument(
         "--episode-orbits", type=_cli.positive_float, default=None, help="shorter episodes (default: the scenario's)"
     )

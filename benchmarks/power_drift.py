@@ -18,7 +18,7 @@ import numpy as np
 
 from baselines.registry import make_policy, policy_names
 from edt_gym import scenarios
-from edt_lab import seeds as held_out
+from edt_lab.seeds import HELD_OUT_SEED
 
 try:  # python -m benchmarks.power_drift
     from benchmarks import _cli
@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--policy", default="decoupling", choices=policy_names(), help="a policy of the registry")
     parser.add_argument("--episodes", type=_cli.positive_int, default=5, help="held-out episodes")
     parser.add_argument(
-        "--first-seed", type=_cli.nonnegative_int, default=held_out.HELD_OUT_SEED, help="seed of the first episode"
+        "--first-seed", type=_cli.nonnegative_int, default=HELD_OUT_SEED, help="seed of the first episode"
     )
     args = parser.parse_args(argv)
     kwargs = scenarios.get(args.scenario).env_kwargs()

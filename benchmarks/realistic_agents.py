@@ -21,7 +21,6 @@ from typing import Any
 
 from baselines.registry import make_policy, paper_based_names
 from edt_gym import scenarios
-from edt_lab import seeds as held_out
 from edt_lab.agents.bundle import TrainedAgent, config_path, load_agent, read_config
 from edt_lab.evaluation import evaluate_batched
 
@@ -93,9 +92,9 @@ def markdown(results: dict[str, dict[str, Any]]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = _cli.Parser(description=__doc__.splitlines()[0])
-    held_out.add_arguments(parser, ROOT / "models", ROOT / "docs" / "results-realistic-agents.json")
+    _cli.add_held_out_arguments(parser, ROOT / "models", ROOT / "docs" / "results-realistic-agents.json")
     args = parser.parse_args(argv)
-    held_out.check_arguments(parser, args)
+    _cli.check_held_out_arguments(parser, args)
     _cli.check_output(parser, args.out, args.overwrite, suffix=".json")
     if not args.models.is_dir():
         parser.error(f"--models {str(args.models)!r} is not a folder")
@@ -110,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         scenario: compare(scenario, paths, args.episodes, args.first_seed, loaded) for scenario, paths in found.items()
     }
     print(markdown(results))
-    held_out.write_results(
+    _cli.write_results(
         args, ["python", "benchmarks/realistic_agents.py", *(sys.argv[1:] if argv is None else argv)], results
     )
     return 0

@@ -34,6 +34,7 @@ import numpy as np
 from baselines.registry import make_policy, paper_based_names
 from edt_gym import scenarios
 from edt_gym.physics.model import wrap_angle
+from edt_lab.seeds import HELD_OUT_SEED
 
 try:  # python -m benchmarks.realistic_baselines
     from benchmarks import _cli
@@ -104,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = _cli.Parser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=_cli.positive_int, default=100)
     parser.add_argument("--mppi-episodes", type=_cli.positive_int, default=20)
-    parser.add_argument("--first-seed", type=_cli.nonnegative_int, default=90000)
+    parser.add_argument("--first-seed", type=_cli.nonnegative_int, default=HELD_OUT_SEED)
     parser.add_argument("--out", type=Path, default=Path("docs/realistic-baselines.json"))
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     args = parser.parse_args(argv)

@@ -1,9 +1,12 @@
-"""Trained agents saved by ``train.py``, loaded as policies on the raw environment -- as data, never as code.
+"""The run bundle: a model saved by ``train.py`` with its config, written and read here -- as data, never as code.
 
 ``train.py`` saves ``NAME.zip`` (the SB3 model) and beside it ``NAME.json``
 (the config: algorithm, scenario and environment arguments, residual base,
 scale, whether the base action is observed, the policy class and its keyword
-arguments, the observation-normalisation statistics file).  :func:`load_agent`
+arguments, the observation-normalisation statistics file).  The config's schema lives here: the
+writer (:func:`run_config`, :func:`policy_config`, :func:`save_bundle`) and the reader (:func:`read_config`),
+and the one pair that turns an environment's configuration into JSON and back (:func:`env_config_of`,
+:func:`env_kwargs_from_json`; every command goes through it).  :func:`load_agent`
 rebuilds the whole chain -- base controller, residual combination,
 normalisation -- so that the agent acts on the *unwrapped* environment's
 observations like every other policy and ``edt-eval env --policy NAME.zip``
@@ -71,12 +74,15 @@ __all__ = [
     "load_obs_normalizer",
     "make_base_policy",
     "network_parameters",
+    "policy_config",
     "policy_kwargs_from_config",
     "policy_kwargs_to_config",
     "read_config",
     "resolve_inside",
+    "run_config",
+    "save_bundle",
     "save_obs_normalizer",
-    "training_env_wrapper",
+    "write_json_atomic",
 ]
 
 RESIDUAL_BASES = ("none", *residual_base_names())
@@ -166,36 +172,6 @@ def make_base_policy(name: str, max_current: float):
     return make_policy(name, max_current)
 
 
-def training_env_wrapper(
-    env: Any,
-    residual: str = "decoupling",
-    residual_scale: float = 0.5,
-    observe_base: bool = False,
-    reward_scale: float = 0.01,
-):
-    """Wrap one environment as ``train.py`` trains on it: residual on a base law, rewards scaled.
-
-    For other trainers, e.g. RL Zoo's ``env_wrapper`` (``hyperparams/zoo/*.yml``).  ``residual``: a
-    residual base name or "none"; ``residual_scale``: residual authority in normalised action units;
-    ``reward_scale``: factor on the rewards (they reach -100 per step; keep targets O(1)).
-    """
-    import gymnasium as gym
-
-    from edt_gym.wrappers import ResidualWrapper
-
-    if residual not in RESIDUAL_BASES:
-        raise ValueError(f"residual must be one of {', '.join(RESIDUAL_BASES)}, got {residual!r}")
-    if not _is_real(reward_scale) or reward_scale <= 0:
-        raise ValueError(f"reward_scale must be a positive number, got {reward_scale!r}")
-    if residual != "none":
-        u = env.unwrapped
-        base = make_policy(residual, u.max_current, task=u.task)
-        env = ResidualWrapper(env, base, residual_scale, observe_base)
-    if reward_scale != 1.0:
-        env = gym.wrappers.TransformReward(env, lambda r: reward_scale * r)
-    return env
-
-
 def check_policy_kwargs(kwargs: Any, where: str) -> dict[str, Any]:
     """``kwargs`` if every key is allowed and well-typed (``ValueError`` naming ``where`` and the key)."""
     if not isinstance(kwargs, dict):
@@ -250,6 +226,106 @@ def resolve_inside(folder: Path, relative: Any, key: str, where: Path) -> Path:
     return target
 
 
+# ------------------------------------------------------------ writing bundles
+def policy_config(model: Any) -> dict[str, Any]:
+    """The ``policy`` section of a config: the class name and the keyword arguments the SB3 ``model``'s network
+    was built with."""
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    kwargs = dict(model.policy_kwargs)
+    if isinstance(model, OnPolicyAlgorithm):
+        kwargs["use_sde"] = bool(model.use_sde)  # on-policy algorithms pass it to the policy themselves
+    name = next(n for n, cls in model.policy_aliases.items() if cls is type(model.policy))
+    return {"class": name, "policy_kwargs": policy_kwargs_to_config(kwargs)}
+
+
+def run_config(
+    *,
+    algo: str,
+    scenario: str,
+    env_json: dict[str, Any],
+    residual: str,
+    hyperparams: dict[str, Any],
+    residual_cost: float,
+    policy: dict[str, Any],
+    seed: int,
+    timesteps: int,
+    n_envs: int,
+    vec: str,
+    reward_scale: float,
+    resumed_from: str | None,
+    command: str,
+    machine: str,
+) -> dict[str, Any]:
+    """The config of a training run's bundles (what :func:`read_config` reads back; :func:`save_bundle` adds
+    ``timesteps_done``, ``vecnormalize`` and per-file entries).
+
+    ``scenario``: the scenario's name, recorded as ``scenario`` and ``env_kwargs.scenario``; ``env_json``: its
+    environment's :func:`env_config_of`, recorded as ``env_kwargs``;
+    ``hyperparams``: the run's checked hyperparameters (``residual_scale`` and ``observe_base`` are also
+    recorded at the top level); ``policy``: :func:`policy_config` of the model.
+    """
+    return {
+        "algo": algo,
+        "scenario": scenario,
+        "residual": residual,
+        "residual_scale": hyperparams["residual_scale"],
+        "observe_base": hyperparams["observe_base"],
+        "residual_cost": residual_cost,
+        "policy": policy,
+        "env_kwargs": {**env_json, "scenario": scenario},
+        "seed": seed,
+        "timesteps": timesteps,
+        "n_envs": n_envs,
+        "vec": vec,
+        "hyperparams": hyperparams,
+        "reward_scale": reward_scale,
+        "resumed_from": resumed_from,
+        "command": command,
+        "machine": machine,
+    }
+
+
+def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+    """Write ``data`` as JSON to ``path`` via a temporary file and ``os.replace`` (never a half-written file)."""
+    import os
+
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def save_bundle(model: Any, folder: Path, stem: str, config: dict[str, Any], **extra: Any) -> Path:
+    """Save ``stem.zip`` (+ ``stem_vecnormalize.npz`` when normalising), then its config ``stem.json``.
+
+    Order: the old config is removed first, the model and statistics are
+    written to temporary files and moved into place, the config last -- an
+    interruption leaves a model without config (refused by ``load_agent``),
+    never a network under another network's config.  ``extra`` entries are
+    added to the config.
+    """
+    import os
+
+    from stable_baselines3.common.vec_env import VecNormalize, unwrap_vec_normalize
+
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / f"{stem}.zip"
+    cfg_file = config_path(target)
+    cfg_file.unlink(missing_ok=True)
+    tmp = folder / f".{stem}.tmp.zip"
+    model.save(tmp)
+    os.replace(tmp, target)
+    cfg = {**config, **extra, "timesteps_done": int(model.num_timesteps), "vecnormalize": None}
+    norm = unwrap_vec_normalize(model.get_env()) if model.get_env() is not None else None
+    if isinstance(norm, VecNormalize):
+        stats = f"{stem}_vecnormalize.npz"
+        save_obs_normalizer(norm, folder / stats)
+        cfg["vecnormalize"] = stats
+    write_json_atomic(cfg_file, cfg)
+    return target
+
+
+# ------------------------------------------------------------ reading bundles
 _CONFIG_SCHEMA: dict[str, tuple[str, Any]] = {
     "algo": (f"one of {', '.join(POLICY_CLASSES)}", lambda v: v in POLICY_CLASSES),
     "scenario": ("a string", lambda v: isinstance(v, str)),
@@ -366,15 +442,25 @@ _OPTIONAL_ENV_KEYS = ("field", "circuit", "random_pole_phase", "angle_error_scal
 
 
 def env_config_of(env) -> dict[str, Any]:
-    """JSON-friendly resolved arguments of a built environment (what a model's config records as ``env_kwargs``).
+    """JSON-friendly resolved arguments of an environment (what a model's config records as ``env_kwargs``).
+
+    ``env``: a built environment, or a mapping of ``EDTDoublePendulum-v0`` keyword arguments (e.g. a scenario's
+    ``env_kwargs()``), resolved as the environment resolves them.  The inverse is :func:`env_kwargs_from_json`.
 
     The realistic model's ``field`` / ``circuit`` / ``random_pole_phase`` and the reward weights are recorded
     when they differ from the defaults, so a model trained on ``realistic`` is rebuilt on that plant.
     """
+    from collections.abc import Mapping
     from dataclasses import asdict
 
     from edt_gym.env import EDTDoublePendulumEnv
 
+    if isinstance(env, Mapping):
+        built = EDTDoublePendulumEnv(**env)
+        try:
+            return env_config_of(built)
+        finally:
+            built.close()
     u = env.unwrapped
     cfg: dict[str, Any] = {
         "task": u.task,
@@ -398,7 +484,8 @@ def env_config_of(env) -> dict[str, Any]:
 
 
 def env_kwargs_from_json(config: Any, where: str) -> dict[str, Any]:
-    """Keyword arguments of ``EDTDoublePendulum-v0`` from a config's ``env_kwargs`` (plain JSON values).
+    """Keyword arguments of ``EDTDoublePendulum-v0`` from a config's ``env_kwargs`` (plain JSON values; the
+    inverse of :func:`env_config_of`; a ``scenario`` label is dropped).
 
     ``ValueError`` naming ``where`` for a malformed entry.
     """

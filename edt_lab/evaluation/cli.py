@@ -24,7 +24,6 @@ import argparse
 import json
 import math
 import os
-import re
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -34,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from baselines.registry import POLICIES, get_policy_spec, make_policy, policy_options
+from edt_lab._cli import ArgumentParser, UserError, run_command, yaml_value
 from edt_lab.evaluation.metrics import SUMMARY_KEYS
 from edt_lab.evaluation.paper import (
     MAX_ORBITS,
@@ -50,15 +50,14 @@ from edt_lab.evaluation.rollout import MAX_EPISODES, evaluate_batched, evaluate_
 __all__ = ["CLIError", "build_parser", "command_env", "command_paper", "main", "resolve_environment"]
 
 MAX_SEED = 2**62
-_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 #: The table's column of the energy the supplies delivered (only with a circuit, docs/model.md E2).
 SUPPLY_ENERGY_COLUMN = "supply energy [J]"
 #: Environment arguments shown on the "environment:" line.
 KEY_KWARGS = ("task", "max_current", "dt", "episode_orbits", "initial_state", "observation_noise", "param_spread")
 
 
-class CLIError(Exception):
-    """A user error, reported as one line."""
+class CLIError(UserError):
+    """A user error of edt-eval, reported as one line."""
 
 
 # ------------------------------------------------------------------ outputs
@@ -222,13 +221,6 @@ def command_paper(out: Path, orbits: float, console, overwrite: bool = False) ->
 
 
 # ------------------------------------------------------------------- env
-def env_config(env) -> dict[str, Any]:
-    """JSON-friendly resolved arguments of a built environment (the same fields ``train.py`` saves)."""
-    from edt_lab.agents.bundle import env_config_of
-
-    return env_config_of(env)
-
-
 def env_kwargs_from_config(config: dict[str, Any], source: str) -> dict[str, Any]:
     """Keyword arguments of ``EDTDoublePendulum-v0`` from a saved config's ``env_kwargs`` (JSON values).
 
@@ -253,7 +245,9 @@ def _probe(env_kwargs: dict[str, Any], source: str) -> dict[str, Any]:
         env = gym.make("EDTDoublePendulum-v0", **env_kwargs)
     except (TypeError, ValueError) as e:
         raise CLIError(f"{source}: invalid environment arguments: {e}") from None
-    cfg = env_config(env)
+    from edt_lab.agents.bundle import env_config_of
+
+    cfg = env_config_of(env)
     cfg["observation_size"] = int(env.observation_space.shape[0])
     env.close()
     return cfg
@@ -394,14 +388,9 @@ def parse_policy_options(items: Sequence[str], policies: Sequence[str]) -> dict[
             listing = ", ".join(options) or "none"
             raise CLIError(f"policy {name!r} has no option {key!r}; its options: {listing}")
         try:
-            value = yaml.safe_load(text)
+            value = yaml_value(text)  # YAML 1.1 reads 1e-5 (no dot) as a string: taken as the number it is
         except yaml.YAMLError as e:
             raise CLIError(f"--policy-option {item!r}: value is not valid YAML ({type(e).__name__})") from None
-        if isinstance(value, str):  # YAML 1.1 reads 1e-5 (no dot) as a string: take it as the number it is
-            try:
-                value = float(value) if _NUMBER.fullmatch(value.strip()) else value
-            except ValueError:
-                pass
         default = options[key]
         if isinstance(value, float) and value.is_integer() and type(default) is int:
             value = int(value)  # samples=1e4 for an integer option: the whole number it writes
@@ -566,11 +555,6 @@ def command_env(args, console) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------- parser
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, no usage dump
-        raise CLIError(message)
-
-
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
     """Defaults in the help (except empty ones: None, False, []), epilogs kept as written."""
 
@@ -616,14 +600,14 @@ def _policy_epilog() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = ArgumentParser(
         prog="edt-eval",
         description="Reproduce the paper and compare policies on EDTDoublePendulum-v0.",
         formatter_class=_Formatter,
     )
     debug = {"action": "store_true", "default": argparse.SUPPRESS, "help": "show the traceback of an error"}
     parser.add_argument("--debug", **debug)
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
     p = sub.add_parser(
         "paper",
         help="the paper's two simulations (continuous-time and sampled-data)",
@@ -677,9 +661,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rich.console import Console
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    debug = "--debug" in argv
     console = Console() if sys.stdout.isatty() else Console(width=150)
-    try:
+
+    def work() -> int:
         args = build_parser().parse_args(argv)
         from edt_gym.vector_env import prefer_sleeping_threads
 
@@ -688,19 +672,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             command_paper(args.out, args.orbits, console, overwrite=args.overwrite)
         else:
             command_env(args, console)
-    except CLIError as e:
-        print(f"edt-eval: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("edt-eval: interrupted", file=sys.stderr)
-        return 130
-    except Exception as e:
-        if debug:
-            raise
-        message = " ".join(str(e).split())
-        print(f"edt-eval: error: {type(e).__name__}: {message} (--debug shows the traceback)", file=sys.stderr)
-        return 1
-    return 0
+        return 0
+
+    return run_command("edt-eval", work, catch_unexpected="--debug" not in argv)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,8 @@
-# RL Zoo format: the recipe of hyperparams/sac.yml (`default`) for rl_zoo3 (optional, not a dependency):
+# RL Zoo format: the recipe of edt_lab/training/hyperparams/sac.yml (`default`) for rl_zoo3 (optional, not a dependency):
 #   python -m rl_zoo3.train --algo sac --env EDTDoublePendulum-v0 --gym-packages edt_gym -conf hyperparams/zoo/sac.yml
 # env_kwargs takes plain values only (max_current, dt, observation_noise, task, ...); scenarios built from
 # RandomRanges/EDTParams objects (e.g. `saturated`) and base-controller warm-up are train.py's.
-# tests/test_zoo.py keeps this file in step with hyperparams/sac.yml.
+# tests/lab/test_zoo.py keeps this file in step with edt_lab/training/hyperparams/sac.yml.
 EDTDoublePendulum-v0:
   n_timesteps: 100000
   policy: MlpPolicy
@@ -10,7 +10,7 @@ EDTDoublePendulum-v0:
   normalize: false
   env_kwargs: {}
   env_wrapper:
-    - edt_lab.agents.bundle.training_env_wrapper:
+    - edt_lab.training.envs.training_env_wrapper:
         residual: decoupling
         residual_scale: 0.5
         observe_base: false

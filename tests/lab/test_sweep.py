@@ -5,16 +5,19 @@ import contextlib
 import io
 import json
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).parents[2]
-sys.path.insert(0, str(ROOT))
+from edt_lab import seeds
+from edt_lab.sweep import cli as sweep
+from edt_lab.sweep import evaluate as sweep_eval
+from edt_lab.sweep import runs as sweep_runs
+from edt_lab.sweep import stats as sweep_stats
+from edt_lab.training import recipe
 
-from edt_lab.sweep import cli as sweep  # noqa: E402
+ROOT = Path(__file__).parents[2]
 
 TINY = [
     "--algo",
@@ -55,52 +58,52 @@ def run_main(argv: list[str]) -> tuple[int, str, str]:
 
 # ----------------------------------------------------------------- statistics
 def test_iqm_is_rliables_25_percent_trimmed_mean():
-    assert sweep.iqm(np.arange(1, 9)) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
-    assert sweep.iqm(np.arange(1, 11)) == pytest.approx(5.5)  # int(2.5) = 2 cut from each end: mean of 3..8
-    assert sweep.iqm([1.0, 2.0, 3.0, 1000.0]) == pytest.approx(2.5)  # the outlier is cut
-    assert sweep.iqm(np.arange(1, 9).reshape(2, 4)) == pytest.approx(4.5)  # over all episodes x seeds
+    assert sweep_stats.iqm(np.arange(1, 9)) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
+    assert sweep_stats.iqm(np.arange(1, 11)) == pytest.approx(5.5)  # int(2.5) = 2 cut from each end: mean of 3..8
+    assert sweep_stats.iqm([1.0, 2.0, 3.0, 1000.0]) == pytest.approx(2.5)  # the outlier is cut
+    assert sweep_stats.iqm(np.arange(1, 9).reshape(2, 4)) == pytest.approx(4.5)  # over all episodes x seeds
     with pytest.raises(ValueError, match="empty"):
-        sweep.iqm([])
+        sweep_stats.iqm([])
     with pytest.raises(ValueError, match="finite"):
-        sweep.iqm([1.0, np.nan])
+        sweep_stats.iqm([1.0, np.nan])
 
 
 def test_bootstrap_is_stratified_by_seed():
     # every replicate keeps four 0s and four 1s: mean and IQM are exactly 0.5
     strata = [np.zeros(4), np.ones(4)]
-    assert sweep.stratified_bootstrap_ci(strata, "mean") == (0.5, 0.5)
-    assert sweep.stratified_bootstrap_ci(strata, "iqm") == (0.5, 0.5)
+    assert sweep_stats.stratified_bootstrap_ci(strata, "mean") == (0.5, 0.5)
+    assert sweep_stats.stratified_bootstrap_ci(strata, "iqm") == (0.5, 0.5)
     # the same values in one stratum do vary
-    low, high = sweep.stratified_bootstrap_ci([np.r_[np.zeros(4), np.ones(4)]], "mean")
+    low, high = sweep_stats.stratified_bootstrap_ci([np.r_[np.zeros(4), np.ones(4)]], "mean")
     assert low < 0.5 < high
 
 
 def test_bootstrap_percentile_interval_matches_the_exact_distribution():
     # resampled means of [0, 1]: 0 w.p. 1/4, 0.5 w.p. 1/2, 1 w.p. 1/4
-    assert sweep.stratified_bootstrap_ci([[0.0, 1.0]], "mean", n_resamples=4000) == (0.0, 1.0)
+    assert sweep_stats.stratified_bootstrap_ci([[0.0, 1.0]], "mean", n_resamples=4000) == (0.0, 1.0)
     # the central 40 % (percentiles 30 and 70) lies inside the 0.5 atom
-    assert sweep.stratified_bootstrap_ci([[0.0, 1.0]], "mean", confidence=0.4, n_resamples=4000) == (0.5, 0.5)
-    assert sweep.stratified_bootstrap_ci([np.full(5, 3.0)], "iqm") == (3.0, 3.0)
+    assert sweep_stats.stratified_bootstrap_ci([[0.0, 1.0]], "mean", confidence=0.4, n_resamples=4000) == (0.5, 0.5)
+    assert sweep_stats.stratified_bootstrap_ci([np.full(5, 3.0)], "iqm") == (3.0, 3.0)
 
 
 def test_bootstrap_is_seeded_and_checks_its_input():
     x = [np.random.default_rng(1).normal(size=20), np.random.default_rng(2).normal(size=10)]
-    a = sweep.stratified_bootstrap_ci(x, "iqm", seed=3)
-    assert a == sweep.stratified_bootstrap_ci(x, "iqm", seed=3)
-    assert a != sweep.stratified_bootstrap_ci(x, "iqm", seed=4)
-    assert a[0] < sweep.iqm(np.concatenate(x)) < a[1]
+    a = sweep_stats.stratified_bootstrap_ci(x, "iqm", seed=3)
+    assert a == sweep_stats.stratified_bootstrap_ci(x, "iqm", seed=3)
+    assert a != sweep_stats.stratified_bootstrap_ci(x, "iqm", seed=4)
+    assert a[0] < sweep_stats.iqm(np.concatenate(x)) < a[1]
     with pytest.raises(ValueError, match="at least 2"):
-        sweep.stratified_bootstrap_ci([[1.0, 2.0], [3.0]])
+        sweep_stats.stratified_bootstrap_ci([[1.0, 2.0], [3.0]])
     with pytest.raises(ValueError, match="non-finite"):
-        sweep.stratified_bootstrap_ci([[1.0, np.inf]])
+        sweep_stats.stratified_bootstrap_ci([[1.0, np.inf]])
     with pytest.raises(ValueError, match="statistic"):
-        sweep.stratified_bootstrap_ci([[1.0, 2.0]], "median")
+        sweep_stats.stratified_bootstrap_ci([[1.0, 2.0]], "median")
     with pytest.raises(ValueError, match="confidence"):
-        sweep.stratified_bootstrap_ci([[1.0, 2.0]], confidence=95)
+        sweep_stats.stratified_bootstrap_ci([[1.0, 2.0]], confidence=95)
 
 
 def test_aggregate_fields():
-    agg = sweep.aggregate([[1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]], n_resamples=200)
+    agg = sweep_stats.aggregate([[1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]], n_resamples=200)
     assert agg["mean"] == pytest.approx(4.5) and agg["iqm"] == pytest.approx(4.5)
     assert agg["per_seed_mean"] == [2.5, 6.5] and agg["n"] == 8
     for key in ("mean", "iqm"):
@@ -112,7 +115,7 @@ def test_grid_skips_invalid_pairs_with_a_note():
     def task(s):
         return "track" if s.startswith("track-") else "stabilize"
 
-    runs, notes = sweep.build_grid(["saturated", "track-saturated"], sweep.RESIDUALS, "ppo", 2, task)
+    runs, notes = sweep_runs.build_grid(["saturated", "track-saturated"], sweep.RESIDUALS, "ppo", 2, task)
     names = {r.name for r in runs}
     assert len(runs) == 10 and "track-saturated-model-following-ppo-s1" in names
     assert not any(r.scenario == "saturated" and r.residual == "model-following" for r in runs)
@@ -157,35 +160,38 @@ def test_out_that_is_a_file_is_refused(tmp_path):
 
 
 def test_run_state(tmp_path):
-    run = sweep.Run("nominal", "none", "ppo", 0)
+    run = sweep_runs.Run("nominal", "none", "ppo", 0)
     folder = tmp_path / run.name
-    assert sweep.run_state(folder, run, None, {})[0] == "missing"
+    assert sweep_runs.run_state(folder, run, None, {})[0] == "missing"
     folder.mkdir()
     (folder / "model.zip").write_bytes(b"zip")
-    assert sweep.run_state(folder, run, None, {}) == ("partial", "no model.zip with its model.json")
+    assert sweep_runs.run_state(folder, run, None, {}) == ("partial", "no model.zip with its model.json")
     cfg = {"algo": "ppo", "scenario": "nominal", "residual": "none", "seed": 0, "timesteps": 64}
     cfg |= {"hyperparams": {"n_steps": 32}, "wall_time_s": 1.0}
     (folder / "model.json").write_text(json.dumps({**cfg, "interrupted": True}))
-    assert sweep.run_state(folder, run, 64, {}) == ("partial", "interrupted")
+    assert sweep_runs.run_state(folder, run, 64, {}) == ("partial", "interrupted")
     (folder / "model.json").write_text(json.dumps({**cfg, "wall_time_s": None}))
-    assert sweep.run_state(folder, run, 64, {})[0] == "partial"  # the config train.py writes before training
+    assert sweep_runs.run_state(folder, run, 64, {})[0] == "partial"  # the config train.py writes before training
     (folder / "model.json").write_text(json.dumps(cfg))
-    assert sweep.run_state(folder, run, 64, {"n_steps": 32})[0] == "complete"
-    with pytest.raises(sweep.SweepError, match="timesteps=64, the sweep asks 128"):
-        sweep.run_state(folder, run, 128, {})
-    with pytest.raises(sweep.SweepError, match=r"n_steps=32, the recipe \(hyperparams/ppo.yml \+ --hyperparams\) asks"):
-        sweep.run_state(folder, run, 64, {"n_steps": 64})
-    # numbers by value (YAML reads 3e-4 as a string), a mapping on its own keys
+    assert sweep_runs.run_state(folder, run, 64, {"n_steps": 32})[0] == "complete"
+    with pytest.raises(sweep_runs.SweepError, match="timesteps=64, the sweep asks 128"):
+        sweep_runs.run_state(folder, run, 128, {})
+    with pytest.raises(
+        sweep_runs.SweepError, match=r"n_steps=32, the recipe \(hyperparams/ppo.yml \+ --hyperparams\) asks"
+    ):
+        sweep_runs.run_state(folder, run, 64, {"n_steps": 64})
+    # "3e-4" is read by the one override parser of train and sweep (a float: YAML 1.1 alone reads a string), so it
+    # is the run's 0.0003; a mapping agrees on its own keys
     cfg["hyperparams"] |= {"learning_rate": 0.0003, "policy_kwargs": {"net_arch": [16, 16], "activation_fn": "tanh"}}
     (folder / "model.json").write_text(json.dumps(cfg))
-    same = {"n_steps": 32, "learning_rate": "3e-4", "policy_kwargs": {"net_arch": [16, 16]}}
-    assert sweep.run_state(folder, run, 64, same)[0] == "complete"
-    with pytest.raises(sweep.SweepError, match="policy_kwargs"):
-        sweep.run_state(folder, run, 64, {"policy_kwargs": {"net_arch": [16, 32]}})
-    with pytest.raises(sweep.SweepError, match="learning_rate"):
-        sweep.run_state(folder, run, 64, {"learning_rate": "1e-3"})
-    with pytest.raises(sweep.SweepError, match="seed=0"):
-        sweep.run_state(folder, sweep.Run("nominal", "none", "ppo", 1), 64, {})
+    same = {"n_steps": 32, **recipe.parse_overrides(["learning_rate=3e-4"]), "policy_kwargs": {"net_arch": [16, 16]}}
+    assert sweep_runs.run_state(folder, run, 64, same)[0] == "complete"
+    with pytest.raises(sweep_runs.SweepError, match="policy_kwargs"):
+        sweep_runs.run_state(folder, run, 64, {"policy_kwargs": {"net_arch": [16, 32]}})
+    with pytest.raises(sweep_runs.SweepError, match="learning_rate"):
+        sweep_runs.run_state(folder, run, 64, {"learning_rate": "1e-3"})
+    with pytest.raises(sweep_runs.SweepError, match="seed=0"):
+        sweep_runs.run_state(folder, sweep_runs.Run("nominal", "none", "ppo", 1), 64, {})
 
 
 # ---------------------------------------------------------------- smoke sweep
@@ -260,7 +266,7 @@ def test_smoke_baseline_is_evaluated_on_the_held_out_seeds(smoke):
     got = summary["scenarios"]["nominal"]["policies"]["decoupling"]["metrics"]["return"]["mean"]
     kwargs = scenarios.get("nominal").env_kwargs()
     max_current = scenarios.make("nominal").unwrapped.max_current
-    want, _ = evaluate_batched(kwargs, DecouplingController(max_current=max_current), 2, sweep.TEST_SEED)
+    want, _ = evaluate_batched(kwargs, DecouplingController(max_current=max_current), 2, seeds.HELD_OUT_SEED)
     assert got == pytest.approx(want["mean_return"], rel=1e-12)
 
 
@@ -313,50 +319,52 @@ def test_recipe_is_the_yaml_default_then_the_scenario_section_then_the_overrides
     (tmp_path / "hyperparams" / "ppo.yml").write_text(
         "default: {n_steps: 32, gamma: 0.99, residual_cost: 0.0}\nnoisy: {residual_cost: 2.0}\n"
     )
-    monkeypatch.setattr(sweep, "HERE", tmp_path)
-    assert sweep.recipe("ppo", "saturated", {}) == {"n_steps": 32, "gamma": 0.99, "residual_cost": 0.0}
-    assert sweep.recipe("ppo", "noisy", {"gamma": 0.9}) == {"n_steps": 32, "gamma": 0.9, "residual_cost": 2.0}
+    monkeypatch.setattr(recipe, "RECIPES", tmp_path / "hyperparams")  # the one recipe loader, train's and sweep's
+    assert recipe.merge_recipe("ppo", "saturated", {}) == {"n_steps": 32, "gamma": 0.99, "residual_cost": 0.0}
+    assert recipe.merge_recipe("ppo", "noisy", {"gamma": 0.9}) == {"n_steps": 32, "gamma": 0.9, "residual_cost": 2.0}
     # a finished run trained before the YAML changed is not silently reused
-    run = sweep.Run("noisy", "decoupling", "ppo", 0)
+    run = sweep_runs.Run("noisy", "decoupling", "ppo", 0)
     folder = tmp_path / run.name
     folder.mkdir()
     (folder / "model.zip").write_bytes(b"zip")
     cfg = {"algo": "ppo", "scenario": "noisy", "residual": "decoupling", "seed": 0, "wall_time_s": 1.0}
     (folder / "model.json").write_text(json.dumps({**cfg, "hyperparams": {"n_steps": 32, "gamma": 0.99}}))
-    with pytest.raises(sweep.SweepError, match="residual_cost=None, the recipe"):
-        sweep.run_state(folder, run, None, sweep.recipe("ppo", "noisy", {}))
+    with pytest.raises(sweep_runs.SweepError, match="residual_cost=None, the recipe"):
+        sweep_runs.run_state(folder, run, None, recipe.merge_recipe("ppo", "noisy", {}))
     # and the other way: a key the recipe no longer has (a removed YAML line) is not silently accepted
     stored = {"n_steps": 32, "gamma": 0.99, "residual_cost": 2.0}
     (folder / "model.json").write_text(json.dumps({**cfg, "hyperparams": stored}))
-    assert sweep.run_state(folder, run, None, sweep.recipe("ppo", "noisy", {}))[0] == "complete"
+    assert sweep_runs.run_state(folder, run, None, recipe.merge_recipe("ppo", "noisy", {}))[0] == "complete"
     (tmp_path / "hyperparams" / "ppo.yml").write_text("default: {n_steps: 32, gamma: 0.99}\n")
-    with pytest.raises(sweep.SweepError, match=r"residual_cost=2\.0, which the recipe"):
-        sweep.run_state(folder, run, None, sweep.recipe("ppo", "noisy", {}))
+    with pytest.raises(sweep_runs.SweepError, match=r"residual_cost=2\.0, which the recipe"):
+        sweep_runs.run_state(folder, run, None, recipe.merge_recipe("ppo", "noisy", {}))
     (folder / "model.json").write_text(json.dumps({**cfg, "hyperparams": stored, "resumed_from": "x.zip"}))
-    assert sweep.run_state(folder, run, None, sweep.recipe("ppo", "noisy", {}))[0] == "complete"  # read-back keys
+    assert (
+        sweep_runs.run_state(folder, run, None, recipe.merge_recipe("ppo", "noisy", {}))[0] == "complete"
+    )  # read-back keys
 
 
 def test_wins_counts_the_three_criteria():
     base = {"return": -10.0, "final_error": 0.02, "success": 0.5}
-    assert sweep._wins({"return": -5.0, "final_error": 0.01, "success": 0.6}, base) == 3
-    assert sweep._wins({"return": -5.0, "final_error": 0.03, "success": 0.5}, base) == 1  # a tie is no win
-    assert sweep._wins(base, base) == 0
+    assert sweep_eval._wins({"return": -5.0, "final_error": 0.01, "success": 0.6}, base) == 3
+    assert sweep_eval._wins({"return": -5.0, "final_error": 0.03, "success": 0.5}, base) == 1  # a tie is no win
+    assert sweep_eval._wins(base, base) == 0
 
 
 def test_choose_run_takes_the_most_wins_then_the_return():
-    runs = [sweep.Run("coarse", "decoupling", "ppo", s) for s in range(3)]
+    runs = [sweep_runs.Run("coarse", "decoupling", "ppo", s) for s in range(3)]
     names = [r.name for r in runs]
     validation = {names[0]: {"return": -333.7}, names[1]: {"return": -300.0}, names[2]: {"return": -330.1}}
-    assert sweep.choose_run(runs, dict(zip(names, (3, 2, 3), strict=True)), validation) is runs[2]  # tie: return
-    assert sweep.choose_run(runs, dict(zip(names, (3, 2, 2), strict=True)), validation) is runs[0]  # wins first
+    assert sweep_eval.choose_run(runs, dict(zip(names, (3, 2, 3), strict=True)), validation) is runs[2]  # tie: return
+    assert sweep_eval.choose_run(runs, dict(zip(names, (3, 2, 2), strict=True)), validation) is runs[0]  # wins first
 
 
 def test_baselines_of_a_realistic_scenario_add_the_laws_for_that_plant():
-    assert sweep.baseline_names("stabilize", False) == ["decoupling"]
-    assert sweep.baseline_names("stabilize", True, realistic=True) == [
+    assert sweep_eval.baseline_names("stabilize", False) == ["decoupling"]
+    assert sweep_eval.baseline_names("stabilize", True, realistic=True) == [
         "decoupling", "informed-decoupling", "constrained-decoupling", "mppi",
     ]  # fmt: skip
-    track = sweep.baseline_names("track", False, realistic=True)
+    track = sweep_eval.baseline_names("track", False, realistic=True)
     assert track[:2] == ["decoupling", "model-following"]
     assert {"constrained-model-following", "informed-model-following"} <= set(track)
 
@@ -369,7 +377,7 @@ def test_best_base_is_the_highest_validation_return_first_on_ties():
         calls.append(name)
         return {"return": means[name]}
 
-    assert sweep.best_base(list(means), validate) == "informed-decoupling"
+    assert sweep_eval.best_base(list(means), validate) == "informed-decoupling"
     assert set(calls) == set(means)
     means["constrained-decoupling"] = -3.0
-    assert sweep.best_base(list(means), validate) == "constrained-decoupling"
+    assert sweep_eval.best_base(list(means), validate) == "constrained-decoupling"

@@ -5,6 +5,7 @@ status 2 with nothing overwritten.  No test here starts Ray: a guard fails the t
 import contextlib
 import io
 import json
+import os
 import shutil
 import socket
 import sys
@@ -14,7 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from edt_lab import seeds
 from edt_lab.sweep import cli as sweep
+from edt_lab.sweep import evaluate as sweep_eval
+from edt_lab.sweep import runs as sweep_runs
+from edt_lab.sweep import stats as sweep_stats
 
 ROOT = Path(__file__).parents[2]
 MODELS = ROOT / "models"
@@ -56,7 +61,7 @@ def free_loopback_port() -> int:
 @pytest.fixture
 def shipped_run(tmp_path):
     """A sweep folder whose run noisy-decoupling-ppo-s0 is the shipped residual agent, as train.py names it."""
-    run = sweep.Run("noisy", "decoupling", "ppo", 0)
+    run = sweep_runs.Run("noisy", "decoupling", "ppo", 0)
     folder = tmp_path / "runs" / run.name
     folder.mkdir(parents=True)
     shutil.copy(MODELS / "residual-decoupling-noisy.zip", folder / "model.zip")
@@ -70,8 +75,8 @@ def evaluate(out: Path, run, cache: Path) -> dict:
     from edt_gym import scenarios
 
     kwargs = scenarios.get(run.scenario).env_kwargs()
-    key = {"episodes": 2, "test_seed": sweep.TEST_SEED}
-    return sweep.evaluate_run(out, run, cache, key, kwargs, 2, sweep.TEST_SEED)
+    key = {"episodes": 2, "test_seed": seeds.HELD_OUT_SEED}
+    return sweep_eval.evaluate_run(out, run, cache, key, kwargs, 2, seeds.HELD_OUT_SEED)
 
 
 def _edit_config(folder: Path, edit) -> None:
@@ -122,7 +127,7 @@ def test_an_edited_max_current_is_loaded_again_and_refused(shipped_run):
     cache = out / "eval" / "noisy" / f"{run.name}.json"
     evaluate(out, run, cache)
     _edit_config(folder, lambda c: c["env_kwargs"].update(max_current=5.0))
-    with pytest.raises(sweep.SweepError, match="contradicts its 'env_kwargs'"):
+    with pytest.raises(sweep_runs.SweepError, match="contradicts its 'env_kwargs'"):
         evaluate(out, run, cache)
 
 
@@ -132,7 +137,7 @@ def test_an_edited_net_arch_is_loaded_again_and_refused(shipped_run):
     cache = out / "eval" / "noisy" / f"{run.name}.json"
     evaluate(out, run, cache)
     _edit_config(folder, lambda c: c["policy"]["policy_kwargs"].update(net_arch=[32, 32]))
-    with pytest.raises(sweep.SweepError, match="cannot load"):
+    with pytest.raises(sweep_runs.SweepError, match="cannot load"):
         evaluate(out, run, cache)  # the weights no longer fit the config
 
 
@@ -140,14 +145,14 @@ def test_the_evaluation_key_has_the_env_settings():
     from edt_gym import scenarios
 
     noisy = scenarios.get("noisy").env_kwargs()
-    key = sweep.eval_key(noisy, 2, test_seed=sweep.TEST_SEED)
-    assert key == sweep.eval_key(scenarios.get("noisy").env_kwargs(), 2, test_seed=sweep.TEST_SEED)
-    assert key != sweep.eval_key({**noisy, "observation_noise": 0.02}, 2, test_seed=sweep.TEST_SEED)
+    key = sweep_eval.eval_key(noisy, 2, test_seed=seeds.HELD_OUT_SEED)
+    assert key == sweep_eval.eval_key(scenarios.get("noisy").env_kwargs(), 2, test_seed=seeds.HELD_OUT_SEED)
+    assert key != sweep_eval.eval_key({**noisy, "observation_noise": 0.02}, 2, test_seed=seeds.HELD_OUT_SEED)
     realistic = scenarios.get("realistic").env_kwargs()  # dataclass values (Field, Circuit) by their fields
-    assert sweep.eval_key(realistic, 2) == sweep.eval_key(scenarios.get("realistic").env_kwargs(), 2)
+    assert sweep_eval.eval_key(realistic, 2) == sweep_eval.eval_key(scenarios.get("realistic").env_kwargs(), 2)
     field = realistic["field"]
     tilted = {**realistic, "field": type(field)(**{**field.__dict__, "tilt": field.tilt + 0.01})}
-    assert sweep.eval_key(realistic, 2) != sweep.eval_key(tilted, 2)
+    assert sweep_eval.eval_key(realistic, 2) != sweep_eval.eval_key(tilted, 2)
 
 
 # ---------------------------------------------- (b) --hyperparams, before Ray starts
@@ -168,18 +173,18 @@ def test_a_bad_hyperparameter_is_one_line_before_ray(tmp_path, no_ray, override,
 
 
 def test_the_yaml_recipe_is_named_when_it_is_the_culprit(tmp_path, monkeypatch, no_ray):
-    from edt_lab.training import cli as training
+    from edt_lab.training import recipe
 
     fake = tmp_path / "hyperparams"
     fake.mkdir()
     (fake / "ppo.yml").write_text("default: {n_steps: 0, residual_scale: 0.5}\n")
-    monkeypatch.setattr(training, "HYPERPARAMS_DIR", fake)  # the recipe the training check reads
-    with pytest.raises(sweep.SweepError, match=r"hyperparams/ppo.yml \(nominal\): hyperparameter n_steps"):
-        sweep.check_recipes("ppo", ["nominal"], [])
+    monkeypatch.setattr(recipe, "RECIPES", fake)  # the recipe the training check reads
+    with pytest.raises(sweep_runs.SweepError, match=r"hyperparams/ppo.yml \(nominal\): hyperparameter n_steps"):
+        sweep_runs.check_recipes("ppo", ["nominal"], [])
 
 
 def test_good_hyperparameters_pass_train_pys_check():
-    (hp,) = sweep.check_recipes("ppo", ["noisy"], ["n_steps=16", "learning_rate=1e-4"])
+    (hp,) = sweep_runs.check_recipes("ppo", ["noisy"], ["n_steps=16", "learning_rate=1e-4"]).values()
     assert hp["n_steps"] == 16 and hp["learning_rate"] == 1e-4 and hp["residual_cost"] == 5.0
 
 
@@ -187,7 +192,7 @@ def test_seeds_that_reach_the_validation_seeds_through_the_recipes_envs_are_refu
     # ppo.yml trains on 256 envs: trial seed s uses episode seeds s .. s + 255
     out = tmp_path / "sweep"
     argv = [*QUICK, "--out", str(out)]
-    argv[argv.index("--seeds") + 1] = str(sweep.VALIDATION_SEED - 100)
+    argv[argv.index("--seeds") + 1] = str(seeds.VALIDATION_SEED - 100)
     rc, _, err = run_main(argv)
     one_line_error(rc, err, "with 256 envs per run would reach the validation seeds")
     assert not out.exists()
@@ -199,7 +204,7 @@ def test_an_unreachable_address_fails_fast_before_ray(tmp_path, no_ray):
     address = f"127.0.0.1:{free_loopback_port()}"
     t0 = time.perf_counter()
     rc, _, err = run_main([*QUICK, "--out", str(out), "--address", address])
-    assert time.perf_counter() - t0 < sweep.ADDRESS_TIMEOUT_S + 5
+    assert time.perf_counter() - t0 < sweep_runs.ADDRESS_TIMEOUT_S + 5
     one_line_error(rc, err, f"--address {address}: nothing answers on 127.0.0.1:")
     assert not out.exists()
 
@@ -226,11 +231,11 @@ def test_an_address_that_answers_passes_the_check():
         server.bind(("127.0.0.1", 0))
         server.listen(4)
         port = server.getsockname()[1]
-        sweep.check_address(f"127.0.0.1:{port}", timeout=2.0)
-        sweep.check_address(f"ray://127.0.0.1:{port}", timeout=2.0)
-    sweep.check_address("local")
-    with pytest.raises(sweep.SweepError, match="nothing answers"):
-        sweep.check_address(f"ray://127.0.0.1:{port}", timeout=2.0)  # closed now
+        sweep_runs.check_address(f"127.0.0.1:{port}", timeout=2.0)
+        sweep_runs.check_address(f"ray://127.0.0.1:{port}", timeout=2.0)
+    sweep_runs.check_address("local")
+    with pytest.raises(sweep_runs.SweepError, match="nothing answers"):
+        sweep_runs.check_address(f"ray://127.0.0.1:{port}", timeout=2.0)  # closed now
 
 
 def test_a_failing_ray_init_is_one_line(tmp_path, monkeypatch):
@@ -264,7 +269,7 @@ def test_too_few_bootstrap_resamples_are_refused(tmp_path, no_ray):
     argv = [*QUICK, "--out", str(out)]
     argv[argv.index("--bootstrap") + 1] = "1"
     rc, _, err = run_main(argv)
-    one_line_error(rc, err, f"--bootstrap must be at least {sweep.MIN_BOOTSTRAP}")
+    one_line_error(rc, err, f"--bootstrap must be at least {sweep_stats.MIN_BOOTSTRAP}")
     assert not out.exists()
 
 
@@ -331,9 +336,17 @@ def test_sweep_py_is_a_thin_script_running_the_same_main(tmp_path):
     assert "from edt_lab.sweep.cli import main" in (ROOT / "sweep.py").read_text()
 
 
-def test_a_sweep_without_the_checkouts_train_py_is_one_line(tmp_path, monkeypatch, no_ray):
-    monkeypatch.setattr(sweep, "TRAIN_SCRIPT", tmp_path / "train.py")  # e.g. edt-sweep from a non-editable install
+def test_trials_run_the_training_package_not_a_script(tmp_path, monkeypatch, no_ray):
+    """A trial runs ``python -m edt_lab.training`` with this edt_lab on PYTHONPATH (was: ``python train.py`` by
+    path, refused with "no train.py at" outside a checkout, e.g. edt-sweep from a non-editable install)."""
+    monkeypatch.chdir(tmp_path)  # no train.py here, nor on sys.path's first entry
     out = tmp_path / "sweep"
-    rc, _, err = run_main([*QUICK, "--out", str(out)])
-    one_line_error(rc, err, "no train.py at")
-    assert not out.exists()
+    settings, grid = sweep.settings_from_args(sweep.build_parser().parse_args([*QUICK, "--out", str(out)]))
+    cmd = sweep_runs.train_command(grid[0], out / "runs" / grid[0].name, settings)
+    assert cmd[:3] == [sys.executable, "-m", "edt_lab.training"] and not any(c.endswith("train.py") for c in cmd)
+    env = sweep_runs.trial_env(1)
+    assert env["PYTHONPATH"].split(os.pathsep)[0] == str(ROOT) and env["NUMBA_NUM_THREADS"] == "1"
+    import edt_lab
+
+    assert Path(edt_lab.__file__).resolve().parents[1] == sweep_runs.SOURCE_ROOT
+    assert not out.exists()  # checking the settings writes nothing

@@ -16,7 +16,8 @@ from baselines import DecouplingController
 from edt_gym import scenarios
 from edt_lab.agents.bundle import load_agent
 from edt_lab.evaluation import evaluate_policy_metrics
-from edt_lab.training import cli
+from edt_lab.training import cli, recipe
+from edt_lab.training import run as training_run
 
 ROOT = Path(__file__).parents[2]
 TRAIN = [sys.executable, "-m", "edt_lab.training.cli", "--no-progress"]
@@ -106,15 +107,15 @@ def test_a_run_without_normalisation_records_it_and_loads(tmp_path):
 
 
 def test_run_frequencies_rule():
-    assert cli.run_frequencies({}, set(), 100_000) == (10_000, 25_000)  # the SAC recipe: unchanged
-    assert cli.run_frequencies({"eval_freq": 500_000, "checkpoint_freq": 1_000_000}, set(), 6_004_736) == (
+    assert training_run.run_frequencies({}, set(), 100_000) == (10_000, 25_000)  # the SAC recipe: unchanged
+    assert training_run.run_frequencies({"eval_freq": 500_000, "checkpoint_freq": 1_000_000}, set(), 6_004_736) == (
         500_000,
         1_000_000,
     )  # the PPO recipe's default run: unchanged
-    assert cli.run_frequencies({}, set(), 300) == (30, 150)
-    assert cli.run_frequencies({"eval_freq": 150}, {"eval_freq"}, 300) == (150, 150)  # given: as given
-    assert cli.planned_steps("ppo", {"n_steps": 32}, 256, 2048) == 8192  # whole rollouts
-    assert cli.planned_steps("sac", {}, 3, 100) == 102 and cli.planned_steps("sac", {}, 2, 100) == 100
+    assert training_run.run_frequencies({}, set(), 300) == (30, 150)
+    assert training_run.run_frequencies({"eval_freq": 150}, {"eval_freq"}, 300) == (150, 150)  # given: as given
+    assert training_run.planned_steps("ppo", {"n_steps": 32}, 256, 2048) == 8192  # whole rollouts
+    assert training_run.planned_steps("sac", {}, 3, 100) == 102 and training_run.planned_steps("sac", {}, 2, 100) == 100
 
 
 def test_final_evaluation_when_none_falls_on_the_last_step(tmp_path):
@@ -340,7 +341,7 @@ def test_broken_or_unsafe_recipe_is_refused_in_one_line(case, tmp_path, monkeypa
     recipes.mkdir()
     data = text.replace("{pwned}", str(pwned))
     (recipes / "sac.yml").write_bytes(data.encode(errors="surrogateescape"))
-    monkeypatch.setattr(cli, "HYPERPARAMS_DIR", recipes)
+    monkeypatch.setattr(recipe, "RECIPES", recipes)
     out = tmp_path / "run"
     code, _, err = run_main(["--out", str(out), "--timesteps", "64"])
     assert code == 2 and message in err and err.count("\n") == 1, err

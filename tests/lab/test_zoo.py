@@ -14,6 +14,7 @@ import yaml
 
 import edt_gym  # noqa: F401  (registers the env id)
 from edt_lab.agents.bundle import check_policy_kwargs
+from edt_lab.training import recipe
 
 ROOT = Path(__file__).parents[2]
 ENV_ID = "EDTDoublePendulum-v0"
@@ -69,7 +70,7 @@ def test_every_zoo_key_is_understood_by_the_zoo_or_the_sb3_class(algo):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_zoo_files_follow_the_train_py_recipe(algo):
     section = zoo_section(algo)
-    ours = yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())["default"]
+    ours = yaml.safe_load((recipe.RECIPES / f"{algo}.yml").read_text())["default"]
     for key, value in ours.items():
         if key in PROJECT_KEYS or key == "policy_kwargs":
             continue
@@ -106,7 +107,7 @@ def test_zoo_env_wrapper_builds_the_residual_training_env(algo):
 
 
 def test_training_env_wrapper_rejects_bad_arguments():
-    from edt_lab.agents.bundle import training_env_wrapper
+    from edt_lab.training.envs import training_env_wrapper
 
     with pytest.raises(ValueError, match="residual"):
         training_env_wrapper(gym.make(ENV_ID), residual="os.system")

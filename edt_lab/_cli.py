@@ -1,0 +1,104 @@
+"""What the project's commands share: one-line user errors, exit statuses, ``KEY=VALUE`` options.
+
+Every command (``edt-eval``, ``edt-train`` / ``train.py``, ``edt-sweep`` / ``sweep.py``) reports a user error as
+one line ``PROG: error: MESSAGE`` on stderr with exit status :data:`EXIT_USAGE` (no traceback), and Ctrl-C
+with :data:`EXIT_INTERRUPTED`: :func:`run_command` is that frame.  Their parsers are :class:`ArgumentParser`
+(an argparse error is a :class:`UserError` too), and their ``KEY=VALUE`` options are read by
+:func:`parse_key_values` (values are YAML, never evaluated: :func:`yaml_value`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any, NoReturn
+
+__all__ = [
+    "EXIT_INTERRUPTED",
+    "EXIT_USAGE",
+    "ArgumentParser",
+    "UserError",
+    "parse_key_values",
+    "print_error",
+    "run_command",
+    "yaml_value",
+]
+
+EXIT_USAGE = 2  # a user error (bad argument, unusable path), as argparse exits
+EXIT_INTERRUPTED = 130  # the shell's code for SIGINT: a script can tell an interrupted run from a finished one
+#: A string YAML 1.1 leaves unparsed although it is a number (``1e-4``: no dot before the exponent).
+_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
+
+
+class UserError(Exception):
+    """A user error, reported as one line ``PROG: error: MESSAGE`` with exit status 2."""
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors raise :class:`UserError` (one line, no usage dump)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UserError(message)
+
+
+def print_error(prog: str, message: str) -> None:
+    """``PROG: error: MESSAGE`` on stderr."""
+    print(f"{prog}: error: {message}", file=sys.stderr)
+
+
+def run_command(
+    prog: str,
+    work: Callable[[], int],
+    *,
+    interrupted: str = "interrupted",
+    catch_unexpected: bool = False,
+) -> int:
+    """``work()``'s exit status; a :class:`UserError` is one line and :data:`EXIT_USAGE`, Ctrl-C prints
+    ``PROG: INTERRUPTED`` and returns :data:`EXIT_INTERRUPTED`.
+
+    ``catch_unexpected``: any other exception is one line too (``PROG: error: Type: message (--debug shows the
+    traceback)``) with status 1.
+    """
+    try:
+        return work()
+    except UserError as e:
+        print_error(prog, str(e))
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"{prog}: {interrupted}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as e:
+        if not catch_unexpected:
+            raise
+        message = " ".join(str(e).split())
+        print_error(prog, f"{type(e).__name__}: {message} (--debug shows the traceback)")
+        return 1
+
+
+def yaml_value(text: str) -> Any:
+    """``text`` as a plain YAML value (``yaml.safe_load``: tags never run code); a string that is a number
+    (YAML 1.1 reads ``1e-4`` as a string) as that float.  ``yaml.YAMLError`` if it is not YAML."""
+    import yaml
+
+    value = yaml.safe_load(text)
+    if isinstance(value, str) and _NUMBER.fullmatch(value.strip()):
+        value = float(value)
+    return value
+
+
+def parse_key_values(items: Sequence[str], flag: str) -> dict[str, Any]:
+    """``KEY=VALUE`` strings of ``flag`` as ``{key: yaml_value(VALUE)}``; :class:`UserError` naming ``flag``."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise UserError(f"{flag} takes KEY=VALUE, got {item!r}")
+        try:
+            out[key.strip()] = yaml_value(value)
+        except yaml.YAMLError as e:
+            raise UserError(f"{flag} {key.strip()}: not a YAML value: {str(e).splitlines()[0]}") from None
+    return out

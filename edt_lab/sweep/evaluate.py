@@ -1,0 +1,369 @@
+"""The sweep's evaluations: every policy on the held-out episodes, the model selection on the validation episodes,
+each cached per policy in ``OUT/eval/`` under a key of what the result depends on.
+
+The seeds are the project's plan (:mod:`edt_lab.seeds`): held-out episodes from ``--test-seed`` (default
+:data:`~edt_lab.seeds.HELD_OUT_SEED`), validation episodes :data:`~edt_lab.seeds.VALIDATION_EPISODES` from
+:data:`~edt_lab.seeds.VALIDATION_SEED`.  A cache key holds the episodes and seeds, the options, the SHA-256 of
+the environment's resolved configuration (:func:`edt_lab.agents.bundle.env_config_of`) and, for a run, of its
+``model.zip``, ``model.json`` and statistics file.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import inspect
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edt_lab.seeds import VALIDATION_EPISODES, VALIDATION_SEED
+from edt_lab.sweep.runs import Run, SweepError, SweepSettings
+
+__all__ = [
+    "EVAL_CHUNK",
+    "METRICS",
+    "baseline_names",
+    "best_base",
+    "choose_run",
+    "eval_key",
+    "evaluate_cached",
+    "evaluate_run",
+    "evaluate_sweep",
+    "file_digest",
+    "json_default",
+    "make_baseline",
+    "run_inputs",
+    "select_models",
+    "settings_digest",
+    "write_json",
+]
+
+METRICS = ("return", "final_error", "success", "current_sq_integral")
+EVAL_CHUNK = 256  # episodes per batched rollout (bounded memory)
+
+
+def _episode_values(results: list[Any]) -> dict[str, list[float]]:
+    """Per-episode metrics of :class:`edt_lab.evaluation.EpisodeMetrics` results."""
+    return {
+        "return": [float(r.ret) for r in results],
+        "final_error": [float(r.final_error) for r in results],
+        "success": [float(r.success) for r in results],
+        "current_sq_integral": [float(r.current_sq_integral) for r in results],
+    }
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write JSON atomically (temporary file + os.replace); SweepError naming the path if it cannot."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(json.dumps(data, indent=2))
+        os.replace(tmp, path)
+    except OSError as e:
+        raise SweepError(f"cannot write {path}: {e.strerror or e}") from None
+
+
+def json_default(value: Any) -> Any:
+    """``json.dumps`` default: a dataclass (e.g. the scenario's ``Field``) as its type and fields, else repr."""
+    if is_dataclass(value) and not isinstance(value, type):
+        return {"type": type(value).__name__, **asdict(value)}
+    return repr(value)
+
+
+def settings_digest(value: Any) -> str:
+    """SHA-256 of ``value`` as canonical JSON (sorted keys; dataclasses by their fields)."""
+    text = json.dumps(value, sort_keys=True, default=json_default, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def file_digest(path: Path) -> str | None:
+    """SHA-256 of the file's bytes (None if it is missing or unreadable)."""
+    h = hashlib.sha256()
+    try:
+        with path.open("rb") as fh:
+            for block in iter(functools.partial(fh.read, 1 << 20), b""):
+                h.update(block)
+    except OSError:
+        return None
+    return h.hexdigest()
+
+
+def eval_key(env_kwargs: dict[str, Any], episodes: int, **settings: Any) -> dict[str, Any]:
+    """The cache key of an evaluation: the episodes and seeds (``settings``) and a digest of the environment's
+    resolved configuration (:func:`edt_lab.agents.bundle.env_config_of` of ``env_kwargs``)."""
+    from edt_lab.agents.bundle import env_config_of
+
+    return {"episodes": episodes, **settings, "env_sha256": settings_digest(env_config_of(env_kwargs))}
+
+
+def run_inputs(folder: Path) -> dict[str, str | None]:
+    """SHA-256 of everything a run's evaluation reads: ``model.zip``, ``model.json`` and the statistics file it
+    names (``vecnormalize``; None without one), so an edited config or file is evaluated again."""
+    from edt_lab.agents.bundle import resolve_inside
+
+    config = folder / "model.json"
+    stats = None
+    try:
+        name = json.loads(config.read_text()).get("vecnormalize")
+        if name is not None:
+            stats = resolve_inside(folder, name, "vecnormalize", config)
+    except (OSError, ValueError, AttributeError):  # load_agent reports a bad config (the key has its digest)
+        pass
+    return {
+        "model_sha256": file_digest(folder / "model.zip"),
+        "config_sha256": file_digest(config),
+        "vecnormalize_sha256": file_digest(stats) if stats is not None else None,
+    }
+
+
+def evaluate_cached(
+    cache: Path, key: dict[str, Any], make: Callable[[], Any], env_kwargs: dict[str, Any], episodes: int, seed: int
+) -> dict[str, list[float]]:
+    """Per-episode metrics of the policy ``make()`` on episodes seed.., reused from ``cache`` if its key matches.
+
+    A cache whose key differs (an edited model, config or statistics file, other episodes or env settings) is
+    evaluated again, with a one-line note naming what changed.
+    """
+    from edt_lab.evaluation import evaluate_batched
+
+    key = json.loads(json.dumps(key, default=json_default))  # as stored: tuples -> lists
+    if cache.exists():
+        try:
+            data = json.loads(cache.read_text())
+            old = data.get("key")
+            if old == key:
+                return data["episodes"]
+            changed = sorted(k for k in {*old, *key} if old.get(k) != key.get(k))
+            why = f"{', '.join(changed)} changed"
+        except (OSError, ValueError, AttributeError, TypeError):
+            why = "unreadable"
+        print(f"note: cached evaluation {cache} is stale ({why}); evaluating again", flush=True)
+    policy = make()
+    values: dict[str, list[float]] = {m: [] for m in METRICS}
+    for start in range(0, episodes, EVAL_CHUNK):
+        n = min(EVAL_CHUNK, episodes - start)
+        _, results = evaluate_batched(env_kwargs, policy, n, seed + start)
+        for m, v in _episode_values(results).items():
+            values[m].extend(v)
+    for m, v in values.items():
+        if not np.all(np.isfinite(v)):
+            raise SweepError(f"evaluation of {cache.stem} gave non-finite {m}")
+    write_json(cache, {"key": key, "episodes": values})
+    return values
+
+
+def baseline_names(task: str, include_mppi: bool, realistic: bool = False) -> list[str]:
+    """The registry's residual bases valid for ``task``, with ``realistic`` (a scenario with a field or circuit,
+    docs/model.md E1-E3) also its laws for the realistic plant, plus "mppi" if registered and wanted."""
+    from baselines.registry import POLICIES, paper_based_names
+
+    names = list(paper_based_names(task, realistic))
+    if include_mppi and "mppi" in POLICIES:
+        names.append("mppi")
+    return names
+
+
+def make_baseline(
+    name: str, env_kwargs: dict[str, Any], max_current: float, task: str, seed: int, options: dict[str, Any]
+):
+    """The registry's policy ``name`` for the env of ``env_kwargs``; bad ``options`` are a SweepError."""
+    from baselines.registry import get_policy_spec, make_policy
+
+    options = dict(options)
+    if "env_kwargs" in inspect.signature(get_policy_spec(name).factory).parameters:
+        options["env_kwargs"] = dict(env_kwargs)  # e.g. MPPI plans with the evaluated env's settings
+    try:
+        return make_policy(name, max_current, task=task, seed=seed, **options)
+    except (TypeError, ValueError) as e:
+        raise SweepError(f"policy {name!r}: {e}") from None
+
+
+def _load_run_agent(model: Path, run: Run) -> Any:
+    """The agent of ``model`` (data only), checked to be the run's scenario (SweepError otherwise)."""
+    from edt_lab.agents.bundle import load_agent
+
+    try:
+        agent = load_agent(model)
+    except ValueError as e:
+        raise SweepError(f"cannot load {model}: {e}") from None
+    if agent.config.get("scenario") != run.scenario:
+        raise SweepError(f"{model} was trained on {agent.config.get('scenario')!r}, not {run.scenario!r}")
+    return agent
+
+
+def evaluate_run(
+    out: Path, run: Run, cache: Path, key: dict[str, Any], env_kwargs: dict[str, Any], episodes: int, seed: int
+) -> dict[str, list[float]]:
+    """:func:`evaluate_cached` of the run's final model; the cache key adds :func:`run_inputs` (the digests of
+    its model, config and statistics files)."""
+    model = out / "runs" / run.name / "model.zip"
+    return evaluate_cached(
+        cache,
+        {**key, **run_inputs(model.parent)},
+        functools.partial(_load_run_agent, model, run),
+        env_kwargs,
+        episodes,
+        seed,
+    )
+
+
+def _realistic(env_kwargs: dict[str, Any]) -> bool:
+    """A scenario with a field or a circuit (docs/model.md E1-E3)."""
+    return env_kwargs.get("field") is not None or env_kwargs.get("circuit") is not None
+
+
+def evaluate_sweep(complete: list[Run], settings: SweepSettings, out: Path) -> dict[str, dict[str, Any]]:
+    """Evaluate the baselines and every complete run on the held-out episodes.
+
+    Returns {scenario: {"task", "policies": {label: {"kind", "runs": [run names], "per_seed": {metric: [one list
+    of per-episode values per training seed]}, "wall": [training wall time per run, s]}}}}.
+    """
+    from edt_gym.vector_env import prefer_sleeping_threads
+
+    prefer_sleeping_threads()  # torch runs in this process
+    test_seed, n_episodes = settings.test_seed, settings.episodes
+    table: dict[str, dict[str, Any]] = {}
+    for scenario in settings.scenarios:
+        name = scenario.name
+        env_kwargs = scenario.env_kwargs()
+        max_current = scenario.max_current
+        policies: dict[str, Any] = {}
+        held_out = eval_key(env_kwargs, n_episodes, test_seed=test_seed)
+        for base in baseline_names(scenario.task, not settings.no_mppi, _realistic(env_kwargs)):
+            t0 = time.perf_counter()
+            options = settings.mppi_options if base == "mppi" else {}
+            episodes = settings.mppi_episodes if base == "mppi" else n_episodes  # the planner is costly
+            values = evaluate_cached(
+                out / "eval" / name / f"{base}.json",
+                eval_key(env_kwargs, episodes, test_seed=test_seed, policy=base, options=options),
+                functools.partial(make_baseline, base, env_kwargs, max_current, scenario.task, test_seed, options),
+                env_kwargs,
+                episodes,
+                test_seed,
+            )
+            kind = "mppi" if base == "mppi" else "base"
+            policies[base] = {
+                "kind": kind,
+                "runs": [],
+                "episodes": episodes,
+                "per_seed": {m: [values[m]] for m in METRICS},
+                "wall": [],
+            }
+            print(f"evaluated {name} / {base} ({time.perf_counter() - t0:.0f} s)", flush=True)
+        for run in (r for r in complete if r.scenario == name):
+            cfg = json.loads((out / "runs" / run.name / "model.json").read_text())
+            values = evaluate_run(
+                out, run, out / "eval" / name / f"{run.name}.json", held_out, env_kwargs, n_episodes, test_seed
+            )
+            entry = policies.setdefault(
+                run.label,
+                {"kind": "rl" if run.residual == "none" else "residual", "runs": [], "per_seed": {}, "wall": []},
+            )
+            entry["runs"].append(run.name)
+            entry["wall"].append(cfg.get("wall_time_s"))
+            for m in METRICS:
+                entry["per_seed"].setdefault(m, []).append(values[m])
+            print(f"evaluated {name} / {run.name}", flush=True)
+        table[name] = {"task": scenario.task, "policies": policies}
+    return table
+
+
+def _reference_base(run: Run, task: str) -> str:
+    """The paper law a run is measured against: its own residual base, or the task's law for pure RL."""
+    if run.residual != "none":
+        return run.residual
+    return "model-following" if task == "track" else "decoupling"
+
+
+def _validation_means(
+    folder: Path, env_kwargs: dict[str, Any], max_current: float, task: str, base: str
+) -> dict[str, float]:
+    """Mean metrics of the baseline ``base`` on the validation episodes (cached in ``folder``)."""
+    values = evaluate_cached(
+        folder / f"{base}.json",
+        eval_key(env_kwargs, VALIDATION_EPISODES, validation_seed=VALIDATION_SEED, policy=base),
+        functools.partial(make_baseline, base, env_kwargs, max_current, task, VALIDATION_SEED, {}),
+        env_kwargs,
+        VALIDATION_EPISODES,
+        VALIDATION_SEED,
+    )
+    return {m: float(np.mean(v)) for m, v in values.items()}
+
+
+def best_base(names: list[str], validate: Callable[[str], dict[str, float]]) -> str:
+    """The name in ``names`` whose validation means (``validate(name)``) have the highest return (first on ties)."""
+    return max(names, key=lambda n: (validate(n)["return"], -names.index(n)))
+
+
+def _wins(agent: dict[str, float], base: dict[str, float]) -> int:
+    """How many of the issue's three criteria (return, final error, success rate) ``agent`` wins over ``base``."""
+    return (
+        int(agent["return"] > base["return"])
+        + int(agent["final_error"] < base["final_error"])
+        + int(agent["success"] > base["success"])
+    )
+
+
+def choose_run(group: list[Run], wins: dict[str, int], validation: dict[str, dict[str, float]]) -> Run:
+    """The run of ``group`` with the most criteria won, ties broken by the higher mean validation return."""
+    return max(group, key=lambda r: (wins[r.name], validation[r.name]["return"]))
+
+
+def select_models(complete: list[Run], settings: SweepSettings, out: Path) -> dict[str, dict[str, Any]]:
+    """Per scenario and trained policy, the training seed to ship, chosen on the validation episodes only.
+
+    Every complete run and its reference base (:func:`_reference_base`) are evaluated on
+    ``VALIDATION_EPISODES`` episodes from ``VALIDATION_SEED`` (disjoint from training and from the held-out
+    test seeds; cached in ``OUT/eval/<scenario>/validation/``).  The chosen run wins the most of return,
+    final error and success rate against the base on these episodes, ties broken by mean return.  On a
+    realistic scenario the base is the best paper-based law on these episodes (:func:`best_base` over the
+    scenario's paper-based baselines, :func:`baseline_names`), as the shipped agent must beat it.
+
+    Returns {scenario: {label: {"chosen": run name, "base": name, "base_validation": means,
+    "validation": {run name: means}, "wins": {run name: n}}}}.
+    """
+    chosen: dict[str, dict[str, Any]] = {}
+    for scenario in settings.scenarios:
+        name = scenario.name
+        runs = [r for r in complete if r.scenario == name]
+        if not runs:
+            continue
+        env_kwargs = scenario.env_kwargs()
+        max_current = scenario.max_current
+        folder = out / "eval" / name / "validation"
+        realistic = _realistic(env_kwargs)
+        validate = functools.partial(_validation_means, folder, env_kwargs, max_current, scenario.task)
+        key = eval_key(env_kwargs, VALIDATION_EPISODES, validation_seed=VALIDATION_SEED)
+        groups: dict[str, list[Run]] = {}
+        for run in runs:
+            groups.setdefault(run.label, []).append(run)
+        for label, group in groups.items():
+            base = _reference_base(group[0], scenario.task)
+            if realistic:  # measured against the best paper-based law on validation, e.g. the constrained one
+                base = best_base(baseline_names(scenario.task, False, realistic=True), validate)
+            base_means = validate(base)
+            validation, wins = {}, {}
+            for run in group:
+                values = evaluate_run(
+                    out, run, folder / f"{run.name}.json", key, env_kwargs, VALIDATION_EPISODES, VALIDATION_SEED
+                )
+                validation[run.name] = {m: float(np.mean(v)) for m, v in values.items()}
+                wins[run.name] = _wins(validation[run.name], base_means)
+            best = choose_run(group, wins, validation)
+            chosen.setdefault(name, {})[label] = {
+                "chosen": best.name,
+                "seed": best.seed,
+                "base": base,
+                "base_validation": base_means,
+                "validation": validation,
+                "wins": wins,
+            }
+            print(f"selected {name} / {label}: {best.name} (wins {wins[best.name]}/3 against {base} on validation)")
+    return chosen

@@ -1,0 +1,318 @@
+"""Training recipes: the hyperparameter files, ``--hyperparams`` overrides and their validation, once.
+
+A recipe is ``edt_lab/training/hyperparams/<algo>.yml`` (package data, so ``edt-train`` and ``edt-sweep`` find
+it outside the checkout; :data:`RECIPES` is the folder): a mapping of sections, ``default`` merged with the
+scenario's section, then with the ``KEY=VALUE`` overrides (:func:`merge_recipe`, :func:`load_hyperparams`).
+The files and values are read with ``yaml.safe_load`` (tags never run code) and every key and value is checked
+against :data:`HYPERPARAMS` and the algorithm's SB3 constructor (:func:`validate_hyperparams`,
+:func:`check_buildable`) before anything is built or written.  The sweep reads the same recipe through this
+module, so a run trained by either command compares equal with its recipe.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.resources
+import inspect
+import math
+import os
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import yaml
+
+from edt_lab._cli import UserError, parse_key_values
+from edt_lab.agents.bundle import POLICY_CLASSES, check_policy_kwargs
+from edt_lab.training.algorithms import ALGORITHMS
+
+__all__ = [
+    "EXTRA_KEYS",
+    "HYPERPARAMS",
+    "MAX_N_ENVS",
+    "MAX_TIMESTEPS",
+    "RECIPES",
+    "RESUME_OVERRIDES",
+    "VEC_KINDS",
+    "TrainError",
+    "allowed_hyperparams",
+    "check_buildable",
+    "load_hyperparams",
+    "merge_recipe",
+    "parse_overrides",
+    "read_recipe",
+    "validate_hyperparams",
+]
+
+#: The folder of the recipes ``<algo>.yml`` (package data of :mod:`edt_lab.training`).
+RECIPES: Any = importlib.resources.files("edt_lab.training") / "hyperparams"
+VEC_KINDS = ("dummy", "subproc", "native")
+MAX_TIMESTEPS = 10**12  # environment steps of one invocation (years at 10^4 steps/s; SB3 logs them as int64)
+MAX_N_ENVS = 4096
+
+
+class TrainError(UserError):
+    """A user error of edt-train, reported as one line."""
+
+
+def _real(v: Any) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def _int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _pos(v: Any) -> bool:
+    return _real(v) and v > 0
+
+
+def _nonneg(v: Any) -> bool:
+    return _real(v) and v >= 0
+
+
+def _pos_int(v: Any) -> bool:
+    return _int(v) and v > 0
+
+
+def _unit(v: Any) -> bool:
+    return _real(v) and 0 < v <= 1
+
+
+def _within(lo: float, hi: float, lo_open: bool = False) -> Callable[[Any], bool]:
+    """A check: a finite number in [lo, hi] ((lo, hi] if ``lo_open``)."""
+    return lambda v: _real(v) and (v > lo if lo_open else v >= lo) and v <= hi
+
+
+MAX_COEF = 1e3  # the largest loss or reward coefficient accepted (larger ones overflow float32 losses to NaN)
+#: The largest entropy of a tanh-squashed 2-D action (uniform on [-1, 1]^2): a higher SAC target is unreachable
+#: and drives the entropy coefficient up without bound.
+MAX_TARGET_ENTROPY = 2 * math.log(2.0)
+LOG_STD_RANGE = (-20.0, 2.0)  # SB3's own clamp of SAC's log-std; PPO's std = exp(log_std_init)
+
+
+def _ent_coef(v: Any) -> bool:
+    if isinstance(v, str):
+        if v == "auto":
+            return True
+        head, _, tail = v.partition("_")
+        try:
+            return head == "auto" and _pos(float(tail)) and float(tail) <= MAX_COEF
+        except ValueError:
+            return False
+    return _nonneg(v) and v <= MAX_COEF
+
+
+#: Every hyperparameter train.py accepts: ``key -> (what it must be, check, SB3 argument?)``.  A key is
+#: accepted for an algorithm if it is project-only (not SB3) or an argument of that SB3 class.
+HYPERPARAMS: dict[str, tuple[str, Callable[[Any], bool], bool]] = {
+    # SB3 arguments
+    "policy": ("a policy class name", lambda v: isinstance(v, str), True),
+    "policy_kwargs": ("a mapping", lambda v: isinstance(v, dict), True),
+    "learning_rate": ("a number in (0, 1]", _unit, True),
+    "batch_size": ("a positive int", _pos_int, True),
+    "buffer_size": ("a positive int", _pos_int, True),
+    "learning_starts": ("an int >= 0", lambda v: _int(v) and v >= 0, True),
+    "gamma": ("a number in (0, 1]", _unit, True),
+    "tau": ("a number in (0, 1]", _unit, True),
+    "train_freq": ("an int in [1, 100000]", lambda v: _int(v) and 1 <= v <= 100_000, True),
+    "gradient_steps": ("an int in [1, 1000] or -1", lambda v: _int(v) and (1 <= v <= 1000 or v == -1), True),
+    "ent_coef": ("a number in [0, 1e3], 'auto' or 'auto_<initial value in (0, 1e3]>'", _ent_coef, True),
+    "target_update_interval": ("a positive int", _pos_int, True),
+    "target_entropy": (
+        f"'auto' or a number <= 2 log 2 = {MAX_TARGET_ENTROPY:.4f}",
+        lambda v: v == "auto" or (_real(v) and v <= MAX_TARGET_ENTROPY),
+        True,
+    ),
+    "policy_delay": ("a positive int", _pos_int, True),
+    "target_policy_noise": ("a number in [0, 10]", _within(0, 10), True),
+    "target_noise_clip": ("a number in [0, 10]", _within(0, 10), True),
+    "n_steps": ("a positive int", _pos_int, True),
+    "n_epochs": ("an int in [1, 1000]", lambda v: _int(v) and 1 <= v <= 1000, True),
+    "gae_lambda": ("a number in (0, 1]", _unit, True),
+    "clip_range": ("a number in (0, 1]", _unit, True),
+    "clip_range_vf": ("null or a number in (0, 1e3]", lambda v: v is None or _within(0, MAX_COEF, True)(v), True),
+    "normalize_advantage": ("a bool", lambda v: isinstance(v, bool), True),
+    "vf_coef": ("a number in [0, 1e3]", _within(0, MAX_COEF), True),
+    "max_grad_norm": ("a positive number", _pos, True),
+    "target_kl": ("null or a positive number", lambda v: v is None or _pos(v), True),
+    "use_sde": ("a bool", lambda v: isinstance(v, bool), True),
+    "sde_sample_freq": ("an int >= -1", lambda v: _int(v) and v >= -1, True),
+    "stats_window_size": ("a positive int", _pos_int, True),
+    # project-only keys
+    "n_timesteps": (
+        "a positive int <= 1e12",
+        lambda v: (_pos_int(v) or (_pos(v) and float(v).is_integer())) and v <= MAX_TIMESTEPS,
+        False,
+    ),
+    "residual_scale": ("a number in (0, 2]", _within(0, 2, True), False),
+    "observe_base": ("a bool", lambda v: isinstance(v, bool), False),
+    "normalize": ("a bool", lambda v: isinstance(v, bool), False),
+    "warmup_steps": ("an int >= 0", lambda v: _int(v) and v >= 0, False),
+    "warmup_noise": ("a number in [0, 10]", _within(0, 10), False),
+    "action_noise_std": ("a number in [0, 10]", _within(0, 10), False),
+    "reward_scale": ("a number in (0, 10]", _within(0, 10, True), False),
+    "residual_cost": ("a number in [0, 1e3]", _within(0, MAX_COEF), False),
+    "eval_freq": ("a positive int", _pos_int, False),
+    "eval_episodes": ("an int in [1, 10000]", lambda v: _int(v) and 1 <= v <= 10_000, False),
+    "checkpoint_freq": ("a positive int", _pos_int, False),
+    "n_envs": ("an int in [1, 4096]", lambda v: _int(v) and 1 <= v <= MAX_N_ENVS, False),
+    "vec": ("one of 'dummy', 'subproc', 'native'", lambda v: v in VEC_KINDS, False),
+}
+EXTRA_KEYS = frozenset(k for k, (_, _, sb3) in HYPERPARAMS.items() if not sb3)
+#: What a resumed model can still change (set on the loaded model); every other override is refused.
+RESUME_OVERRIDES = frozenset(
+    {"learning_rate", "batch_size", "gamma", "tau", "gradient_steps", "n_epochs", "max_grad_norm", "vf_coef"}
+    | {"reward_scale", "eval_freq", "eval_episodes", "checkpoint_freq", "n_timesteps"}
+)
+
+
+def allowed_hyperparams(algo: str) -> set[str]:
+    """The hyperparameter keys accepted for ``algo``."""
+    signature = set(inspect.signature(ALGORITHMS[algo].cls().__init__).parameters)
+    return {k for k, (_, _, sb3) in HYPERPARAMS.items() if not sb3 or k in signature}
+
+
+def parse_overrides(overrides: Sequence[str]) -> dict[str, Any]:
+    """``--hyperparams`` ``KEY=VALUE`` strings as a dict (values parsed as YAML, never evaluated; ``1e-4`` is a
+    float): :func:`edt_lab._cli.parse_key_values`, the one parser of edt-train and edt-sweep."""
+    return parse_key_values(overrides, "--hyperparams")
+
+
+def validate_hyperparams(algo: str, hp: dict[str, Any], where: str = "hyperparameter") -> dict[str, Any]:
+    """Check every key and value of ``hp`` for ``algo`` (:class:`TrainError` naming the key)."""
+    allowed = allowed_hyperparams(algo)
+    unknown = sorted((k for k in hp if k not in allowed), key=str)
+    if unknown:
+        raise TrainError(f"unknown hyperparameter(s) {unknown} for {algo}; known: {', '.join(sorted(allowed))}")
+    for key, value in hp.items():
+        what, ok, _ = HYPERPARAMS[key]
+        if not ok(value):
+            raise TrainError(f"{where} {key} must be {what}, got {value!r}")
+    policy = hp.get("policy", "MlpPolicy")
+    if policy not in ALGORITHMS[algo].policies:
+        raise TrainError(f"{where} policy must be one of {', '.join(ALGORITHMS[algo].policies)}, got {policy!r}")
+    try:
+        check_policy_kwargs(hp.get("policy_kwargs", {}), f"{where} policy_kwargs")
+    except ValueError as e:
+        raise TrainError(str(e)) from None
+    for key in ("residual_scale", "observe_base", "normalize"):
+        if key not in hp:
+            raise TrainError(f"{where} {key} is required (set it in hyperparams/{algo}.yml or --hyperparams)")
+    check_algorithm_values(algo, hp, where)
+    return hp
+
+
+def check_algorithm_values(algo: str, hp: dict[str, Any], where: str = "hyperparameter") -> None:
+    """The constraints of ``algo``'s SB3 constructor and training that the per-key checks cannot see.
+
+    Raises :class:`TrainError` naming the key: PPO's ``ent_coef`` must be a number (SB3 learns it for SAC
+    only), PPO's ``batch_size`` > 1 with advantage normalisation, an off-policy ``batch_size`` at most the
+    ``buffer_size`` (and ``warmup_steps`` too: more would overwrite itself), ``policy_kwargs.log_std_init`` in
+    :data:`LOG_STD_RANGE`.
+    """
+    if algo == "ppo" and isinstance(hp.get("ent_coef"), str):
+        raise TrainError(
+            f"{where} ent_coef must be a number in [0, 1e3] for ppo (only sac learns it), got {hp['ent_coef']!r}"
+        )
+    if algo == "ppo" and hp.get("normalize_advantage", True) and hp.get("batch_size", 64) < 2:
+        raise TrainError(f"{where} batch_size must be > 1 for ppo with normalize_advantage, got {hp['batch_size']}")
+    if ALGORITHMS[algo].off_policy and hp.get("warmup_steps", 0) > hp.get("buffer_size", 1_000_000):
+        raise TrainError(
+            f"{where} warmup_steps must be at most buffer_size ({hp.get('buffer_size', 1_000_000)}), "
+            f"got {hp['warmup_steps']}"
+        )
+    if ALGORITHMS[algo].off_policy and hp.get("batch_size", 256) > hp.get("buffer_size", 1_000_000):
+        raise TrainError(
+            f"{where} batch_size must be at most buffer_size ({hp.get('buffer_size', 1_000_000)}), "
+            f"got {hp['batch_size']}"
+        )
+    log_std = hp.get("policy_kwargs", {}).get("log_std_init")
+    if log_std is not None and not LOG_STD_RANGE[0] <= log_std <= LOG_STD_RANGE[1]:
+        raise TrainError(
+            f"{where} policy_kwargs.log_std_init must be in [{LOG_STD_RANGE[0]:g}, {LOG_STD_RANGE[1]:g}], "
+            f"got {log_std!r}"
+        )
+
+
+def check_buildable(algo: str, hp: dict[str, Any], n_envs: int, obs_dim: int) -> None:
+    """What a fresh ``algo`` model built from ``hp`` on ``n_envs`` environments needs (:class:`TrainError`).
+
+    ``policy_kwargs`` keys must be arguments of the algorithm's policy class (``use_sde`` is the top-level
+    key); PPO needs ``n_steps * n_envs`` > 1; the replay or rollout buffer and the networks (parameters,
+    gradients, Adam's two moments, target copies; float32) must fit in half of the physical memory.
+    ``obs_dim``: the length of the policy's observation.
+    """
+    algorithm = ALGORITHMS[algo]
+    module, name = POLICY_CLASSES[algo][hp.get("policy", "MlpPolicy")].split(":")
+    policy_cls = getattr(importlib.import_module(module), name)
+    accepted = set(inspect.signature(policy_cls.__init__).parameters) - {"self", "use_sde"}
+    kwargs = hp.get("policy_kwargs", {})
+    for key in kwargs:
+        if key not in accepted:
+            hint = " (set the hyperparameter use_sde instead)" if key == "use_sde" else ""
+            raise TrainError(f"hyperparameter policy_kwargs.{key} is not an argument of {algo}'s {name}{hint}")
+    if algo == "ppo" and hp.get("normalize_advantage", True) and hp.get("n_steps", 2048) * n_envs < 2:
+        raise TrainError(
+            f"hyperparameter n_steps * n_envs must be > 1 for ppo, got {hp.get('n_steps', 2048)} * {n_envs}"
+        )
+    n_act = 2
+    if algorithm.off_policy:
+        buffer = hp.get("buffer_size", 1_000_000) * (2 * obs_dim + n_act + 3) + hp.get("batch_size", 256) * (
+            obs_dim + 8
+        )
+        what = "buffer_size"
+    else:
+        buffer = hp.get("n_steps", 2048) * n_envs * (obs_dim + n_act + 6)
+        what = "n_steps * n_envs"
+    arch = kwargs.get("net_arch", [256, 256] if algorithm.off_policy else [64, 64])
+    nets = arch.values() if isinstance(arch, dict) else [arch, arch]
+    params = sum(sum(a * b for a, b in zip([obs_dim, *layers], [*layers, n_act], strict=False)) for layers in nets)
+    params *= kwargs.get("n_critics", 2) if algorithm.off_policy else 1
+    need = 4 * (buffer + 8 * params)  # bytes; a network: weights, gradients, 2 Adam moments, a target copy (x2)
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not POSIX: no check
+        return
+    if need > memory / 2:
+        raise TrainError(
+            f"hyperparameters {what} and policy_kwargs.net_arch need ~{need / 2**30:.1f} GiB, "
+            f"more than half of this machine's {memory / 2**30:.1f} GiB"
+        )
+
+
+def recipe_path(algo: str) -> Any:
+    """The recipe file of ``algo`` (a path, or an ``importlib.resources`` traversable of the package)."""
+    return RECIPES / f"{algo}.yml"
+
+
+def read_recipe(algo: str) -> dict[str, Any]:
+    """``hyperparams/<algo>.yml`` as a mapping of sections (read with ``yaml.safe_load``: tags never run code)."""
+    path = recipe_path(algo)
+    try:
+        table = yaml.safe_load(path.read_text())
+    except OSError as e:
+        raise TrainError(f"cannot read the recipe {str(path)!r}: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise TrainError(f"recipe {str(path)!r} is not UTF-8 text") from None
+    except yaml.YAMLError as e:
+        first = " ".join(str(e).split())
+        raise TrainError(f"recipe {str(path)!r} is not plain YAML: {first}") from None
+    if table is None:
+        table = {}
+    if not isinstance(table, dict):
+        raise TrainError(f"recipe {str(path)!r} must be a mapping of sections, got {type(table).__name__}")
+    for section, values in table.items():
+        if values is not None and not isinstance(values, dict):
+            raise TrainError(f"recipe {str(path)!r}: section {section!r} must be a mapping, got {values!r}")
+    return table
+
+
+def merge_recipe(algo: str, scenario: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """``hyperparams/<algo>.yml``: ``default`` <- the scenario's section <- parsed ``overrides``; not validated."""
+    table = read_recipe(algo)
+    return {**(table.get("default") or {}), **(table.get(scenario) or {}), **overrides}
+
+
+def load_hyperparams(algo: str, scenario: str, overrides: Sequence[str]) -> dict[str, Any]:
+    """``hyperparams/<algo>.yml``: ``default`` <- scenario section <- ``KEY=VALUE`` overrides, validated."""
+    return validate_hyperparams(algo, merge_recipe(algo, scenario, parse_overrides(overrides)))
