@@ -16,8 +16,9 @@ scenario (``track-*``); the other pairs are skipped with a note.  A trial runs `
 writes train.py's usual run folder; its output goes to ``OUT/logs/<run>.log``.  Locally (default) Ray starts on
 this machine's cores (``--cpus``), one trial per core; ``--address`` joins an existing Ray cluster (every node
 needs this ``edt_lab`` at the same path and ``--out`` on a shared filesystem), which must answer within
-``ADDRESS_TIMEOUT_S`` (:func:`check_address`).  Every argument, and train.py's own check of the recipe with
-``--hyperparams`` (:func:`check_recipes`), is checked before Ray starts: a bad one is one line and exit status 2.
+``ADDRESS_TIMEOUT_S`` (:func:`~edt_lab.sweep.runs.check_address`).  Every argument, and train.py's own check of
+the recipe with ``--hyperparams`` (:func:`~edt_lab.sweep.runs.check_recipes`), is checked before Ray starts: a bad
+one is one line and exit status 2.
 
 **Resuming.**  A run folder holding a complete run (``model.zip`` and ``model.json``, the config not
 ``"interrupted"``) is not trained again; a complete run whose config contradicts the sweep (algorithm, scenario,
@@ -39,11 +40,12 @@ field-informed and constrained ones), and ``mppi`` if the registry has it (``--n
 ``--mppi-option`` sets its constructor options, ``--mppi-episodes`` evaluates it on the first N held-out
 episodes only: it costs about 10^4 env-steps per decision) -- are rolled out on the same held-out episodes
 with :func:`edt_lab.evaluation.evaluate_batched` (per-episode results cached in ``OUT/eval/``, keyed by the
-episodes, the options, a digest of the scenario's env arguments and, for a run, the SHA-256 of its ``model.zip``,
-``model.json`` and statistics file: an edited file is evaluated again, with a note).  The model to ship per
-scenario and trained policy is chosen on 50 validation episodes from ``VALIDATION_SEED`` (:func:`select_models`:
-the most of return, final error and success won against its base -- on a realistic scenario the best paper-based law on
-validation -- then the return; ``selection`` in the summary).  Per scenario and policy, over all episodes x
+episodes, the options, a digest of the scenario's resolved env configuration and, for a run, the SHA-256 of its
+``model.zip``, ``model.json`` and statistics file: an edited file is evaluated again, with a note).  The model to
+ship per scenario and trained policy is chosen on 50 validation episodes from ``VALIDATION_SEED``
+(:func:`~edt_lab.sweep.evaluate.select_models`: the most of return, final error and success won against its base
+-- on a realistic scenario the best paper-based law on validation -- then the return; ``selection`` in the
+summary).  Per scenario and policy, over all episodes x
 training seeds: the mean, the interquartile mean (IQM, the 25 % trimmed mean of
 rliable's ``metrics.aggregate_iqm``) and 95 % percentile-bootstrap confidence intervals of both, stratified by
 training seed (``scipy.stats.bootstrap`` with one sample per seed: episodes are resampled within each seed), of
@@ -51,7 +53,8 @@ the return, the final angle error (rad), success (settled and not terminated; it
 the integral of I1^2 + I2^2 dt (A^2 s; metrics as in :mod:`edt_lab.evaluation`).  The CI is the uncertainty over
 held-out initial conditions given the trained seeds; the spread between seeds is reported beside it as the
 per-seed means.  Written to ``OUT/summary.json``, ``OUT/summary.md`` (Markdown table) and ``OUT/summary.png``;
-a summary of a sweep with other settings (:data:`SUMMARY_SETTINGS`) is refused unless ``--overwrite``.
+a summary of a sweep with other settings (:data:`~edt_lab.sweep.report.SUMMARY_SETTINGS`) is refused unless
+``--overwrite``.
 
 The package: :mod:`~edt_lab.sweep.stats` (IQM, bootstrap CIs), :mod:`~edt_lab.sweep.runs` (grid, run state,
 trials), :mod:`~edt_lab.sweep.evaluate` (held-out and validation evaluations, cache, selection),
@@ -155,7 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
 def settings_from_args(args: argparse.Namespace) -> tuple[SweepSettings, list[Run]]:
     """Check every argument before any work: the frozen settings and the runs of the grid (SweepError otherwise).
 
-    The scenarios are resolved here, once; the recipe is checked as edt-train checks it (:func:`check_recipes`).
+    The scenarios are resolved here, once; the recipe is checked as edt-train checks it
+    (:func:`~edt_lab.sweep.runs.check_recipes`).
     """
     from edt_gym import scenarios
 

@@ -25,7 +25,7 @@ default ``runs/<scenario>-<residual>-<algo>-s<seed>``):
   (the ``tensorboard --logdir`` command is printed at the start).
 
 **Steps.**  ``--timesteps`` (default: the recipe's ``n_timesteps``) is the number of
-environment steps this invocation trains, at most :data:`MAX_TIMESTEPS`.  SB3 steps
+environment steps this invocation trains, at most :data:`~edt_lab.training.recipe.MAX_TIMESTEPS`.  SB3 steps
 all ``n_envs`` environments at once and PPO collects whole rollouts, so the run
 trains the next multiple of ``n_envs`` (SAC/TD3: ``n_envs * train_freq``; PPO:
 ``n_envs * n_steps``) at or above it; a note says so when that differs.
@@ -228,7 +228,7 @@ def check_args(args: argparse.Namespace) -> None:
 
 
 def request_from_args(args: argparse.Namespace, prog: str, command: str) -> TrainRequest:
-    """The frozen :class:`TrainRequest` of parsed (and checked) arguments."""
+    """The frozen :class:`~edt_lab.training.run.TrainRequest` of parsed (and checked) arguments."""
     computed = {
         "hyperparams": tuple(args.hyperparams),
         "explicit": frozenset(getattr(args, "explicit", ())),

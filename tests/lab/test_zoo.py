@@ -77,7 +77,7 @@ def test_zoo_files_follow_the_train_py_recipe(algo):
         assert section[key] == value, key
     assert literal_dict_call(section["policy_kwargs"]) == ours["policy_kwargs"]
     [wrapper] = section["env_wrapper"]
-    kwargs = wrapper["edt_lab.agents.bundle.training_env_wrapper"]
+    kwargs = wrapper["edt_lab.training.envs.training_env_wrapper"]
     assert kwargs["residual_scale"] == ours["residual_scale"] and kwargs["observe_base"] == ours["observe_base"]
     normalize = section["normalize"]
     norm_obs = normalize if isinstance(normalize, bool) else ast.literal_eval(normalize)["norm_obs"]
