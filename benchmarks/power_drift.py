@@ -17,7 +17,7 @@ import sys
 import numpy as np
 
 from baselines.registry import make_policy, policy_names
-from edt_gym import scenarios
+from edt_gym import EnvConfig, scenarios
 from edt_lab.seeds import HELD_OUT_SEED
 
 try:  # python -m benchmarks.power_drift
@@ -33,7 +33,7 @@ def drift(scenario: str, policy_name: str, episodes: int, first_seed: int) -> np
     max_power = kwargs["circuit"].max_power
     env = scenarios.make(scenario)
     base = env.unwrapped
-    policy = make_policy(policy_name, spec.max_current, task=spec.task, env_kwargs=kwargs)
+    policy = make_policy(policy_name, EnvConfig(**kwargs))
     out = []
     for seed in range(first_seed, first_seed + episodes):
         obs, _ = env.reset(seed=seed)

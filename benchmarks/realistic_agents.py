@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from baselines.registry import make_policy, paper_based_names
-from edt_gym import scenarios
+from edt_gym import EnvConfig, scenarios
 from edt_lab.agents.bundle import TrainedAgent, config_path, load_agent, read_config
 from edt_lab.evaluation import evaluate_batched
 
@@ -61,7 +61,7 @@ def compare(
     kwargs = spec.env_kwargs()
     laws = {}
     for name in paper_based_laws(scenario):
-        policy = make_policy(name, spec.max_current, task=spec.task, env_kwargs=kwargs)
+        policy = make_policy(name, EnvConfig(**kwargs))
         laws[name], _ = evaluate_batched(kwargs, policy, episodes, first_seed)
     agents = {}
     for path in paths:

@@ -90,9 +90,8 @@ def evaluate(scenario: str, name: str, seeds: list[int]) -> dict[str, float]:
     A stochastic policy (MPPI) is seeded with the first episode seed, as ``sweep.py`` seeds it with its first
     held-out seed, so both give the same episodes (MPPI's draws are keyed per episode, batched or not).
     """
-    sc = scenarios.get(scenario)
     env = scenarios.make(scenario)
-    policy = make_policy(name, env.unwrapped.max_current, task=sc.task, seed=seeds[0], env_kwargs=sc.env_kwargs())
+    policy = make_policy(name, env.unwrapped.config, seed=seeds[0])
     runs = [run_episode(env, policy, s) for s in seeds]
     env.close()
     out = {k: statistics.fmean(r[k] for r in runs) for k in runs[0]}

@@ -51,7 +51,7 @@ def compare(path: Path, episodes: int, first_seed: int, agent: TrainedAgent | No
     spec = scenarios.get(scenario)
     kwargs = spec.env_kwargs()
     base_name = agent.config["residual"]
-    base_policy = make_policy(base_name, spec.max_current, task=spec.task)
+    base_policy = make_policy(base_name, spec.config)
     base, _ = evaluate_batched(kwargs, base_policy, episodes, first_seed)
     residual, _ = evaluate_batched(kwargs, agent, episodes, first_seed)
     return {

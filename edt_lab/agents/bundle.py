@@ -410,7 +410,6 @@ def check_scenario_label(config: dict[str, Any], cfg_file: str | Path) -> None:
     ``ValueError`` naming both (and the first differing argument) otherwise: a model must not be reported
     under a scenario it was not trained on.
     """
-    import gymnasium as gym
 
     from edt_gym import scenarios
 
@@ -422,11 +421,10 @@ def check_scenario_label(config: dict[str, Any], cfg_file: str | Path) -> None:
     if label not in scenarios.SCENARIOS:
         raise ValueError(f"{where}: 'scenario' {label!r} is not a known scenario ({', '.join(scenarios.SCENARIOS)})")
     try:
-        saved = gym.make("EDTDoublePendulum-v0", **env_kwargs_from_json(env, where))
-    except (TypeError, ValueError) as e:
+        saved = env_from_json(env, where)
+    except ValueError as e:
         raise ValueError(f"{where}: invalid 'env_kwargs': {e}") from None
-    mine, theirs = env_config_of(saved), env_config_of(scenarios.make(label))
-    saved.close()
+    mine, theirs = saved.to_json(), scenarios.get(label).config.to_json()
     diff = [k for k in sorted(set(mine) | set(theirs)) if mine.get(k) != theirs.get(k)]
     if diff:
         key = diff[0]
@@ -436,96 +434,52 @@ def check_scenario_label(config: dict[str, Any], cfg_file: str | Path) -> None:
         )
 
 
-#: Environment arguments saved only when they differ from the paper's defaults (older configs lack them).
-_OPTIONAL_ENV_KEYS = ("field", "circuit", "random_pole_phase", "angle_error_scale", "rate_error_scale",
-                      "current_cost_weight", "cost_cap")  # fmt: skip
-
-
 def env_config_of(env) -> dict[str, Any]:
     """JSON-friendly resolved arguments of an environment (what a model's config records as ``env_kwargs``).
 
-    ``env``: a built environment, or a mapping of ``EDTDoublePendulum-v0`` keyword arguments (e.g. a scenario's
-    ``env_kwargs()``), resolved as the environment resolves them.  The inverse is :func:`env_kwargs_from_json`.
-
-    The realistic model's ``field`` / ``circuit`` / ``random_pole_phase`` and the reward weights are recorded
-    when they differ from the defaults, so a model trained on ``realistic`` is rebuilt on that plant.
+    ``env``: an :class:`edt_gym.EnvConfig`, a built environment, or a mapping of ``EDTDoublePendulum-v0``
+    keyword arguments (e.g. a scenario's ``env_kwargs()``).  :meth:`edt_gym.EnvConfig.to_json` writes it (the
+    realistic model's ``field`` / ``circuit`` / ``random_pole_phase`` and the reward weights only when they differ
+    from the defaults); the inverse is :func:`env_kwargs_from_json`.
     """
     from collections.abc import Mapping
-    from dataclasses import asdict
 
-    from edt_gym.env import EDTDoublePendulumEnv
+    from edt_gym.config import EnvConfig
 
+    if isinstance(env, EnvConfig):
+        return env.to_json()
     if isinstance(env, Mapping):
-        built = EDTDoublePendulumEnv(**env)
-        try:
-            return env_config_of(built)
-        finally:
-            built.close()
-    u = env.unwrapped
-    cfg: dict[str, Any] = {
-        "task": u.task,
-        "dt": u.dt,
-        "max_current": u.max_current,
-        "initial_state": u.initial_state,
-        "episode_orbits": u.episode_orbits,
-        "params": u.nominal_params.to_dict(),
-        "random_ranges": asdict(u.random_ranges),
-        "param_spread": dict(u.param_spread),
-        "observation_noise": u.observation_noise,
-        "max_substep": u.max_substep,
-    }
-    default = EDTDoublePendulumEnv()
-    for key in _OPTIONAL_ENV_KEYS:
-        value = getattr(u, key)
-        if value != getattr(default, key):
-            cfg[key] = asdict(value) if hasattr(value, "__dataclass_fields__") else value
-    default.close()
-    return json.loads(json.dumps(cfg))  # tuples -> lists, as in a saved config
+        return EnvConfig(**env).to_json()
+    return env.unwrapped.config.to_json()
 
 
-def env_kwargs_from_json(config: Any, where: str) -> dict[str, Any]:
-    """Keyword arguments of ``EDTDoublePendulum-v0`` from a config's ``env_kwargs`` (plain JSON values; the
-    inverse of :func:`env_config_of`; a ``scenario`` label is dropped).
-
-    ``ValueError`` naming ``where`` for a malformed entry.
-    """
-    from edt_gym.physics.params import Circuit, EDTParams, Field
-    from edt_gym.transition import RandomRanges
+def env_from_json(config: Any, where: str):
+    """The :class:`edt_gym.EnvConfig` of a config's ``env_kwargs`` (plain JSON values, validated; a ``scenario``
+    label is dropped).  ``ValueError`` naming ``where`` for a malformed entry."""
+    from edt_gym.config import EnvConfig
 
     if not isinstance(config, dict):
         raise ValueError(f"{where}: env_kwargs must be an object, got {type(config).__name__}")
-    kwargs = {k: v for k, v in config.items() if k != "scenario"}
     try:
-        if isinstance(kwargs.get("params"), dict):
-            kwargs["params"] = EDTParams(**kwargs["params"])
-        if isinstance(kwargs.get("random_ranges"), dict):
-            rr = {k: tuple(v) if isinstance(v, list) else v for k, v in kwargs["random_ranges"].items()}
-            kwargs["random_ranges"] = RandomRanges(**rr)
-        if isinstance(kwargs.get("field"), dict):
-            kwargs["field"] = Field(**kwargs["field"])
-        if isinstance(kwargs.get("circuit"), dict):
-            kwargs["circuit"] = Circuit(**kwargs["circuit"])
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"{where}: bad env_kwargs: {e}") from None
-    return kwargs
+        return EnvConfig.from_json(config, where="env_kwargs")
+    except ValueError as e:
+        raise ValueError(f"{where}: bad {e}") from None
+
+
+def env_kwargs_from_json(config: Any, where: str) -> dict[str, Any]:
+    """Keyword arguments of ``EDTDoublePendulum-v0`` from a config's ``env_kwargs``: those of
+    :func:`env_from_json` (the inverse of :func:`env_config_of`)."""
+    return env_from_json(config, where).to_kwargs()
 
 
 def agent_spaces(config: dict[str, Any]):
     """Observation and action spaces of the agent's network, rebuilt from the config (env task, observe_base)."""
     from gymnasium import spaces
 
-    from edt_gym.observation import observation_bounds
     from edt_gym.wrappers import with_base_action_space
 
-    env_kwargs = config["env_kwargs"]
-    if any(key in env_kwargs for key in ("field", "circuit", "random_pole_phase")):
-        # the realistic model's observation carries extra entries: take the space from the env itself
-        from edt_gym.env import EDTDoublePendulumEnv
-
-        obs_space = EDTDoublePendulumEnv(**env_kwargs_from_json(env_kwargs, "config")).observation_space
-    else:
-        low, high = observation_bounds(env_kwargs["task"] == "track")
-        obs_space = spaces.Box(low, high, dtype=np.float32)
+    compiled = env_from_json(config["env_kwargs"], "config").transition_config()
+    obs_space = spaces.Box(compiled.low, compiled.high, dtype=np.float32)  # the env's own observation space
     if config["residual"] != "none" and config["observe_base"]:
         obs_space = with_base_action_space(obs_space)
     return obs_space, spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)

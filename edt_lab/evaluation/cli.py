@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from baselines.registry import POLICIES, get_policy_spec, make_policy, policy_options
+from edt_gym.config import EnvConfig
 from edt_lab._cli import ArgumentParser, UserError, run_command, yaml_value
 from edt_lab.evaluation.metrics import SUMMARY_KEYS
 from edt_lab.evaluation.paper import (
@@ -237,19 +238,13 @@ def env_kwargs_from_config(config: dict[str, Any], source: str) -> dict[str, Any
 def _probe(env_kwargs: dict[str, Any], source: str) -> dict[str, Any]:
     """The resolved config of the environment of ``env_kwargs``, with its observation length under
     ``"observation_size"`` (not an environment argument: popped by the caller before comparing configs)."""
-    import gymnasium as gym
-
-    import edt_gym  # noqa: F401  (registers the environment)
 
     try:
-        env = gym.make("EDTDoublePendulum-v0", **env_kwargs)
+        config = EnvConfig(**env_kwargs)
     except (TypeError, ValueError) as e:
         raise CLIError(f"{source}: invalid environment arguments: {e}") from None
-    from edt_lab.agents.bundle import env_config_of
-
-    cfg = env_config_of(env)
-    cfg["observation_size"] = int(env.observation_space.shape[0])
-    env.close()
+    cfg = config.to_json()
+    cfg["observation_size"] = int(config.transition_config().low.shape[0])
     return cfg
 
 
@@ -489,9 +484,7 @@ def command_env(args, console) -> dict[str, Any]:
             raise CLIError(f"policy {name!r} needs --task track (it follows the reference model)")
         try:
             opts = options.get(name, {})
-            policies[name] = make_policy(
-                name, resolved["max_current"], task=task, seed=args.seed, env_kwargs=env_kwargs, **opts
-            )
+            policies[name] = make_policy(name, EnvConfig(**env_kwargs), seed=args.seed, **opts)
         except (TypeError, ValueError, OverflowError) as e:
             raise CLIError(f"policy {name!r}: {e}") from None
 

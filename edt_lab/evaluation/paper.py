@@ -82,7 +82,7 @@ def run_paper_sampled(kind: str, orbits: float, dt: float | None = None) -> dict
     if dt is not None:
         kwargs["dt"] = dt
     env = gym.make("EDTDoublePendulum-v0", **kwargs)
-    policy = make_policy(kind, env.unwrapped.max_current, task=task, seed=0)
+    policy = make_policy(kind, env.unwrapped.config, seed=0)
     m = run_episode(env, policy, 0)
     trace = dict(m.trace)
     # the current in force from each sample onward (the trace's u[k] is the one applied up to sample k)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import inspect
 import json
 import os
 import time
@@ -173,14 +172,16 @@ def baseline_names(task: str, include_mppi: bool, realistic: bool = False) -> li
 def make_baseline(
     name: str, env_kwargs: dict[str, Any], max_current: float, task: str, seed: int, options: dict[str, Any]
 ):
-    """The registry's policy ``name`` for the env of ``env_kwargs``; bad ``options`` are a SweepError."""
-    from baselines.registry import get_policy_spec, make_policy
+    """The registry's policy ``name`` for the env of ``env_kwargs`` (its config: MPPI plans on it, the
+    field-informed laws read its field); bad ``options`` are a SweepError."""
+    from baselines.registry import make_policy
+    from edt_gym.config import EnvConfig
 
-    options = dict(options)
-    if "env_kwargs" in inspect.signature(get_policy_spec(name).factory).parameters:
-        options["env_kwargs"] = dict(env_kwargs)  # e.g. MPPI plans with the evaluated env's settings
     try:
-        return make_policy(name, max_current, task=task, seed=seed, **options)
+        config = EnvConfig(**env_kwargs)
+        if config.max_current != max_current or config.task != task:
+            raise ValueError(f"max_current {max_current!r} / task {task!r} differ from the evaluated environment's")
+        return make_policy(name, config, seed=seed, **options)
     except (TypeError, ValueError) as e:
         raise SweepError(f"policy {name!r}: {e}") from None
 

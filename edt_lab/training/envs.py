@@ -63,7 +63,7 @@ def wrap_env(
 
     if residual != "none":
         u = env.unwrapped
-        base = make_policy(residual, u.max_current, task=u.task)
+        base = make_policy(residual, u.config)
         env = ResidualWrapper(env, base, residual_scale, observe_base)
     if monitor:
         from stable_baselines3.common.monitor import Monitor
@@ -121,9 +121,9 @@ def make_native_vec(scenario: Any, residual: str, hp: dict[str, Any], n_envs: in
     from baselines.registry import make_policy
     from edt_gym.sb3_vec_env import EDTVecEnv, ResidualVecEnv
 
-    venv = EDTVecEnv(n_envs, **scenario.env_kwargs())
+    venv = EDTVecEnv(n_envs, scenario.config)
     if residual != "none":
-        base = make_policy(residual, venv.venv.max_current, task=scenario.task)
+        base = make_policy(residual, scenario.config)
         venv = ResidualVecEnv(venv, base, hp["residual_scale"], hp["observe_base"])
     venv = VecScaleReward(VecMonitor(venv), reward_scale)  # always, so train and eval envs have one type
     venv.seed(seed)
