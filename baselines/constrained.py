@@ -131,7 +131,7 @@ class _FieldInformed:
         """The controller's model with the field and circuit it knows: its affine(x, t) carries kappa(t)."""
         model = self.model  # type: ignore[has-type]
         self.model = EDTModel(model.params, field, circuit, reference_radius=model.reference_radius, profile=profile)
-        self.electric = self.model.electric
+        self.electric = self.model.circuit_model
 
     @property
     def field(self) -> Field:

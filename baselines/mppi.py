@@ -65,7 +65,6 @@ from baselines.model_following import ModelFollowingController
 from edt_gym import transition as _task
 from edt_gym.env import EDTDoublePendulumEnv
 from edt_gym.observation import DecodedObservation, decode_observation
-from edt_gym.physics.circuit import field_terms, pack_field
 from edt_gym.physics.kernel import pack_params
 from edt_gym.physics.params import EARTH_ROTATION_RATE
 
@@ -204,7 +203,7 @@ class MPPIPolicy:
                 f"{MAX_ROWS_PER_DECISION:,}: lower samples, horizon or iterations"
             )
         n_obs = env.observation_space.shape[0]
-        row = _task.make_transition_state(1, n_obs, env.model.packed_params, pack_field(env.field))
+        row = _task.make_transition_state(1, n_obs, env.model.packed_params)
         #: Bytes of the planner's arrays per episode of a batch (module docstring, "Bounds").
         self.bytes_per_episode = self.samples * (4 * self.horizon * 2 * 8 + sum(a.nbytes for a in row))
         if self.bytes_per_episode > MAX_MEMORY_BYTES:
@@ -248,7 +247,6 @@ class MPPIPolicy:
         self.episode_steps = env.max_episode_steps
         self.n_obs = env.observation_space.shape[0]
         self._nominal_prm = env.model.packed_params.copy()
-        self._nominal_fld = pack_field(env.field)
         self._batch = -1
         self.reset()
 
@@ -288,7 +286,7 @@ class MPPIPolicy:
         self._rngs: list[np.random.Generator | None] = [None] * b
         self._kernel = _task.transition_batch_parallel if self.parallel else _task.transition_batch
         self._cfg = self._env.transition_config._replace(max_steps=self.episode_steps)
-        self._st = _task.make_transition_state(n, self.n_obs, self._nominal_prm, self._nominal_fld)
+        self._st = _task.make_transition_state(n, self.n_obs, self._nominal_prm)
 
     def _start_row(self, i: int, obs_row: np.ndarray) -> None:
         self._plans[i] = 0.0
@@ -320,8 +318,7 @@ class MPPIPolicy:
         base = self._env.nominal_params.as_array()
         for i, (ph, t) in enumerate(zip(phase, self._count * self.dt, strict=True)):
             f = field.replace(pole_phase=field.node + float(ph) - EARTH_ROTATION_RATE * float(t))
-            st.prm[i * k : (i + 1) * k] = pack_params(base, field_terms(f))
-            st.fld[i * k : (i + 1) * k] = pack_field(f)
+            st.prm[i * k : (i + 1) * k] = pack_params(base, f)
 
     def _costs(self, x0: np.ndarray, xm0: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Horizon costs (B, K) of candidate sequences v (B, K, H, 2) from states x0 (B, 8), xm0 (B, 4)."""
@@ -332,7 +329,7 @@ class MPPIPolicy:
         st.xm[:] = np.repeat(xm0, k, axis=0)
         st.t[:] = np.repeat(self._count * self.dt, k)
         st.steps[:] = np.repeat(self._count, k)
-        if cfg.circuit or cfg.obs_phase:
+        if cfg.has_circuit or cfg.obs_phase:
             _task.refresh_rows(cfg, st)  # the feasible currents of the first step, at the start states
         left = np.repeat(self.episode_steps - self._count, k)  # steps the episode has left (>= 1 while it runs)
         active = np.ones(n, dtype=np.bool_)

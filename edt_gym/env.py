@@ -140,7 +140,7 @@ gymnasium.make("EDTDoublePendulum-v0", task="stabilize", dt=30.0, max_current=10
 - `param_spread`: {field: relative half-width in [0, 1)}; each episode draws the
   plant's field as nominal * (1 + U(+-half-width)) from the episode seed (model
   mismatch); nominal * (1 +- half-width) must stay inside the field's range of
-  :data:`edt_gym.physics.params.FIELD_BOUNDS`.
+  :data:`edt_gym.physics.params.PARAM_BOUNDS`.
 - `observation_noise`: standard deviation of observation noise (observation units), >= 0.
 - `max_substep`: largest RK4 step inside a control interval, s, in (0, 10], with at
   most `MAX_SUBSTEPS` = 10 000 RK4 steps per control interval (ceil(dt / max_substep);
@@ -212,9 +212,9 @@ from edt_gym.observation import (
     encode_observation,
 )
 from edt_gym.physics import kernel
-from edt_gym.physics.circuit import field_factor_rows, field_terms, load_electron_density, pack_field
+from edt_gym.physics.circuit import load_electron_density
 from edt_gym.physics.model import REFERENCE_RADIUS, EDTModel
-from edt_gym.physics.params import FIELD_BOUNDS, Circuit, EDTParams, Field, plant_arguments
+from edt_gym.physics.params import PARAM_BOUNDS, Circuit, EDTParams, Field, plant_arguments
 from edt_gym.physics.validation import action_array, real, seed_value
 
 __all__ = ["DEFAULT_MAX_CURRENT", "NOMINAL_PERIOD", "TASKS", "EDTDoublePendulumEnv", "episode_steps"]
@@ -254,7 +254,7 @@ def _check_param_spread(param_spread: Mapping[str, float] | None, params: EDTPar
         if key not in names:
             raise ValueError(f"param_spread names unknown EDTParams field {key!r}; fields are {names}")
         w = real(f"param_spread[{key!r}]", value, ge=0.0, lt=1.0, why="a relative half-width")
-        low, high = FIELD_BOUNDS[key]
+        low, high = PARAM_BOUNDS[key]
         nominal = getattr(params, key)
         if nominal * (1.0 - w) < low or nominal * (1.0 + w) > high:
             raise ValueError(
@@ -358,9 +358,7 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
         # state and outputs as one-row batches: the step runs the vector environment's kernel with N = 1
-        self._state = _task.make_transition_state(
-            1, low.shape[0], kernel.pack_params(params.as_array(), field_terms(field)), pack_field(field)
-        )
+        self._state = _task.make_transition_state(1, low.shape[0], kernel.pack_params(params.as_array(), field))
         st = self._state
         self._x, self._xm, self._t, self._steps, self._obs = st.x, st.xm, st.t, st.steps, st.obs
         self._currents, self._codes, self._clipped = st.currents, st.status, st.clipped
@@ -512,7 +510,6 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
     def _set_params(self, params: EDTParams, field: Field) -> None:
         self.model = EDTModel(params, field, self.circuit, profile=self._profile)
         self._state.prm[0] = self.model.packed_params
-        self._state.fld[0] = self.model.electric.packed_field
         self._prm = self._state.prm
 
     @staticmethod
@@ -565,6 +562,6 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
             info["current_bounds"] = st.bounds[0].reshape(2, 2).copy()
         if self.field.kappa_varies or self.random_pole_phase:
             kappa = np.empty(1)
-            field_factor_rows(self._t, self._state.fld, kappa)
+            kernel.field_factor_rows(self._t, self._state.prm, kappa)
             info["field_factor"] = float(kappa[0])
         return info

@@ -36,7 +36,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from edt_gym.physics import layout as L
+from edt_gym.physics import layout
 from edt_gym.physics.kernel import sincos
 
 __all__ = [
@@ -127,8 +127,9 @@ def encode_row(obs, i, x0, x1, x2, x3, x4, x5, x6, x7, m0, m1, m2, m3, tracking,
 def encode_observation(x, xm, tracking, low, high, out):
     """Write the observation of plant state ``x`` (8,) and reference ``xm`` (4,) into ``out`` (float32)."""
     encode_row(
-        out.reshape((1, out.shape[0])), 0, x[L.RC], x[L.ETA], x[L.THETA1], x[L.THETA2], x[L.DRC], x[L.DETA],
-        x[L.DTHETA1], x[L.DTHETA2], xm[L.THETAM1], xm[L.THETAM2], xm[L.DTHETAM1], xm[L.DTHETAM2], tracking, low, high,
+        out.reshape((1, out.shape[0])), 0, x[layout.RC], x[layout.ETA], x[layout.THETA1], x[layout.THETA2],
+        x[layout.DRC], x[layout.DETA], x[layout.DTHETA1], x[layout.DTHETA2], xm[layout.THETAM1], xm[layout.THETAM2],
+        xm[layout.DTHETAM1], xm[layout.DTHETAM2], tracking, low, high,
     )  # fmt: skip
 
 
@@ -178,22 +179,22 @@ def decode_observation(obs: np.ndarray) -> DecodedObservation:
     base, has_bounds, has_phase = _layout(o.shape[-1])
     single = o.ndim == 1
     o = o.reshape(-1, o.shape[-1])
-    x = np.empty((o.shape[0], L.N_STATE))
-    x[:, L.RC] = (o[:, 0] + 1.0) * R_SCALE
-    x[:, L.ETA] = np.arctan2(o[:, 3], o[:, 2])
-    x[:, L.THETA1] = np.mod(np.arctan2(o[:, 6], o[:, 5]), 2.0 * np.pi)
-    x[:, L.THETA2] = np.arctan2(o[:, 8], o[:, 7])
-    x[:, L.DRC] = o[:, 1] * R_SCALE * RATE_SCALE
-    x[:, L.DETA] = o[:, 4] * RATE_SCALE
-    x[:, L.DTHETA1] = o[:, 9] * RATE_SCALE
-    x[:, L.DTHETA2] = o[:, 10] * RATE_SCALE
+    x = np.empty((o.shape[0], layout.N_STATE))
+    x[:, layout.RC] = (o[:, 0] + 1.0) * R_SCALE
+    x[:, layout.ETA] = np.arctan2(o[:, 3], o[:, 2])
+    x[:, layout.THETA1] = np.mod(np.arctan2(o[:, 6], o[:, 5]), 2.0 * np.pi)
+    x[:, layout.THETA2] = np.arctan2(o[:, 8], o[:, 7])
+    x[:, layout.DRC] = o[:, 1] * R_SCALE * RATE_SCALE
+    x[:, layout.DETA] = o[:, 4] * RATE_SCALE
+    x[:, layout.DTHETA1] = o[:, 9] * RATE_SCALE
+    x[:, layout.DTHETA2] = o[:, 10] * RATE_SCALE
     xm = None
     if base == OBS_SIZE_TRACK:
-        xm = np.empty((o.shape[0], L.N_REFERENCE))
-        xm[:, L.THETAM1] = np.mod(np.arctan2(o[:, 12], o[:, 11]), 2.0 * np.pi)
-        xm[:, L.THETAM2] = np.arctan2(o[:, 14], o[:, 13])
-        xm[:, L.DTHETAM1] = o[:, 15] * RATE_SCALE
-        xm[:, L.DTHETAM2] = o[:, 16] * RATE_SCALE
+        xm = np.empty((o.shape[0], layout.N_REFERENCE))
+        xm[:, layout.THETAM1] = np.mod(np.arctan2(o[:, 12], o[:, 11]), 2.0 * np.pi)
+        xm[:, layout.THETAM2] = np.arctan2(o[:, 14], o[:, 13])
+        xm[:, layout.DTHETAM1] = o[:, 15] * RATE_SCALE
+        xm[:, layout.DTHETAM2] = o[:, 16] * RATE_SCALE
     k = base
     bounds = phase = None
     if has_bounds:

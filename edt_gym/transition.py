@@ -31,9 +31,8 @@ from numba.core import types as nb_types
 from numba.extending import overload
 
 from edt_gym.observation import RATE_SCALE, encode_row, observation_bounds
-from edt_gym.physics import circuit as C
-from edt_gym.physics import kernel
-from edt_gym.physics import layout as L
+from edt_gym.physics import circuit, kernel, layout
+from edt_gym.physics.circuit import DensityProfile, pack_circuit
 from edt_gym.physics.model import REFERENCE_RADIUS, orbit_state
 from edt_gym.physics.params import Circuit, Field
 from edt_gym.physics.validation import real
@@ -89,7 +88,7 @@ def _wrap(a):
 @nb.njit(cache=True, nogil=True)
 def min_radius(rc, th1, th2, prm):
     """Smallest distance (m) of the three satellites from Earth's centre (local frame, docs/model.md positions)."""
-    m0, m1, m2, l1, l2 = prm[L.P_M0], prm[L.P_M1], prm[L.P_M2], prm[L.P_L1], prm[L.P_L2]
+    m0, m1, m2, l1, l2 = prm[layout.P_M0], prm[layout.P_M1], prm[layout.P_M2], prm[layout.P_L1], prm[layout.P_L2]
     mt = m0 + m1 + m2
     s1, c1 = kernel.sincos(th1)
     s2, c2 = kernel.sincos(th1 + th2)
@@ -164,7 +163,7 @@ def _capped_terms(ca, cr, ci, cost, cap):
 @nb.njit(cache=True, nogil=True)
 def status(rc, th1, th2, dth1, dth2, prm):
     """Termination status code of a plant state: STATUS_OK, _TUMBLING, _CRASH or _ESCAPE."""
-    if not (min_radius(rc, th1, th2, prm) > prm[L.P_EARTH_RADIUS]):  # also catches NaN
+    if not (min_radius(rc, th1, th2, prm) > prm[layout.P_EARTH_RADIUS]):  # also catches NaN
         return STATUS_CRASH
     if rc > ESCAPE_RADIUS:
         return STATUS_ESCAPE
@@ -221,8 +220,8 @@ class TransitionConfig(NamedTuple):
     rate_error_scale: float  # rad/s, rate error of unit cost
     current_cost_weight: float  # weight of the ohmic term
     cost_cap: float  # per-step cost cap
-    circuit: bool  # E2/E3 (docs/model.md): currents projected onto the feasible intervals, supply power as cost
-    circ: np.ndarray  # (C.N_CIRCUIT,) packed circuit (edt_gym.physics.circuit.pack_circuit)
+    has_circuit: bool  # E2/E3 (docs/model.md): currents projected onto the feasible intervals, supply power as cost
+    packed_circuit: np.ndarray  # (circuit.N_CIRCUIT,) packed circuit (edt_gym.physics.circuit.pack_circuit)
     density_altitude: np.ndarray  # (K,) m, E3's electron-density table
     density_log: np.ndarray  # (K,) ln(N_e / m^-3)
     n_base: int  # observation entries before the extras
@@ -243,7 +242,7 @@ def make_transition_config(
     cost_cap: float = COST_CAP,
     circuit: Circuit | None = None,
     field_varies: bool = False,
-    profile: C.DensityProfile | None = None,
+    profile: DensityProfile | None = None,
 ) -> TransitionConfig:
     """The one place the transition's constants are derived (the arguments validated by the caller).
 
@@ -267,7 +266,7 @@ def make_transition_config(
     if n_extra:
         low = np.concatenate([low, np.full(n_extra, -1.0, dtype=np.float32)])
         high = np.concatenate([high, np.full(n_extra, 1.0, dtype=np.float32)])
-    circ, alt, log_ne = C.pack_circuit(circuit, profile)
+    circ, alt, log_ne = pack_circuit(circuit, profile)
     return TransitionConfig(
         bool(tracking), float(max_current), float(reference_radius), dt / nsub, int(nsub), float(dt),
         dt / DT_REF, int(max_steps), low, high, float(angle_error_scale), float(rate_error_scale),
@@ -284,8 +283,8 @@ class TransitionState(NamedTuple):
     Outputs of the last step: ``obs`` (N, n_obs) float32, ``currents`` (N, 2) A, ``status`` (N,)
     int64 (STATUS_*), ``clipped`` (N,) bool, ``reward`` (N,), ``terminated`` (N,), ``truncated`` (N,),
     ``reward_terms`` (N, 4) (REWARD_TERMS; each row sums to the reward up to rounding).
-    The realistic model (docs/model.md E1-E3): ``fld`` (N, N_FIELD) each row's packed field
-    (:func:`edt_gym.physics.circuit.pack_field`); at the row's current state and time ``emf`` (N, 2) V and
+    The realistic model (docs/model.md E1-E3; the field is in ``prm``'s field entries,
+    :func:`edt_gym.physics.field.pack_field`): at the row's current state and time ``emf`` (N, 2) V and
     ``bounds`` (N, 4) = lo1, hi1, lo2, hi2 A (the feasible currents of the next step; with a circuit,
     else 0 and +-max_current); of the last step ``command`` (N, 2) the commanded currents (A, before
     the projection onto the bounds; ``currents`` are the applied ones) and ``power`` (N, 2) the
@@ -307,39 +306,36 @@ class TransitionState(NamedTuple):
     reward_terms: np.ndarray
     # the realistic model's rows; the empty defaults serve a transition without field phase and circuit
     # (checked by transition_batch), so that a caller building the bundle by hand for the paper's model works
-    fld: np.ndarray = np.zeros((0, C.N_FIELD))
     emf: np.ndarray = np.zeros((0, 2))
     bounds: np.ndarray = np.zeros((0, 4))
-    command: np.ndarray = np.zeros((0, L.N_CURRENT))
+    command: np.ndarray = np.zeros((0, layout.N_CURRENT))
     power: np.ndarray = np.zeros((0, 2))
 
 
-def make_transition_state(n: int, n_obs: int, prm: np.ndarray, fld: np.ndarray | None = None) -> TransitionState:
-    """Zeroed arrays for ``n`` rows with ``n_obs`` observation entries, every row's parameters ``prm`` (N_PACKED,)
-    and packed field ``fld`` (N_FIELD,) (default: the paper's)."""
-    if fld is None:
-        fld = C.pack_field(Field())
+def make_transition_state(n: int, n_obs: int, prm: np.ndarray) -> TransitionState:
+    """Zeroed arrays for ``n`` rows with ``n_obs`` observation entries, every row's packed parameters ``prm``
+    (N_PACKED,; their field entries included: edt_gym.physics.kernel.pack_params)."""
     return TransitionState(
-        np.zeros((n, L.N_STATE)), np.zeros((n, L.N_REFERENCE)), np.zeros(n), np.zeros(n, dtype=np.int64),
+        np.zeros((n, layout.N_STATE)), np.zeros((n, layout.N_REFERENCE)), np.zeros(n), np.zeros(n, dtype=np.int64),
         np.tile(np.asarray(prm, dtype=np.float64), (n, 1)), np.zeros((n, n_obs), dtype=np.float32),
-        np.zeros((n, L.N_CURRENT)), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.bool_), np.zeros(n),
+        np.zeros((n, layout.N_CURRENT)), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.bool_), np.zeros(n),
         np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_), np.zeros((n, len(REWARD_TERMS))),
-        np.tile(np.asarray(fld, dtype=np.float64), (n, 1)), np.zeros((n, 2)), np.zeros((n, 4)),
-        np.zeros((n, L.N_CURRENT)), np.zeros((n, 2)),
+        np.zeros((n, 2)), np.zeros((n, 4)), np.zeros((n, layout.N_CURRENT)), np.zeros((n, 2)),
     )  # fmt: skip
 
 
 # Field indices of the bundles in the compiled code, which receives them as plain tuples (see transition_batch).
 (
-    C_TRACKING, C_MAX_CURRENT, C_REFERENCE_RADIUS, C_H, C_NSUB, C_DT, C_DT_SCALE, C_MAX_STEPS, C_LOW, C_HIGH,
-    C_ANGLE_ERROR_SCALE, C_RATE_ERROR_SCALE, C_CURRENT_COST_WEIGHT, C_COST_CAP,
-    C_CIRCUIT, C_CIRC, C_DENSITY_ALTITUDE, C_DENSITY_LOG, C_N_BASE, C_OBS_BOUNDS, C_OBS_PHASE,
+    CFG_TRACKING, CFG_MAX_CURRENT, CFG_REFERENCE_RADIUS, CFG_H, CFG_NSUB, CFG_DT, CFG_DT_SCALE, CFG_MAX_STEPS,
+    CFG_LOW, CFG_HIGH, CFG_ANGLE_ERROR_SCALE, CFG_RATE_ERROR_SCALE, CFG_CURRENT_COST_WEIGHT, CFG_COST_CAP,
+    CFG_HAS_CIRCUIT, CFG_PACKED_CIRCUIT, CFG_DENSITY_ALTITUDE, CFG_DENSITY_LOG, CFG_N_BASE, CFG_OBS_BOUNDS,
+    CFG_OBS_PHASE,
 ) = range(len(TransitionConfig._fields))  # fmt: skip
 (
     S_X, S_XM, S_T, S_STEPS, S_PRM, S_OBS, S_CURRENTS, S_STATUS, S_CLIPPED, S_REWARD, S_TERMINATED, S_TRUNCATED,
-    S_REWARD_TERMS, S_FLD, S_EMF, S_BOUNDS, S_COMMAND, S_POWER,
+    S_REWARD_TERMS, S_EMF, S_BOUNDS, S_COMMAND, S_POWER,
 ) = range(len(TransitionState._fields))  # fmt: skip
-for _prefix, _bundle in (("C", TransitionConfig), ("S", TransitionState)):
+for _prefix, _bundle in (("CFG", TransitionConfig), ("S", TransitionState)):
     for _k, _field in enumerate(_bundle._fields):
         if globals()[f"{_prefix}_{_field.upper()}"] != _k:  # pragma: no cover (a field added without its index)
             raise ImportError(f"edt_gym.transition: {_prefix}_{_field.upper()} does not match {_bundle.__name__}")
@@ -355,13 +351,12 @@ def _refresh_row(cfg, st, j):
     the ``n_base`` observation entries: the bounds / max_current (with a circuit), and cos, sin of the
     field phase a(t) - node (when kappa varies).
     """
-    x, p, bounds, imax = st[S_X], st[S_PRM], st[S_BOUNDS], cfg[C_MAX_CURRENT]
-    if cfg[C_CIRCUIT]:
-        e1, e2, lo1, hi1, lo2, hi2 = C.circuit_row(
-            x[j, L.RC], x[j, L.ETA], x[j, L.THETA1], x[j, L.THETA2], x[j, L.DRC], x[j, L.DETA], x[j, L.DTHETA1],
-            x[j, L.DTHETA2], st[S_T][j], p[j, L.P_M0], p[j, L.P_M1], p[j, L.P_M2], p[j, L.P_L1], p[j, L.P_L2],
-            p[j, L.P_MU_M], p[j, L.P_EARTH_RADIUS], st[S_FLD], j, cfg[C_CIRC], cfg[C_DENSITY_ALTITUDE],
-            cfg[C_DENSITY_LOG], imax,
+    x, p, bounds, imax = st[S_X], st[S_PRM], st[S_BOUNDS], cfg[CFG_MAX_CURRENT]
+    if cfg[CFG_HAS_CIRCUIT]:
+        e1, e2, lo1, hi1, lo2, hi2 = circuit.circuit_row(
+            x[j, layout.RC], x[j, layout.ETA], x[j, layout.THETA1], x[j, layout.THETA2], x[j, layout.DRC],
+            x[j, layout.DETA], x[j, layout.DTHETA1], x[j, layout.DTHETA2], st[S_T][j], p, j,
+            cfg[CFG_PACKED_CIRCUIT], cfg[CFG_DENSITY_ALTITUDE], cfg[CFG_DENSITY_LOG], imax,
         )  # fmt: skip
         st[S_EMF][j, 0] = e1
         st[S_EMF][j, 1] = e2
@@ -369,14 +364,13 @@ def _refresh_row(cfg, st, j):
     else:
         bounds[j, 0], bounds[j, 1], bounds[j, 2], bounds[j, 3] = -imax, imax, -imax, imax
     obs = st[S_OBS]
-    k = cfg[C_N_BASE]
-    if cfg[C_OBS_BOUNDS]:
+    k = cfg[CFG_N_BASE]
+    if cfg[CFG_OBS_BOUNDS]:
         for r in range(4):
             obs[j, k + r] = bounds[j, r] / imax
         k += 4
-    if cfg[C_OBS_PHASE]:
-        fld = st[S_FLD]
-        s, c = kernel.sincos(fld[j, C.F_PHASE0] + fld[j, C.F_OMEGA] * st[S_T][j])
+    if cfg[CFG_OBS_PHASE]:
+        s, c = kernel.sincos(p[j, layout.P_FIELD_PHASE0] + p[j, layout.P_OMEGA_E] * st[S_T][j])
         obs[j, k] = c
         obs[j, k + 1] = s
 
@@ -402,7 +396,7 @@ def refresh_rows(cfg: TransitionConfig, st: TransitionState) -> None:
 @nb.njit(cache=True, nogil=True, inline="always")
 def _applied_currents(cfg, st, j, i1, i2):
     """The commanded currents i1, i2 (A) projected onto row ``j``'s feasible intervals (with a circuit)."""
-    if cfg[C_CIRCUIT]:
+    if cfg[CFG_HAS_CIRCUIT]:
         b = st[S_BOUNDS]
         i1 = min(max(i1, b[j, 0]), b[j, 1])
         i2 = min(max(i2, b[j, 2]), b[j, 3])
@@ -420,7 +414,7 @@ def _transition_block(b0, w, cfg, st, actions, active):
     loop, which runs the same compiled row functions and :func:`edt_gym.physics.kernel.rk4_single`, as the
     short last block here does.
     ``cfg``, ``st``: a :class:`TransitionConfig` and a :class:`TransitionState` as plain tuples
-    (fields read as ``cfg[C_<FIELD>]``, ``st[S_<FIELD>]``); st's x, xm, t and steps are advanced in
+    (fields read as ``cfg[CFG_<FIELD>]``, ``st[S_<FIELD>]``); st's x, xm, t and steps are advanced in
     place for the active rows; the others are left untouched and get reward 0, not
     terminated, not truncated.  actions (N, 2): normalised, finite (checked by the caller), held over
     the interval; active (N,) bool.  Rows are read and written by index -- no array views -- so that
@@ -433,9 +427,9 @@ def _transition_block(b0, w, cfg, st, actions, active):
         lanes, count = 1, st[S_X].shape[0] - b0
     for k in range(count):
         _load_rows(b0 + k, lanes, w, cfg, st, actions)
-        kernel.integrate(w, lanes, cfg[C_H], cfg[C_NSUB])
-        if cfg[C_TRACKING]:
-            kernel.integrate_reference(w, lanes, cfg[C_REFERENCE_RADIUS], cfg[C_H], cfg[C_NSUB])
+        kernel.integrate(w, lanes, cfg[CFG_H], cfg[CFG_NSUB])
+        if cfg[CFG_TRACKING]:
+            kernel.integrate_reference(w, lanes, cfg[CFG_REFERENCE_RADIUS], cfg[CFG_H], cfg[CFG_NSUB])
         _finish_rows(b0 + k, lanes, w, cfg, st, actions, active)
 
 
@@ -456,9 +450,9 @@ def _rows_transition(tracking: bool):
         actions = _as_float64(actions)
         for j in range(st[S_X].shape[0]):
             _load_rows(j, lanes, w, cfg, st, actions)
-            kernel.rk4_single(w, cfg[C_H], cfg[C_NSUB])
+            kernel.rk4_single(w, cfg[CFG_H], cfg[CFG_NSUB])
             if tracking:
-                kernel.rk4_reference_single(w, cfg[C_REFERENCE_RADIUS], cfg[C_H], cfg[C_NSUB])
+                kernel.rk4_reference_single(w, cfg[CFG_REFERENCE_RADIUS], cfg[CFG_H], cfg[CFG_NSUB])
             _finish_rows(j, lanes, w, cfg, st, actions, active)
 
     return transition_rows
@@ -473,11 +467,11 @@ def _load_rows(b0, lanes, w, cfg, st, actions):
     """Lanes ``0 .. lanes - 1`` of block ``w`` from rows ``b0 ..``: state, parameters, applied currents, time(s)."""
     for i in range(lanes):
         j = b0 + i
-        c1, c2, _clip = action_to_currents(actions[j, 0], actions[j, 1], cfg[C_MAX_CURRENT])
+        c1, c2, _clip = action_to_currents(actions[j, 0], actions[j, 1], cfg[CFG_MAX_CURRENT])
         i1, i2 = _applied_currents(cfg, st, j, c1, c2)
         kernel.load_lane(w, lanes, i, st[S_X], j, st[S_PRM], i1, i2, st[S_T][j])
-        if cfg[C_TRACKING]:
-            for r in range(L.N_REFERENCE):
+        if cfg[CFG_TRACKING]:
+            for r in range(layout.N_REFERENCE):
                 w[(kernel.ROW_M + r) * lanes + i] = st[S_XM][j, r]
             w[kernel.ROW_T * lanes + i] = st[S_T][j]
 
@@ -515,51 +509,54 @@ def _finish_row(j, lanes, i, w, cfg, st, actions, active):
     q0, q1, q2, q3 = w[o], w[o + lanes], w[o + 2 * lanes], w[o + 3 * lanes]
     v0, v1, v2, v3 = w[o + 4 * lanes], w[o + 5 * lanes], w[o + 6 * lanes], w[o + 7 * lanes]
     finite = _finite4(q0, q1, q2, q3) and _finite4(v0, v1, v2, v3)
-    if cfg[C_TRACKING]:
+    if cfg[CFG_TRACKING]:
         o = kernel.ROW_M * lanes + i
         m0, m1, m2, m3 = w[o], w[o + lanes], w[o + 2 * lanes], w[o + 3 * lanes]
         finite = finite and _finite4(m0, m1, m2, m3)
     else:
-        m0, m1, m2, m3 = xms[j, L.THETAM1], xms[j, L.THETAM2], xms[j, L.DTHETAM1], xms[j, L.DTHETAM2]
-    c1, c2, clip = action_to_currents(actions[j, 0], actions[j, 1], cfg[C_MAX_CURRENT])
+        m0, m1 = xms[j, layout.THETAM1], xms[j, layout.THETAM2]
+        m2, m3 = xms[j, layout.DTHETAM1], xms[j, layout.DTHETAM2]
+    c1, c2, clip = action_to_currents(actions[j, 0], actions[j, 1], cfg[CFG_MAX_CURRENT])
     i1, i2 = _applied_currents(cfg, st, j, c1, c2)
-    st[S_CURRENTS][j, L.I1] = i1
-    st[S_CURRENTS][j, L.I2] = i2
+    st[S_CURRENTS][j, layout.I1] = i1
+    st[S_CURRENTS][j, layout.I2] = i2
     st[S_CLIPPED][j] = clip
     # the cost's actuation: the currents (ohmic loss), or with a circuit the supplies' power as equivalent
     # currents sqrt(max(P_k, 0) / R_k) (the supply's energy over the step; the EMF of the step's start)
     a1, a2 = i1, i2
-    if cfg[C_CIRCUIT]:
-        st[S_COMMAND][j, L.I1] = c1
-        st[S_COMMAND][j, L.I2] = c2
-        circ, prm, emf = cfg[C_CIRC], st[S_PRM], st[S_EMF]
-        r1 = circ[C.C_RESISTIVITY] * prm[j, L.P_L1] / circ[C.C_AREA]
-        r2 = circ[C.C_RESISTIVITY] * prm[j, L.P_L2] / circ[C.C_AREA]
+    if cfg[CFG_HAS_CIRCUIT]:
+        st[S_COMMAND][j, layout.I1] = c1
+        st[S_COMMAND][j, layout.I2] = c2
+        circ, prm, emf = cfg[CFG_PACKED_CIRCUIT], st[S_PRM], st[S_EMF]
+        r1 = circ[circuit.C_RESISTIVITY] * prm[j, layout.P_L1] / circ[circuit.C_AREA]
+        r2 = circ[circuit.C_RESISTIVITY] * prm[j, layout.P_L2] / circ[circuit.C_AREA]
         p1 = r1 * i1 * i1 - emf[j, 0] * i1
         p2 = r2 * i2 * i2 - emf[j, 1] * i2
         st[S_POWER][j, 0] = p1
         st[S_POWER][j, 1] = p2
         a1 = math.sqrt(max(p1, 0.0) / r1)
         a2 = math.sqrt(max(p2, 0.0) / r2)
-    refresh = cfg[C_CIRCUIT] or cfg[C_OBS_PHASE]
-    st[S_T][j] += cfg[C_DT]
+    refresh = cfg[CFG_HAS_CIRCUIT] or cfg[CFG_OBS_PHASE]
+    st[S_T][j] += cfg[CFG_DT]
     st[S_STEPS][j] += 1
-    worst = cfg[C_COST_CAP] * cfg[C_DT_SCALE]
+    worst = cfg[CFG_COST_CAP] * cfg[CFG_DT_SCALE]
     if finite:  # the integrated state; a diverged row keeps its pre-step state (and reports it)
-        xs[j, L.RC], xs[j, L.ETA], xs[j, L.THETA1], xs[j, L.THETA2] = q0, q1, q2, q3
-        xs[j, L.DRC], xs[j, L.DETA], xs[j, L.DTHETA1], xs[j, L.DTHETA2] = v0, v1, v2, v3
-        if cfg[C_TRACKING]:
-            xms[j, L.THETAM1], xms[j, L.THETAM2], xms[j, L.DTHETAM1], xms[j, L.DTHETAM2] = m0, m1, m2, m3
+        xs[j, layout.RC], xs[j, layout.ETA], xs[j, layout.THETA1], xs[j, layout.THETA2] = q0, q1, q2, q3
+        xs[j, layout.DRC], xs[j, layout.DETA], xs[j, layout.DTHETA1], xs[j, layout.DTHETA2] = v0, v1, v2, v3
+        if cfg[CFG_TRACKING]:
+            xms[j, layout.THETAM1], xms[j, layout.THETAM2] = m0, m1
+            xms[j, layout.DTHETAM1], xms[j, layout.DTHETAM2] = m2, m3
     # one call site each for the observation and the refresh (each inlined copy costs compile time)
     encode_row(
-        st[S_OBS], j, xs[j, L.RC], xs[j, L.ETA], xs[j, L.THETA1], xs[j, L.THETA2], xs[j, L.DRC], xs[j, L.DETA],
-        xs[j, L.DTHETA1], xs[j, L.DTHETA2], xms[j, L.THETAM1], xms[j, L.THETAM2], xms[j, L.DTHETAM1],
-        xms[j, L.DTHETAM2], cfg[C_TRACKING], cfg[C_LOW], cfg[C_HIGH],
+        st[S_OBS], j, xs[j, layout.RC], xs[j, layout.ETA], xs[j, layout.THETA1], xs[j, layout.THETA2],
+        xs[j, layout.DRC], xs[j, layout.DETA], xs[j, layout.DTHETA1], xs[j, layout.DTHETA2],
+        xms[j, layout.THETAM1], xms[j, layout.THETAM2], xms[j, layout.DTHETAM1], xms[j, layout.DTHETAM2],
+        cfg[CFG_TRACKING], cfg[CFG_LOW], cfg[CFG_HIGH],
     )  # fmt: skip
     if refresh:
         _refresh_row(cfg, st, j)
     if not finite:  # diverged
-        reward = -worst - worst * (cfg[C_MAX_STEPS] - st[S_STEPS][j])
+        reward = -worst - worst * (cfg[CFG_MAX_STEPS] - st[S_STEPS][j])
         terms[j, 0] = 0.0
         terms[j, 1] = 0.0
         terms[j, 2] = 0.0
@@ -570,26 +567,26 @@ def _finish_row(j, lanes, i, w, cfg, st, actions, active):
         st[S_TRUNCATED][j] = False
         return
     ca, cr, ci = cost_terms(
-        q2, q3, v2, v3, m0, m1, m2, m3, cfg[C_TRACKING], a1, a2,
-        cfg[C_ANGLE_ERROR_SCALE], cfg[C_RATE_ERROR_SCALE], cfg[C_CURRENT_COST_WEIGHT],
+        q2, q3, v2, v3, m0, m1, m2, m3, cfg[CFG_TRACKING], a1, a2,
+        cfg[CFG_ANGLE_ERROR_SCALE], cfg[CFG_RATE_ERROR_SCALE], cfg[CFG_CURRENT_COST_WEIGHT],
     )  # fmt: skip
     cost = ca + cr + ci
     code = status(q0, q2, q3, v2, v3, kernel.param_row(st[S_PRM], j))
     st[S_STATUS][j] = code
-    reward = -min(cost, cfg[C_COST_CAP]) * cfg[C_DT_SCALE]
-    ka, kr, ki = _capped_terms(ca, cr, ci, cost, cfg[C_COST_CAP])
-    terms[j, 0] = -ka * cfg[C_DT_SCALE]
-    terms[j, 1] = -kr * cfg[C_DT_SCALE]
-    terms[j, 2] = -ki * cfg[C_DT_SCALE]
+    reward = -min(cost, cfg[CFG_COST_CAP]) * cfg[CFG_DT_SCALE]
+    ka, kr, ki = _capped_terms(ca, cr, ci, cost, cfg[CFG_COST_CAP])
+    terms[j, 0] = -ka * cfg[CFG_DT_SCALE]
+    terms[j, 1] = -kr * cfg[CFG_DT_SCALE]
+    terms[j, 2] = -ki * cfg[CFG_DT_SCALE]
     term = code != STATUS_OK
     lump = 0.0
     if term:
-        lump = worst * (cfg[C_MAX_STEPS] - st[S_STEPS][j])
+        lump = worst * (cfg[CFG_MAX_STEPS] - st[S_STEPS][j])
         reward -= lump
     terms[j, 3] = -lump
     st[S_REWARD][j] = reward
     st[S_TERMINATED][j] = term
-    st[S_TRUNCATED][j] = (not term) and st[S_STEPS][j] >= cfg[C_MAX_STEPS]
+    st[S_TRUNCATED][j] = (not term) and st[S_STEPS][j] >= cfg[CFG_MAX_STEPS]
 
 
 def _as_float64(actions):  # pragma: no cover (replaced in compiled code by the overload below)
@@ -630,12 +627,11 @@ def _transition_parallel(cfg, st, actions, active):
 
 def _check_rows(cfg: TransitionConfig, st: TransitionState) -> None:
     """A field phase or circuit needs the state's realistic-model rows (make_transition_state gives them)."""
-    if (cfg.circuit or cfg.obs_phase) and not (
-        st.fld.shape[0] == st.emf.shape[0] == st.bounds.shape[0] == st.command.shape[0] == st.power.shape[0]
-        == st.x.shape[0]
-    ):  # fmt: skip
+    if (cfg.has_circuit or cfg.obs_phase) and not (
+        st.emf.shape[0] == st.bounds.shape[0] == st.command.shape[0] == st.power.shape[0] == st.x.shape[0]
+    ):
         raise ValueError(
-            "this transition (a circuit or a varying field) needs the TransitionState rows fld, emf, bounds, "
+            "this transition (a circuit or a varying field) needs the TransitionState rows emf, bounds, "
             "command and power of every row: build it with make_transition_state and refresh_row"
         )
 
@@ -645,7 +641,7 @@ def transition_batch(cfg: TransitionConfig, st: TransitionState, actions: np.nda
 
     ``cfg``: :class:`TransitionConfig`; ``st``: :class:`TransitionState` (advanced and written in
     place); ``actions`` (N, 2) normalised and finite; ``active`` (N,) bool.  The bundles reach the
-    compiled code as plain tuples, read there by the field indices C_* and S_* (numba's dispatcher
+    compiled code as plain tuples, read there by the field indices CFG_* and S_* (numba's dispatcher
     types a plain tuple in C but a NamedTuple in Python, which doubled the cost of a single step).
     """
     _check_rows(cfg, st)

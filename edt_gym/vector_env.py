@@ -75,8 +75,7 @@ from gymnasium.vector.utils import batch_space
 from edt_gym import transition as _task
 from edt_gym.env import EDTDoublePendulumEnv
 from edt_gym.observation import encode_observation
-from edt_gym.physics.circuit import field_factor_rows, field_terms, pack_field
-from edt_gym.physics.kernel import pack_params
+from edt_gym.physics.kernel import field_factor_rows, pack_params
 from edt_gym.physics.validation import action_array, seed_value
 
 __all__ = ["EDTDoublePendulumVectorEnv", "ThreadPolicy", "prefer_sleeping_threads"]
@@ -228,7 +227,7 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
 
         n, n_obs = self.num_envs, t.observation_space.shape[0]
         self._config = t.transition_config  # the template's constants, built by task.make_transition_config
-        self._state = _task.make_transition_state(n, n_obs, t.model.packed_params, t.model.electric.packed_field)
+        self._state = _task.make_transition_state(n, n_obs, t.model.packed_params)
         st = self._state
         self._x, self._xm, self._t, self._steps, self._prm, self._obs = st.x, st.xm, st.t, st.steps, st.prm, st.obs
         self._currents, self._codes, self._clipped = st.currents, st.status, st.clipped
@@ -276,8 +275,7 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         if params is not self._params[i] or field is not self._fields[i]:
             self._params[i] = params
             self._fields[i] = field
-            self._prm[i] = pack_params(params.as_array(), field_terms(field))
-            self._state.fld[i] = pack_field(field)
+            self._prm[i] = pack_params(params.as_array(), field)
         self._x[i], self._xm[i] = x, xm
         self._t[i] = 0.0
         self._steps[i] = 0
@@ -326,7 +324,7 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
             info["current_bounds"], info["_current_bounds"] = st.bounds.reshape(-1, 2, 2).copy(), m
         if t.field.kappa_varies or t.random_pole_phase:
             kappa = np.empty(self.num_envs)
-            field_factor_rows(self._t, st.fld, kappa)
+            field_factor_rows(self._t, st.prm, kappa)
             info["field_factor"], info["_field_factor"] = kappa, m
         return info
 

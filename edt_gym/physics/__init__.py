@@ -3,8 +3,9 @@
 - :mod:`~edt_gym.physics.layout`: the named rows of states and parameter vectors;
 - :mod:`~edt_gym.physics.params`: :class:`EDTParams`, :class:`Field`, :class:`Circuit` (frozen, validated);
 - :mod:`~edt_gym.physics.validation`: argument checks shared by every layer;
-- :mod:`~edt_gym.physics.kernel`: the one copy of the equations of motion (numba, SIMD blocks);
-- :mod:`~edt_gym.physics.circuit`: the field along the tethers, the tether circuit and the plasma bound (E1-E3);
+- :mod:`~edt_gym.physics.field`: the geomagnetic field's geometry and its entries of the packed parameters (E1);
+- :mod:`~edt_gym.physics.kernel`: the one copy of the equations of motion and the field factor (numba, SIMD blocks);
+- :mod:`~edt_gym.physics.circuit`: the tether circuit: motional EMF, supplies and the plasma bound (E2, E3);
 - :mod:`~edt_gym.physics.model`: :class:`EDTModel`, the Python API ``f(x) + g(x) u`` over the kernel;
 - :mod:`~edt_gym.physics.simulate`: open- and closed-loop simulation with a continuous controller.
 """

@@ -1,15 +1,13 @@
-"""The realistic model's field factor, motional EMF, tether circuits and current bounds (docs/model.md E1-E3).
+"""The tether circuit of the realistic model: motional EMF, supplies and current bounds (docs/model.md E2, E3).
 
 Compiled scalar functions (numba, SI units: m, s, rad, V, A, ohm, W) and a
 batched numpy front end, :class:`CircuitModel`.  No gymnasium here.
 
-* **E1** (:class:`edt_gym.physics.params.Field`): the orbit plane embedded in an
-  Earth-centred inertial frame by the axes ``ex``, ``ey`` (the model's planar
-  x and y) and the orbit normal ``h``; the geomagnetic north pole
-  N(t) = (sin b cos a, sin b sin a, cos b), a(t) = pole_phase + omega_E t, and
-  the Earth's moment m = -N.  On the orbit plane B.h = kappa(t) mu_m / r^3
-  exactly, kappa(t) = cos b cos i - sin b sin i sin(a(t) - node)
-  (:func:`field_factor`), so the paper's force is multiplied by kappa.
+* **E1** (:class:`edt_gym.physics.params.Field`, :mod:`edt_gym.physics.field`): the field's geometry
+  reaches the compiled code once, as the field entries of the kernel's packed parameters
+  (:func:`edt_gym.physics.field.pack_field`); the EMF reads the field factor kappa(t)
+  (:func:`edt_gym.physics.kernel.field_factor`, the Lorentz force's) and the pole N(t)
+  (:func:`pole_direction`) from them.
 * **E2** (:class:`edt_gym.physics.params.Circuit`): the motional EMF of each straight
   tether, EMF_k = integral ((v - v_pl) x B) . dl with v_pl = omega_E Z x r,
   by docs/model.md's in-plane reduction (with n = e x h, B_in = B - (B.h) h,
@@ -47,27 +45,21 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from edt_gym.physics.kernel import kappa_at, sincos
-from edt_gym.physics.params import EARTH_ROTATION_RATE, Circuit, EDTParams, Field, plant_arguments
+from edt_gym.physics import kernel, layout
+from edt_gym.physics.kernel import sincos
+from edt_gym.physics.params import Circuit, EDTParams, Field, plant_arguments
 from edt_gym.physics.validation import real
 
 __all__ = [
     "DENSITY_COLUMNS",
     "N_CIRCUIT",
-    "N_FIELD",
     "CircuitModel",
     "DensityProfile",
     "circuit_batch",
     "circuit_row",
     "electron_density",
-    "field_axes",
-    "field_factor",
-    "field_factor_batch",
-    "field_factor_rows",
-    "field_terms",
     "load_electron_density",
     "pack_circuit",
-    "pack_field",
     "pole_direction",
     "power_interval",
     "project_current",
@@ -79,81 +71,17 @@ __all__ = [
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 _INLINE = {**_JIT, "inline": "always"}  # inlined into their callers (the transition's rows; no array increfs)
 
-# ------------------------------------------------------------------ packed field (E1)
-# Layout of the packed field vector (float64, N_FIELD entries).
-F_EX = 0  # ex (3): the model's planar x axis (eta = 0) in the inertial frame
-F_EY = 3  # ey (3)
-F_H = 6  # h (3): orbit normal, the model's z
-F_SIN_TILT = 9
-F_COS_TILT = 10
-F_POLE_PHASE = 11  # right ascension of the pole at t = 0, reduced into [-pi, pi]
-F_OMEGA = 12  # omega_E, rad/s
-F_KAPPA0 = 13  # cos(tilt) cos(i)
-F_KAPPA1 = 14  # -sin(tilt) sin(i)
-F_PHASE0 = 15  # pole_phase - node, reduced into [-pi, pi]
-N_FIELD = 16
 
-
-def field_axes(field: Field) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The model's planar axes ``ex``, ``ey`` and the orbit normal ``h`` in the inertial frame (docs/model.md E1).
-
-    p = (cos node, sin node, 0), h = (sin i sin node, -sin i cos node, cos i), q = h x p,
-    ex = cos w p + sin w q, ey = cos w q - sin w p (w = perigee argument).  Each of shape (3,).
-    """
-    ci, si = math.cos(field.inclination), math.sin(field.inclination)
-    cn, sn = math.cos(field.node), math.sin(field.node)
-    cw, sw = math.cos(field.perigee_argument), math.sin(field.perigee_argument)
-    p = np.array([cn, sn, 0.0])
-    h = np.array([si * sn, -si * cn, ci])
-    q = np.cross(h, p)
-    return cw * p + sw * q, cw * q - sw * p, h
-
-
-def pack_field(field: Field) -> np.ndarray:
-    """Packed float64 field vector (N_FIELD,) of the compiled functions (layout: the ``F_*`` constants)."""
-    if not isinstance(field, Field):
-        raise TypeError(f"field must be an edt_gym.physics.params.Field, got {type(field).__name__}")
-    ex, ey, h = field_axes(field)
-    out = np.empty(N_FIELD)
-    out[F_EX : F_EX + 3] = ex
-    out[F_EY : F_EY + 3] = ey
-    out[F_H : F_H + 3] = h
-    out[F_SIN_TILT] = math.sin(field.tilt)
-    out[F_COS_TILT] = math.cos(field.tilt)
-    out[F_POLE_PHASE] = math.remainder(field.pole_phase, 2.0 * math.pi)
-    out[F_OMEGA] = EARTH_ROTATION_RATE
-    out[F_KAPPA0] = math.cos(field.tilt) * math.cos(field.inclination)
-    out[F_KAPPA1] = 0.0 - math.sin(field.tilt) * math.sin(field.inclination)  # +0.0 for the paper
-    out[F_PHASE0] = math.remainder(field.pole_phase - field.node, 2.0 * math.pi)
-    return out
-
-
-def field_terms(field: Field) -> tuple[float, float, float, float]:
-    """(kappa0, kappa1, field_phase0, omega_e): the terms of kappa(t) = kappa0 + kappa1 sin(field_phase0 + omega_e t).
-
-    The kernel's packed parameters carry them (:func:`edt_gym.physics.kernel.pack_params`), so that its
-    ``field_factor`` and :func:`field_factor` here give the same bits.
-    """
-    f = pack_field(field)
-    return (float(f[F_KAPPA0]), float(f[F_KAPPA1]), float(f[F_PHASE0]), float(f[F_OMEGA]))
-
-
+# ------------------------------------------------------------------ the field along the tethers (E1)
 @nb.njit(**_INLINE)
-def field_factor(t: float, fld: np.ndarray, j: int) -> float:
-    """kappa(t) = N(t).h = cos b cos i - sin b sin i sin(a(t) - node) (docs/model.md E1); exactly 1.0 for Field().
+def pole_direction(t: float, prms: np.ndarray, j: int) -> tuple[float, float, float]:
+    """The geomagnetic north pole N(t) (unit vector, inertial frame X, Y, Z) at time ``t`` (s).
 
-    ``t`` in s; ``fld`` packed fields, one per row (R, N_FIELD) (:func:`pack_field`), ``j`` the row.
-    The formula is the kernel's (:func:`edt_gym.physics.kernel.kappa_at`), shared with the Lorentz force.
+    ``prms[j]``: the packed parameters (their field entries, :func:`edt_gym.physics.field.pack_field`).
     """
-    return kappa_at(t, fld[j, F_KAPPA0], fld[j, F_KAPPA1], fld[j, F_PHASE0], fld[j, F_OMEGA])
-
-
-@nb.njit(**_INLINE)
-def pole_direction(t: float, fld: np.ndarray, j: int) -> tuple[float, float, float]:
-    """The geomagnetic north pole N(t) (unit vector, inertial frame X, Y, Z) at time ``t`` (s), field row ``j``."""
-    sa, ca = sincos(fld[j, F_POLE_PHASE] + fld[j, F_OMEGA] * t)
-    sb = fld[j, F_SIN_TILT]
-    return sb * ca, sb * sa, fld[j, F_COS_TILT]
+    sa, ca = sincos(prms[j, layout.P_POLE_PHASE] + prms[j, layout.P_OMEGA_E] * t)
+    sb = prms[j, layout.P_SIN_TILT]
+    return sb * ca, sb * sa, prms[j, layout.P_COS_TILT]
 
 
 # ------------------------------------------------------------------ packed circuit (E2, E3)
@@ -200,7 +128,7 @@ def load_electron_density(path: str | Path | None = None) -> DensityProfile:
             finite and positive, fewer than two rows.
     """
     if path is None:
-        source = resources.files("edt_gym") / "data" / "electron_density.csv"
+        source = resources.files("edt_gym.physics") / "data" / "electron_density.csv"
         if not source.is_file():
             raise FileNotFoundError(f"the electron-density table {source} is missing from the installation")
         text = source.read_text(encoding="utf-8")
@@ -321,22 +249,23 @@ def satellite_motion(x0, x1, x2, x3, x4, x5, x6, x7, m0, m1, m2, l1, l2):
 
 
 @nb.njit(**_INLINE)
-def tether_emf(ax, ay, vax, vay, vbx, vby, ex, ey, length, t, fld, j, mu_m, corotation):
+def tether_emf(ax, ay, vax, vay, vbx, vby, ex, ey, length, t, prms, j, mu_m, corotation):
     """Motional EMF (V) of a straight tether from planar point a (m) along unit vector e for ``length`` m.
 
     Its ends move with velocities v_a, v_b (m/s; linear in between).  Positive drives current along e.
     docs/model.md E2's in-plane reduction, 8-point Gauss-Legendre along the tether; ``corotation``: the plasma
-    moves with v_pl = omega_E Z x r (else v_pl = 0); ``mu_m`` in T m^3; ``fld[j]`` the packed field.
+    moves with v_pl = omega_E Z x r (else v_pl = 0); ``mu_m`` in T m^3; ``prms[j]`` the packed parameters,
+    whose field entries (:func:`edt_gym.physics.field.pack_field`) give the field along the tether.
     """
-    kappa = field_factor(t, fld, j)
-    nlx, nly, nlz = pole_direction(t, fld, j)
+    kappa = kernel.field_factor(t, kernel.param_row(prms, j))
+    nlx, nly, nlz = pole_direction(t, prms, j)
     # Earth's moment m = -N, its in-plane components along ex, ey
-    mx = -(nlx * fld[j, F_EX] + nly * fld[j, F_EX + 1] + nlz * fld[j, F_EX + 2])
-    my = -(nlx * fld[j, F_EY] + nly * fld[j, F_EY + 1] + nlz * fld[j, F_EY + 2])
-    om = fld[j, F_OMEGA] if corotation else 0.0
-    zx = fld[j, F_EX + 2]  # Z.ex
-    zy = fld[j, F_EY + 2]  # Z.ey
-    zh = fld[j, F_H + 2]  # Z.h = cos i
+    mx = -(nlx * prms[j, layout.P_EX_X] + nly * prms[j, layout.P_EX_Y] + nlz * prms[j, layout.P_EX_Z])
+    my = -(nlx * prms[j, layout.P_EY_X] + nly * prms[j, layout.P_EY_Y] + nlz * prms[j, layout.P_EY_Z])
+    om = prms[j, layout.P_OMEGA_E] if corotation else 0.0
+    zx = prms[j, layout.P_EX_Z]  # Z.ex
+    zy = prms[j, layout.P_EY_Z]  # Z.ey
+    zh = prms[j, layout.P_H_Z]  # Z.h = cos i
     nx = ey  # n = e x h
     ny = -ex
     mn = mx * nx + my * ny
@@ -394,24 +323,28 @@ def project_current(command: float, lo: float, hi: float) -> float:
 
 
 @nb.njit(**_INLINE)
-def circuit_row(x0, x1, x2, x3, x4, x5, x6, x7, t, m0, m1, m2, l1, l2, mu_m, re, fld, j, circ, alt, log_ne, imax):
+def circuit_row(x0, x1, x2, x3, x4, x5, x6, x7, t, prms, j, circ, alt, log_ne, imax):
     """EMFs (V) and feasible currents (A) of both tethers: (emf1, emf2, lo1, hi1, lo2, hi2).
 
-    State x0..x7 (SI) at time ``t`` (s); masses (kg), lengths (m), mu_m (T m^3), the Earth's radius ``re`` (m);
-    ``fld[j]`` the packed field; ``circ`` the packed circuit with its density table ``alt`` (m), ``log_ne``;
-    ``imax`` the current limit (A).  Per tether: the power interval (:func:`power_interval`) intersected with
-    [-I_k, I_k], I_k = ``imax`` or, with E3, imax min(1, N_e(h_k) / N_e(h_ref)), h_k = |midpoint| - R_E.
-    The interval always contains 0.
+    State x0..x7 (SI) at time ``t`` (s); ``prms[j]`` the packed parameters (masses kg, lengths m, mu_m T m^3,
+    the Earth's radius m and the field, layout.PARAM_NAMES); ``circ`` the packed circuit with its density
+    table ``alt`` (m), ``log_ne``; ``imax`` the current limit (A).  Per tether: the power interval
+    (:func:`power_interval`) intersected with [-I_k, I_k], I_k = ``imax`` or, with E3,
+    imax min(1, N_e(h_k) / N_e(h_ref)), h_k = |midpoint| - R_E.  The interval always contains 0.
     """
+    l1 = prms[j, layout.P_L1]
+    l2 = prms[j, layout.P_L2]
+    mu_m = prms[j, layout.P_MU_M]
     p0x, p0y, p1x, p1y, p2x, p2y, v0x, v0y, v1x, v1y, v2x, v2y, e1x, e1y, e2x, e2y = satellite_motion(
-        x0, x1, x2, x3, x4, x5, x6, x7, m0, m1, m2, l1, l2
+        x0, x1, x2, x3, x4, x5, x6, x7, prms[j, layout.P_M0], prms[j, layout.P_M1], prms[j, layout.P_M2], l1, l2
     )
     corot = circ[C_COROTATION] != 0.0
-    emf1 = tether_emf(p0x, p0y, v0x, v0y, v1x, v1y, e1x, e1y, l1, t, fld, j, mu_m, corot)
-    emf2 = tether_emf(p1x, p1y, v1x, v1y, v2x, v2y, e2x, e2y, l2, t, fld, j, mu_m, corot)
+    emf1 = tether_emf(p0x, p0y, v0x, v0y, v1x, v1y, e1x, e1y, l1, t, prms, j, mu_m, corot)
+    emf2 = tether_emf(p1x, p1y, v1x, v1y, v2x, v2y, e2x, e2y, l2, t, prms, j, mu_m, corot)
     lim1 = imax
     lim2 = imax
     if circ[C_PLASMA] != 0.0:
+        re = prms[j, layout.P_EARTH_RADIUS]
         h1 = math.sqrt(0.25 * ((p0x + p1x) ** 2 + (p0y + p1y) ** 2)) - re
         h2 = math.sqrt(0.25 * ((p1x + p2x) ** 2 + (p1y + p2y) ** 2)) - re
         ref = circ[C_LOG_NE_REF]
@@ -423,31 +356,16 @@ def circuit_row(x0, x1, x2, x3, x4, x5, x6, x7, t, m0, m1, m2, l1, l2, mu_m, re,
 
 
 @nb.njit(**_JIT)
-def circuit_batch(xs, ts, base, fld, circ, alt, log_ne, max_current, emf, lo, hi):
+def circuit_batch(xs, ts, prms, circ, alt, log_ne, max_current, emf, lo, hi):
     """:func:`circuit_row` for states ``xs`` (N, 8) at times ``ts`` (N,) into ``emf``, ``lo``, ``hi`` (N, 2).
 
-    ``base``: (m0, m1, m2, l1, l2, mu, mu_m, R_E) (EDTParams.as_array()); ``fld`` (1, N_FIELD).
+    ``prms`` (1, N_PACKED): the packed parameters of every state (edt_gym.physics.kernel.pack_params).
     """
-    m0, m1, m2, l1, l2, mu_m, re = base[0], base[1], base[2], base[3], base[4], base[6], base[7]
     for i in range(xs.shape[0]):
         emf[i, 0], emf[i, 1], lo[i, 0], hi[i, 0], lo[i, 1], hi[i, 1] = circuit_row(
             xs[i, 0], xs[i, 1], xs[i, 2], xs[i, 3], xs[i, 4], xs[i, 5], xs[i, 6], xs[i, 7], ts[i],
-            m0, m1, m2, l1, l2, mu_m, re, fld, 0, circ, alt, log_ne, max_current,
+            prms, 0, circ, alt, log_ne, max_current,
         )  # fmt: skip
-
-
-@nb.njit(**_JIT)
-def field_factor_rows(ts, fld, out):
-    """kappa of row j's field ``fld[j]`` at time ``ts[j]`` (s) into ``out[j]``, for every row."""
-    for j in range(ts.shape[0]):
-        out[j] = field_factor(ts[j], fld, j)
-
-
-@nb.njit(**_JIT)
-def field_factor_batch(ts, fld, out):
-    """kappa at times ``ts`` (N,) s into ``out`` (N,), field ``fld[0]``."""
-    for i in range(ts.shape[0]):
-        out[i] = field_factor(ts[i], fld, 0)
 
 
 # ------------------------------------------------------------------ batched front end
@@ -493,17 +411,11 @@ class CircuitModel:
         self.params = params
         self.field = field
         self.circuit = circuit
-        self._base = params.as_array()
-        self._fld = pack_field(field).reshape(1, N_FIELD)
+        self._prm = kernel.pack_params(params.as_array(), field).reshape(1, layout.N_PACKED)
         self._circ, self._alt, self._log_ne = pack_circuit(circuit, profile)
 
     def __repr__(self) -> str:
         return f"CircuitModel(params={self.params!r}, field={self.field!r}, circuit={self.circuit!r})"
-
-    @property
-    def packed_field(self) -> np.ndarray:
-        """The packed field vector (N_FIELD,) (a copy)."""
-        return self._fld[0].copy()
 
     @property
     def resistances(self) -> np.ndarray:
@@ -512,17 +424,22 @@ class CircuitModel:
         return np.array([c.resistance(self.params.l1), c.resistance(self.params.l2)])
 
     def field_factor(self, t: float | np.ndarray) -> float | np.ndarray:
-        """kappa(t) (dimensionless); a float for scalar ``t``, else (N,)."""
+        """kappa(t) (docs/model.md E1: B.h = kappa mu_m / r^3) at time(s) ``t`` (s), scalar or (N,): a float or (N,).
+
+        1.0 for the paper's aligned dipole (:func:`edt_gym.physics.kernel.field_factor`, the one formula).
+        """
         ts = np.asarray(t, dtype=np.float64)
+        if ts.ndim > 1:
+            raise ValueError(f"t must be a scalar or have shape (N,), got {ts.shape}")
         flat = np.ascontiguousarray(ts.reshape(-1))
         out = np.empty(flat.shape[0])
-        field_factor_batch(flat, self._fld, out)
-        return float(out[0]) if ts.ndim == 0 else out.reshape(ts.shape)
+        kernel.field_factor_rows(flat, self._prm, out)
+        return float(out[0]) if ts.ndim == 0 else out
 
     def field_phase(self, t: float | np.ndarray) -> float | np.ndarray:
         """a(t) - node (rad, wrapped into (-pi, pi]): with tilt and inclination it determines kappa(t)."""
         ts = np.asarray(t, dtype=np.float64)
-        phase = self._fld[0, F_PHASE0] + self._fld[0, F_OMEGA] * ts
+        phase = self._prm[0, layout.P_FIELD_PHASE0] + self._prm[0, layout.P_OMEGA_E] * ts
         wrapped = np.pi - np.mod(np.pi - phase, 2.0 * np.pi)
         return float(wrapped) if ts.ndim == 0 else wrapped
 
@@ -533,7 +450,7 @@ class CircuitModel:
         controller that sees the field phase (not the clock) evaluates the field exactly at this t.
         """
         ph = np.asarray(phase, dtype=np.float64)
-        t = np.mod(ph - self._fld[0, F_PHASE0], 2.0 * np.pi) / self._fld[0, F_OMEGA]
+        t = np.mod(ph - self._prm[0, layout.P_FIELD_PHASE0], 2.0 * np.pi) / self._prm[0, layout.P_OMEGA_E]
         return float(t) if ph.ndim == 0 else t
 
     def emf(self, x: np.ndarray, t: float | np.ndarray = 0.0) -> np.ndarray:
@@ -549,9 +466,7 @@ class CircuitModel:
         n = xs.shape[0]
         lo, hi, emf = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
         ts = _as_times(t, n)
-        circuit_batch(
-            xs, ts, self._base, self._fld, self._circ, self._alt, self._log_ne, float(max_current), emf, lo, hi
-        )
+        circuit_batch(xs, ts, self._prm, self._circ, self._alt, self._log_ne, float(max_current), emf, lo, hi)
         return (lo[0], hi[0], emf[0]) if single else (lo, hi, emf)
 
     def current_bounds(self, x: np.ndarray, t: float | np.ndarray, max_current: float) -> tuple[np.ndarray, np.ndarray]:

@@ -45,10 +45,11 @@ import numba as nb
 import numpy as np
 
 from edt_gym.physics import layout
+from edt_gym.physics.field import pack_field
+from edt_gym.physics.params import Field
 
-# The packed parameter vector's layout is edt_gym.physics.layout.PARAM_NAMES
-# (the first 8 entries: EDTParams.as_array()).
-P = layout  # the packed parameters are read as prm[P.P_<NAME>] (compile-time constant indices)
+# The packed parameter vector's layout is edt_gym.physics.layout.PARAM_NAMES (the first 8 entries:
+# EDTParams.as_array(); the last ones the field's); read as prm[layout.P_<NAME>] (compile-time constant indices).
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 # The equations are inlined into their callers (numba IR inlining), so that the per-environment loops of
@@ -150,24 +151,21 @@ def half_tether_integral(px: float, py: float, ex: float, ey: float, sa: float, 
 
 
 N_PACKED = layout.N_PACKED  # length of the packed parameter vector (layout.PARAM_NAMES)
-#: The field terms (kappa0, kappa1, field_phase0, omega_e) of the paper's aligned dipole: kappa = 1 exactly.
-PAPER_FIELD_TERMS = (1.0, 0.0, 0.0, 7.2921159e-5)
 
 
-def pack_params(base: np.ndarray, field_terms: tuple[float, float, float, float] | None = None) -> np.ndarray:
+def pack_params(base: np.ndarray, field: Field | None = None) -> np.ndarray:
     """Packed parameter vector (layout.N_PACKED,) of the kernel from (m0, m1, m2, l1, l2, mu, mu_m, earth_radius).
 
     Appends the constants the equations use at every stage, so that the
     hot path has no divisions by parameters: 1/M, the mass ratios of the
     positions rho_k, the inertia coefficients A11, A22, A12/cos(theta2), mu m_k
-    and the half-tether lengths; then the field's terms ``field_terms`` = (kappa0, kappa1,
-    field_phase0, omega_e) of :func:`field_factor` (:func:`edt_gym.physics.circuit.field_terms`; default the
-    paper's aligned dipole, kappa = 1).  The order is :data:`edt_gym.physics.layout.PARAM_NAMES`.
+    and the half-tether lengths; then the entries of ``field``
+    (:func:`edt_gym.physics.field.pack_field`; default ``Field()``, the paper's aligned dipole, kappa = 1):
+    the one copy of the field that :func:`field_factor` and the circuit read.  The order is
+    :data:`edt_gym.physics.layout.PARAM_NAMES`.
     """
     m0, m1, m2, l1, l2, mu, mum, re = (float(v) for v in base)
-    if field_terms is None:
-        field_terms = PAPER_FIELD_TERMS
-    kappa0, kappa1, phase0, omega = (float(v) for v in field_terms)
+    field_entries = pack_field(Field() if field is None else field)
     mt = m0 + m1 + m2
     values = {
         "m0": m0, "m1": m1, "m2": m2, "l1": l1, "l2": l2, "mu": mu, "mu_m": mum, "earth_radius": re,
@@ -184,9 +182,9 @@ def pack_params(base: np.ndarray, field_terms: tuple[float, float, float, float]
         "mu_m2": mu * m2,
         "half_l1": 0.5 * l1,
         "half_l2": 0.5 * l2,
-        "kappa0": kappa0, "kappa1": kappa1, "field_phase0": phase0, "omega_e": omega,
     }  # fmt: skip
-    return np.array([values[name] for name in layout.PARAM_NAMES])
+    derived = np.array([values[name] for name in layout.PARAM_NAMES[: layout.FIELD_START]])
+    return np.concatenate([derived, field_entries])
 
 
 def _tuple_builder(name: str, args: str, item: str, constants: dict[str, int]) -> Any:
@@ -206,30 +204,20 @@ param_row = _tuple_builder("param_row", "prms, i", "prms[i, {k}]", {})
 
 
 @nb.njit(**_INLINE)
-def kappa_at(t, kappa0, kappa1, phase0, omega):
-    """kappa(t) = kappa0 + kappa1 sin(phase0 + omega t) (docs/model.md E1): the field's one formula.
-
-    The Lorentz force (:func:`field_factor`, from the packed parameters) and the circuit's EMF
-    (:func:`edt_gym.physics.circuit.field_factor`, from the packed field) both evaluate it here, so they give
-    the same bits.  (sincos: accurate for |omega t| < 1.6e6 rad, t < 700 years.)
-    """
-    s, _c = sincos(phase0 + omega * t)
-    return kappa0 + kappa1 * s
-
-
-@nb.njit(**_INLINE)
 def field_factor(t, prm):
     """kappa(t): the factor of the field component along the orbit normal, B.h = kappa mu_m / r^3 (docs/model.md E1).
 
     ``t`` (s) is the time since the start of the episode or simulation, ``prm`` the packed
-    parameters.  kappa(t) = cos b cos i - sin b sin i sin(a(t) - node) = kappa0 + kappa1
-    sin(field_phase0 + omega_e t) for a dipole of tilt b whose pole has right ascension
-    a(t) = pole_phase + omega_e t and an orbit of inclination i and node (docs/model.md E1).  The
-    paper's aligned dipole (kappa0 = 1, kappa1 = 0) gives 1.0 exactly, so the Lorentz forces
-    ``kappa * g(x)`` keep their bits.  The Lorentz force (:func:`_core`) calls it; its formula is
-    :func:`kappa_at`, which :mod:`edt_gym.physics.circuit` shares.
+    parameters (their field entries, :func:`edt_gym.physics.field.pack_field`).  kappa(t) = cos b cos i
+    - sin b sin i sin(a(t) - node) = kappa0 + kappa1 sin(field_phase0 + omega_e t) for a dipole of tilt b
+    whose pole has right ascension a(t) = pole_phase + omega_e t and an orbit of inclination i and
+    node (docs/model.md E1).  The paper's aligned dipole (kappa0 = 1, kappa1 = 0) gives 1.0 exactly, so
+    the Lorentz forces ``kappa * g(x)`` keep their bits.  The one formula of the field factor: the
+    Lorentz force (:func:`_core`) and the circuit's EMF (:func:`edt_gym.physics.circuit.tether_emf`) both
+    call it.  (sincos: accurate for |omega t| < 1.6e6 rad, t < 700 years.)
     """
-    return kappa_at(t, prm[P.P_KAPPA0], prm[P.P_KAPPA1], prm[P.P_FIELD_PHASE0], prm[P.P_OMEGA_E])
+    s, _c = sincos(prm[layout.P_FIELD_PHASE0] + prm[layout.P_OMEGA_E] * t)
+    return prm[layout.P_KAPPA0] + prm[layout.P_KAPPA1] * s
 
 
 @nb.njit(**_INLINE)
@@ -248,19 +236,19 @@ def _core(rc, th1, th2, deta, dth1, dth2, kappa, prm):
     solved from the tether equations (block-diagonal mass matrix, see the
     module docstring).
     """
-    l1 = prm[P.P_L1]
-    l2 = prm[P.P_L2]
-    mum = prm[P.P_MU_M] * kappa  # kappa mu_m: the field along the orbit normal (docs/model.md E1)
-    inv_mt = prm[P.P_INV_MT]
-    r01 = prm[P.P_R01]  # (m1 + m2) / M
-    r0m = prm[P.P_R0M]  # m0 / M
-    r2m = prm[P.P_R2M]  # m2 / M
-    r3m = prm[P.P_R3M]  # (m0 + m1) / M
-    a11 = prm[P.P_A11]
-    a22 = prm[P.P_A22]
-    a12c = prm[P.P_A12C]
-    h1 = prm[P.P_HALF_L1]
-    h2 = prm[P.P_HALF_L2]
+    l1 = prm[layout.P_L1]
+    l2 = prm[layout.P_L2]
+    mum = prm[layout.P_MU_M] * kappa  # kappa mu_m: the field along the orbit normal (docs/model.md E1)
+    inv_mt = prm[layout.P_INV_MT]
+    r01 = prm[layout.P_R01]  # (m1 + m2) / M
+    r0m = prm[layout.P_R0M]  # m0 / M
+    r2m = prm[layout.P_R2M]  # m2 / M
+    r3m = prm[layout.P_R3M]  # (m0 + m1) / M
+    a11 = prm[layout.P_A11]
+    a22 = prm[layout.P_A22]
+    a12c = prm[layout.P_A12C]
+    h1 = prm[layout.P_HALF_L1]
+    h2 = prm[layout.P_HALF_L2]
 
     # tether unit vectors in the local frame: e_k = (cos, sin) of theta1, theta1 + theta2
     s1, c1 = sincos(th1)
@@ -283,9 +271,9 @@ def _core(rc, th1, th2, deta, dth1, dth2, kappa, prm):
     r2 = math.sqrt(d2)
 
     # point-mass gravity forces, N
-    k0 = -prm[P.P_MU_M0] / (d0 * rr0)
-    k1 = -prm[P.P_MU_M1] / (d1 * r1)
-    k2 = -prm[P.P_MU_M2] / (d2 * r2)
+    k0 = -prm[layout.P_MU_M0] / (d0 * rr0)
+    k1 = -prm[layout.P_MU_M1] / (d1 * r1)
+    k2 = -prm[layout.P_MU_M2] / (d2 * r2)
     g0x = k0 * p0x
     g0y = k0 * p0y
     g1x = k1 * p1x
@@ -415,7 +403,7 @@ def reference_affine(thm1, thm2, dthm1, dthm2, t, a_m, prm):
 @nb.njit(**_INLINE)
 def reference_affine_kappa(thm1, thm2, dthm1, dthm2, kappa, a_m, prm):
     """:func:`reference_affine` given the field factor ``kappa`` (only gM depends on it)."""
-    n = math.sqrt(prm[P.P_MU] / (a_m * a_m * a_m))
+    n = math.sqrt(prm[layout.P_MU] / (a_m * a_m * a_m))
     _qr, _qe, fa1, fa2, _ur1, _ue1, ua11, ua12, _ur2, _ue2, ua21, ua22 = _core(
         a_m, thm1, thm2, n, dthm1, dthm2, kappa, prm
     )
@@ -491,7 +479,7 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
         L = lanes
         y = ROW_Y * L + i
         prm = _lane_params(w, i)
-        kappa = field_factor(w[ROW_TX * L + i] + dt, prm) if varying else prm[P.P_KAPPA0]
+        kappa = field_factor(w[ROW_TX * L + i] + dt, prm) if varying else prm[layout.P_KAPPA0]
         v0, v1, v2, v3 = w[y + 4 * L], w[y + 5 * L], w[y + 6 * L], w[y + 7 * L]
         a0, a1, a2, a3 = _accel_kappa(
             w[y], w[y + L], w[y + 2 * L], w[y + 3 * L], v0, v1, v2, v3,
@@ -509,7 +497,7 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
         y = ROW_Y * L + i
         r0, r1 = w[y + 2 * L], w[y + 3 * L]
         prm = _lane_params(w, i)
-        f0, f1, _g00, _g01, _g10, _g11 = reference_affine_kappa(w[y], w[y + L], r0, r1, prm[P.P_KAPPA0], a_m, prm)
+        f0, f1, _g00, _g01, _g10, _g11 = reference_affine_kappa(w[y], w[y + L], r0, r1, prm[layout.P_KAPPA0], a_m, prm)
         return r0, r1, f0, f1
 
     @nb.njit(**jit)
@@ -577,9 +565,9 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
         and ROW_K are overwritten.
         """
         # (not started from the constant False: numba then also compiled every stage for a literal False)
-        varying = w[(ROW_P + P.P_KAPPA1) * lanes] != 0.0
+        varying = w[(ROW_P + layout.P_KAPPA1) * lanes] != 0.0
         for i in range(1, lanes):
-            varying = varying or w[(ROW_P + P.P_KAPPA1) * lanes + i] != 0.0
+            varying = varying or w[(ROW_P + layout.P_KAPPA1) * lanes + i] != 0.0
         for _ in range(nsub):
             _start_substep(w, ROW_X, layout.N_STATE)
             _plant_stage(w, 1.0, 0.5 * h, 0.0, varying)
@@ -646,7 +634,7 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
     @nb.njit(**jit)
     def rk4_one(w, h, nsub):
         """:func:`rk4_block` for one lane (``w``: BLOCK_ROWS values)."""
-        varying = w[ROW_P + P.P_KAPPA1] != 0.0
+        varying = w[ROW_P + layout.P_KAPPA1] != 0.0
         for _ in range(nsub):
             _start_substep(w, ROW_X, layout.N_STATE)
             for stage in range(4):
@@ -834,10 +822,14 @@ def reference_affine_batch(xms, ts, a_m, prm, f_out, g_out):
 
 
 @nb.njit(**_JIT)
-def field_factor_batch(ts, prm, out):
-    """kappa(t) of :func:`field_factor` for times ``ts`` (N,) s into ``out`` (N,)."""
-    for i in range(ts.shape[0]):
-        out[i] = field_factor(ts[i], prm)
+def field_factor_rows(ts, prms, out):
+    """kappa of :func:`field_factor` for row j's parameters ``prms[j]`` at time ``ts[j]`` (s) into ``out[j]``.
+
+    ``ts``, ``out`` (N,); ``prms`` (N, N_PACKED), or (1, N_PACKED): one parameter vector for every time.
+    """
+    one = prms.shape[0] == 1
+    for j in range(ts.shape[0]):
+        out[j] = field_factor(ts[j], param_row(prms, 0 if one else j))
 
 
 @nb.njit(**_JIT)
@@ -849,13 +841,13 @@ def lorentz_per_ampere(rc, th1, th2, t, prm):
     arithmetic as the equations of motion (:func:`_core`).  State in m and rad, ``t`` in s.
     """
     kappa = field_factor(t, prm)
-    l1 = prm[P.P_L1]
-    l2 = prm[P.P_L2]
-    mum = prm[P.P_MU_M] * kappa
-    r01 = prm[P.P_R01]
-    r2m = prm[P.P_R2M]
-    h1 = prm[P.P_HALF_L1]
-    h2 = prm[P.P_HALF_L2]
+    l1 = prm[layout.P_L1]
+    l2 = prm[layout.P_L2]
+    mum = prm[layout.P_MU_M] * kappa
+    r01 = prm[layout.P_R01]
+    r2m = prm[layout.P_R2M]
+    h1 = prm[layout.P_HALF_L1]
+    h2 = prm[layout.P_HALF_L2]
     s1, c1 = sincos(th1)
     sth2, cth2 = sincos(th2)
     c2 = c1 * cth2 - s1 * sth2

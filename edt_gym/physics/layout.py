@@ -12,7 +12,9 @@ in rad and rad/s.  Currents ``u`` (2,): [I1, I2] in A.
 
 Packed parameters (:data:`PARAM_NAMES`, built by :func:`edt_gym.physics.kernel.pack_params`): the 8
 physical values of ``EDTParams.as_array()`` followed by constants derived from them, so that the
-hot path has no divisions by parameters.  A richer model (a field, a circuit) appends its own
+hot path has no divisions by parameters, then the field's entries (:data:`FIELD_NAMES`, built by
+:func:`edt_gym.physics.field.pack_field`): the one copy of the field in the compiled code, read by
+the Lorentz force (the field factor) and by the circuit (the EMF).  A richer model appends its own
 entries to :data:`PARAM_NAMES` and gives their values in ``pack_params``; the kernel's tuple
 builders follow the list.
 """
@@ -28,10 +30,13 @@ __all__ = [
     "DTHETAM1",
     "DTHETAM2",
     "ETA",
+    "FIELD_NAMES",
+    "FIELD_START",
     "I1",
     "I2",
     "N_COORD",
     "N_CURRENT",
+    "N_FIELD",
     "N_PACKED",
     "N_PHYSICAL",
     "N_REFERENCE",
@@ -68,6 +73,25 @@ I1, I2 = range(2)
 N_CURRENT = 2
 
 # ------------------------------------------------- packed parameter vector
+#: Names of the field's entries of the packed parameter vector (its last ones), in order: everything the
+#: compiled code knows of the field (docs/model.md E1), read by the Lorentz force and by the circuit alike.
+FIELD_NAMES = (
+    "ex_x",  # the model's planar x axis (eta = 0) in the inertial frame, X component
+    "ex_y",
+    "ex_z",
+    "ey_x",  # the model's planar y axis in the inertial frame
+    "ey_y",
+    "ey_z",
+    "h_z",  # Z.h = cos(inclination): the orbit normal's inertial Z component
+    "sin_tilt",  # sin of the dipole's tilt from the Earth's axis
+    "cos_tilt",
+    "pole_phase",  # rad, the pole's right ascension at t = 0, reduced into [-pi, pi]
+    "kappa0",  # cos(tilt) cos(inclination); 1 for the paper
+    "kappa1",  # -sin(tilt) sin(inclination); 0 for the paper
+    "field_phase0",  # rad, pole_phase - node, reduced into [-pi, pi]
+    "omega_e",  # rad/s, the Earth's rotation rate
+)
+N_FIELD = len(FIELD_NAMES)
 #: Names of the packed parameter vector's entries, in order (units: kg, m, m^3/s^2, T m^3, then derived).
 PARAM_NAMES = (
     # EDTParams.as_array()
@@ -93,15 +117,14 @@ PARAM_NAMES = (
     "mu_m2",  # mu m2
     "half_l1",  # m, l1 / 2
     "half_l2",  # m, l2 / 2
-    # the field factor kappa(t) = kappa0 + kappa1 sin(field_phase0 + omega_e t)
-    # (docs/model.md E1; edt_gym.physics.circuit)
-    "kappa0",  # cos(tilt) cos(inclination); 1 for the paper
-    "kappa1",  # -sin(tilt) sin(inclination); 0 for the paper
-    "field_phase0",  # rad, pole_phase - node
-    "omega_e",  # rad/s, the Earth's rotation rate
+    # the field (docs/model.md E1; edt_gym.physics.field.pack_field): the orbit plane's axes in the inertial
+    # frame, the geomagnetic pole and the field factor kappa(t) = kappa0 + kappa1 sin(field_phase0 + omega_e t)
+    *FIELD_NAMES,
 )
 N_PHYSICAL = 8
 N_PACKED = len(PARAM_NAMES)
+#: Index of the field's first entry: the field's entries are ``PARAM_NAMES[FIELD_START:]``.
+FIELD_START = N_PACKED - N_FIELD
 #: Index of each packed parameter by name.
 PARAM_INDEX = {name: k for k, name in enumerate(PARAM_NAMES)}
 
@@ -110,6 +133,7 @@ PARAM_INDEX = {name: k for k, name in enumerate(PARAM_NAMES)}
 (
     P_M0, P_M1, P_M2, P_L1, P_L2, P_MU, P_MU_M, P_EARTH_RADIUS,
     P_INV_MT, P_R01, P_R0M, P_R2M, P_R3M, P_A11, P_A22, P_A12C, P_MU_M0, P_MU_M1, P_MU_M2, P_HALF_L1, P_HALF_L2,
+    P_EX_X, P_EX_Y, P_EX_Z, P_EY_X, P_EY_Y, P_EY_Z, P_H_Z, P_SIN_TILT, P_COS_TILT, P_POLE_PHASE,
     P_KAPPA0, P_KAPPA1, P_FIELD_PHASE0, P_OMEGA_E,
 ) = range(N_PACKED)  # fmt: skip
 for _name, _k in PARAM_INDEX.items():

@@ -16,9 +16,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from edt_gym.physics import kernel
-from edt_gym.physics import layout as L
-from edt_gym.physics.circuit import CircuitModel, DensityProfile, field_terms
+from edt_gym.physics import kernel, layout
+from edt_gym.physics.circuit import CircuitModel, DensityProfile
 from edt_gym.physics.params import Circuit, EDTParams, Field, plant_arguments
 
 __all__ = [
@@ -111,8 +110,9 @@ class EDTModel:
         self.field = field
         self.circuit = circuit
         self.reference_radius = float(reference_radius)
-        self._prm = kernel.pack_params(params.as_array(), field_terms(field))
-        self.electric = CircuitModel(params, field, circuit, profile)
+        self._prm = kernel.pack_params(params.as_array(), field)
+        #: The field and the tether circuit (docs/model.md E1-E3): EMFs, supply powers, current bounds.
+        self.circuit_model = CircuitModel(params, field, circuit, profile)
 
     def __repr__(self) -> str:
         return (
@@ -134,31 +134,26 @@ class EDTModel:
     def field_factor(self, t: np.ndarray | float = 0.0) -> np.ndarray | float:
         """kappa(t) (docs/model.md E1: B.h = kappa mu_m / r^3, g(x, t) = kappa(t) g(x)) at time(s) t (s), scalar/(N,).
 
-        1.0 for the paper's aligned dipole (the kernel's :func:`edt_gym.physics.kernel.field_factor`).
+        1.0 for the paper's aligned dipole: :meth:`edt_gym.physics.circuit.CircuitModel.field_factor` (the
+        kernel's :func:`edt_gym.physics.kernel.field_factor`, which the equations of motion use).
         """
-        ts = np.asarray(t, dtype=np.float64)
-        if ts.ndim > 1:
-            raise ValueError(f"t must be a scalar or have shape (N,), got {ts.shape}")
-        flat = np.ascontiguousarray(ts.reshape(-1))
-        out = np.empty(flat.shape[0])
-        kernel.field_factor_batch(flat, self._prm, out)
-        return float(out[0]) if ts.ndim == 0 else out
+        return self.circuit_model.field_factor(t)
 
     def emf(self, x: np.ndarray, t: np.ndarray | float = 0.0) -> np.ndarray:
         """Motional EMFs (V) of the two tethers (docs/model.md E2), (2,) or (N, 2); positive drives current along e_k.
 
         ``x`` (8,) or (N, 8), ``t`` (s) scalar or (N,).  :class:`edt_gym.physics.circuit.CircuitModel`.
         """
-        return self.electric.emf(x, t)
+        return self.circuit_model.emf(x, t)
 
     def current_bounds(self, x: np.ndarray, t: np.ndarray | float, max_current: float) -> tuple[np.ndarray, np.ndarray]:
         """Feasible currents (lo, hi) in A, each (2,) or (N, 2) (docs/model.md E2, E3; [-max_current, max_current]
         without a circuit)."""
-        return self.electric.current_bounds(x, t, max_current)
+        return self.circuit_model.current_bounds(x, t, max_current)
 
     def supply_power(self, x: np.ndarray, t: np.ndarray | float, currents: np.ndarray) -> np.ndarray:
         """Power the supplies deliver (W) at currents (A) (2,) or (N, 2): R I^2 - EMF I (docs/model.md E2)."""
-        return self.electric.supply_power(x, t, currents)
+        return self.circuit_model.supply_power(x, t, currents)
 
     def affine(self, x: np.ndarray, t: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Affine form d^2 q/dt^2 = f(x) + g(x, t) u (paper Eq. 4; g(x, t) = kappa(t) g(x), docs/model.md E1).
@@ -170,7 +165,7 @@ class EDTModel:
             ``f`` of shape (4,) or (N, 4) in (m/s^2, rad/s^2, rad/s^2, rad/s^2) and
             ``g`` of shape (4, 2) or (N, 4, 2), the same per ampere.
         """
-        xs, single = _as_batch(x, L.N_STATE, "x")
+        xs, single = _as_batch(x, layout.N_STATE, "x")
         f = np.empty((xs.shape[0], 4))
         g = np.empty((xs.shape[0], 4, 2))
         kernel.affine_batch(xs, _times(t, xs.shape[0]), self._prm, f, g)
@@ -178,21 +173,21 @@ class EDTModel:
 
     def rhs(self, x: np.ndarray, u: np.ndarray, t: np.ndarray | float = 0.0) -> np.ndarray:
         """dx/dt for state(s) ``x`` (8,) or (N, 8), currents ``u`` (2,) or (N, 2) in A, time(s) ``t`` (s)."""
-        xs, single = _as_batch(x, L.N_STATE, "x")
-        us, _ = _as_batch(u, L.N_CURRENT, "u")
+        xs, single = _as_batch(x, layout.N_STATE, "x")
+        us, _ = _as_batch(u, layout.N_CURRENT, "u")
         if us.shape[0] not in (1, xs.shape[0]):
             raise ValueError(f"u has {us.shape[0]} rows but x has {xs.shape[0]}")
         f, g = self.affine(xs, t)
         dx = np.empty_like(xs)
-        dx[:, : L.N_COORD] = xs[:, L.N_COORD :]
-        dx[:, L.N_COORD :] = f + np.einsum("nij,nj->ni", g, np.broadcast_to(us, (xs.shape[0], 2)))
+        dx[:, : layout.N_COORD] = xs[:, layout.N_COORD :]
+        dx[:, layout.N_COORD :] = f + np.einsum("nij,nj->ni", g, np.broadcast_to(us, (xs.shape[0], 2)))
         return dx[0] if single else dx
 
     def positions(self, x: np.ndarray) -> np.ndarray:
         """Inertial positions P0, P1, P2 (m) of the three satellites: shape (3, 2) or (N, 3, 2)."""
-        xs, single = _as_batch(x, L.N_STATE, "x")
+        xs, single = _as_batch(x, layout.N_STATE, "x")
         p = self.params
-        rc, eta, th1, th2 = xs[:, L.RC], xs[:, L.ETA], xs[:, L.THETA1], xs[:, L.THETA2]
+        rc, eta, th1, th2 = xs[:, layout.RC], xs[:, layout.ETA], xs[:, layout.THETA1], xs[:, layout.THETA2]
         phi1 = eta + th1
         phi2 = phi1 + th2
         e1 = np.stack([np.cos(phi1), np.sin(phi1)], axis=-1)
@@ -206,13 +201,13 @@ class EDTModel:
 
     def velocities(self, x: np.ndarray) -> np.ndarray:
         """Inertial velocities dP_k/dt (m/s) of the three satellites: shape (3, 2) or (N, 3, 2)."""
-        xs, single = _as_batch(x, L.N_STATE, "x")
+        xs, single = _as_batch(x, layout.N_STATE, "x")
         p = self.params
-        rc, eta, drc, deta = xs[:, L.RC], xs[:, L.ETA], xs[:, L.DRC], xs[:, L.DETA]
-        phi1 = eta + xs[:, L.THETA1]
-        phi2 = phi1 + xs[:, L.THETA2]
-        w1 = deta + xs[:, L.DTHETA1]
-        w2 = w1 + xs[:, L.DTHETA2]
+        rc, eta, drc, deta = xs[:, layout.RC], xs[:, layout.ETA], xs[:, layout.DRC], xs[:, layout.DETA]
+        phi1 = eta + xs[:, layout.THETA1]
+        phi2 = phi1 + xs[:, layout.THETA2]
+        w1 = deta + xs[:, layout.DTHETA1]
+        w2 = w1 + xs[:, layout.DTHETA2]
         d1 = w1[:, None] * np.stack([-np.sin(phi1), np.cos(phi1)], axis=-1)  # de1/dt
         d2 = w2[:, None] * np.stack([-np.sin(phi2), np.cos(phi2)], axis=-1)
         vc = drc[:, None] * np.stack([np.cos(eta), np.sin(eta)], axis=-1) + (rc * deta)[:, None] * np.stack(
@@ -229,17 +224,17 @@ class EDTModel:
         mt = p.total_mass
         a11 = p.m0 * (p.m1 + p.m2) * p.l1**2 / mt
         a22 = p.m2 * (p.m0 + p.m1) * p.l2**2 / mt
-        a12 = p.m0 * p.m2 * p.l1 * p.l2 / mt * np.cos(xs[:, L.THETA2])
-        w1 = xs[:, L.DETA] + xs[:, L.DTHETA1]
-        w2 = w1 + xs[:, L.DTHETA2]
+        a12 = p.m0 * p.m2 * p.l1 * p.l2 / mt * np.cos(xs[:, layout.THETA2])
+        w1 = xs[:, layout.DETA] + xs[:, layout.DTHETA1]
+        w2 = w1 + xs[:, layout.DTHETA2]
         return a11, a22, a12, w1, w2
 
     def energy(self, x: np.ndarray) -> np.ndarray | float:
         """Total energy T + V (J) with exact point-mass gravity; scalar or (N,)."""
-        xs, single = _as_batch(x, L.N_STATE, "x")
+        xs, single = _as_batch(x, layout.N_STATE, "x")
         p = self.params
         a11, a22, a12, w1, w2 = self._kinetic_terms(xs)
-        t_orbit = 0.5 * p.total_mass * (xs[:, L.DRC] ** 2 + (xs[:, L.RC] * xs[:, L.DETA]) ** 2)
+        t_orbit = 0.5 * p.total_mass * (xs[:, layout.DRC] ** 2 + (xs[:, layout.RC] * xs[:, layout.DETA]) ** 2)
         t_int = 0.5 * (a11 * w1**2 + 2.0 * a12 * w1 * w2 + a22 * w2**2)
         r = np.linalg.norm(self.positions(xs), axis=-1)
         v = -p.mu * (p.m0 / r[:, 0] + p.m1 / r[:, 1] + p.m2 / r[:, 2])
@@ -248,10 +243,10 @@ class EDTModel:
 
     def angular_momentum(self, x: np.ndarray) -> np.ndarray | float:
         """Angular momentum about Earth's centre along the orbit normal (kg m^2/s); scalar or (N,)."""
-        xs, single = _as_batch(x, L.N_STATE, "x")
+        xs, single = _as_batch(x, layout.N_STATE, "x")
         p = self.params
         a11, a22, a12, w1, w2 = self._kinetic_terms(xs)
-        h = p.total_mass * xs[:, L.RC] ** 2 * xs[:, L.DETA] + a11 * w1 + a12 * (w1 + w2) + a22 * w2
+        h = p.total_mass * xs[:, layout.RC] ** 2 * xs[:, layout.DETA] + a11 * w1 + a12 * (w1 + w2) + a22 * w2
         return float(h[0]) if single else h
 
     def lorentz_forces(self, x: np.ndarray, u: np.ndarray, t: float = 0.0) -> np.ndarray:
@@ -260,14 +255,14 @@ class EDTModel:
         Inertial frame; the magnitudes come from the kernel (:func:`edt_gym.physics.kernel.lorentz_per_ampere`,
         the arithmetic of the equations of motion, with the field of :func:`edt_gym.physics.kernel.field_factor`).
         """
-        xs, _ = _as_batch(x, L.N_STATE, "x")
-        us, _ = _as_batch(u, L.N_CURRENT, "u")
+        xs, _ = _as_batch(x, layout.N_STATE, "x")
+        us, _ = _as_batch(u, layout.N_CURRENT, "u")
         x0 = xs[0]
         j0, j11, j21, j2 = kernel.lorentz_per_ampere(
-            float(x0[L.RC]), float(x0[L.THETA1]), float(x0[L.THETA2]), float(t), self._prm
+            float(x0[layout.RC]), float(x0[layout.THETA1]), float(x0[layout.THETA2]), float(t), self._prm
         )
-        phi1 = x0[L.ETA] + x0[L.THETA1]
-        phi2 = phi1 + x0[L.THETA2]
+        phi1 = x0[layout.ETA] + x0[layout.THETA1]
+        phi2 = phi1 + x0[layout.THETA2]
         n1 = np.array([math.sin(phi1), -math.cos(phi1)])  # e1 x z
         n2 = np.array([math.sin(phi2), -math.cos(phi2)])
         i1, i2 = us[0]
@@ -283,7 +278,7 @@ class EDTModel:
         Returns:
             ``fM`` (2,) or (N, 2) in rad/s^2 and ``gM`` (2, 2) or (N, 2, 2) in rad/s^2/A.
         """
-        xms, single = _as_batch(xm, L.N_REFERENCE, "xm")
+        xms, single = _as_batch(xm, layout.N_REFERENCE, "xm")
         ts = np.ascontiguousarray(np.broadcast_to(np.asarray(t, dtype=np.float64), (xms.shape[0],)))
         f = np.empty((xms.shape[0], 2))
         g = np.empty((xms.shape[0], 2, 2))
@@ -292,7 +287,7 @@ class EDTModel:
 
     def reference_rhs(self, xm: np.ndarray, t: np.ndarray | float = 0.0, um: np.ndarray | None = None) -> np.ndarray:
         """dxM/dt of the reference model; ``um`` (A) defaults to zero (the paper's unforced reference)."""
-        xms, single = _as_batch(xm, L.N_REFERENCE, "xm")
+        xms, single = _as_batch(xm, layout.N_REFERENCE, "xm")
         f, g = self.reference_affine(xms, t)
         acc = f if um is None else f + np.einsum("nij,nj->ni", g, np.broadcast_to(_as_batch(um, 2, "um")[0], f.shape))
         out = np.concatenate([xms[:, 2:], acc], axis=1)

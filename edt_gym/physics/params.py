@@ -14,15 +14,15 @@ import numpy as np
 
 from edt_gym.physics.validation import real
 
-__all__ = ["FIELD_BOUNDS", "PAPER_PARAMS", "EDTParams"]
+__all__ = ["PAPER_PARAMS", "PARAM_BOUNDS", "EDTParams"]
 
 EARTH_MU = 3.986004418e14  # m^3 / s^2
 EARTH_MU_M = 8.1e15  # T m^3
 
 #: Largest ratio m2 / m1 (see :class:`EDTParams`).
 MAX_M2_OVER_M1 = 20.0
-#: Allowed closed range (low, high) of each field, SI units (documented in :class:`EDTParams`).
-FIELD_BOUNDS: dict[str, tuple[float, float]] = {
+#: Allowed closed range (low, high) of each EDTParams parameter, SI units (documented in :class:`EDTParams`).
+PARAM_BOUNDS: dict[str, tuple[float, float]] = {
     "m0": (1.0, 1.0e7),
     "m1": (1.0, 1.0e7),
     "m2": (1.0, 1.0e7),
@@ -48,7 +48,7 @@ class EDTParams:
         mu_m: Earth's magnetic dipole moment, T m^3 (paper: 8.1e6 T km^3).
         earth_radius: Earth's radius, m (only for crash detection).
 
-    Allowed ranges (:data:`FIELD_BOUNDS`; the paper's values and the ``mismatch`` scenario's
+    Allowed ranges (:data:`PARAM_BOUNDS`; the paper's values and the ``mismatch`` scenario's
     spreads lie well inside; wider values are refused because the model or its integrator
     leaves its validity region there):
 
@@ -84,7 +84,7 @@ class EDTParams:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            low, high = FIELD_BOUNDS[f.name]
+            low, high = PARAM_BOUNDS[f.name]
             bounds = {"gt": low} if low == 0.0 else {"ge": low}
             value = real(f"EDTParams.{f.name}", getattr(self, f.name), le=high, **bounds)
             object.__setattr__(self, f.name, value)

@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from edt_gym.physics import layout as L
+from edt_gym.physics import layout
 from edt_gym.physics.model import EDTModel
 from edt_gym.physics.validation import real
 
@@ -93,15 +93,15 @@ def simulate(
 
     n_steps = math.ceil(t_final / step - 1e-9)
     every = max(1, round(sample_interval / step))
-    width = L.N_STATE + L.N_REFERENCE if tracking else L.N_STATE
+    width = layout.N_STATE + layout.N_REFERENCE if tracking else layout.N_STATE
 
     def law(t: float, y: np.ndarray) -> np.ndarray:
-        u = feedback(t, y[: L.N_STATE], y[L.N_STATE :]) if tracking else feedback(t, y)
+        u = feedback(t, y[: layout.N_STATE], y[layout.N_STATE :]) if tracking else feedback(t, y)
         u = np.asarray(u, dtype=np.float64)
         if u.shape != (2,) or not np.isfinite(u).all():
             raise ValueError(f"feedback must return a finite vector of shape (2,), got {u!r} at t = {t} s")
         if model.circuit is not None:
-            lo, hi = model.current_bounds(y[: L.N_STATE], t, max_current)
+            lo, hi = model.current_bounds(y[: layout.N_STATE], t, max_current)
             return np.minimum(np.maximum(u, lo), hi)
         if limited:
             return np.clip(u, -max_current, max_current)
@@ -109,9 +109,9 @@ def simulate(
 
     def deriv(t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:
         d = np.empty(width)
-        d[: L.N_STATE] = model.rhs(y[: L.N_STATE], u, t)
+        d[: layout.N_STATE] = model.rhs(y[: layout.N_STATE], u, t)
         if tracking:
-            d[L.N_STATE :] = model.reference_rhs(y[L.N_STATE :], t)
+            d[layout.N_STATE :] = model.reference_rhs(y[layout.N_STATE :], t)
         return d
 
     y = np.concatenate([x, xm]) if tracking else x
@@ -135,4 +135,6 @@ def simulate(
         y = y + step / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         t = (k + 1) * step
     yy = np.array(ys)
-    return SimulationResult(np.array(ts), yy[:, : L.N_STATE], np.array(us), yy[:, L.N_STATE :] if tracking else None)
+    return SimulationResult(
+        np.array(ts), yy[:, : layout.N_STATE], np.array(us), yy[:, layout.N_STATE :] if tracking else None
+    )

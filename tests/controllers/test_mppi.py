@@ -16,7 +16,7 @@ from baselines.registry import make_policy
 from edt_gym import scenarios
 from edt_gym.env import EDTDoublePendulumEnv
 from edt_gym.observation import decode_observation
-from edt_gym.physics.circuit import F_PHASE0, pack_field
+from edt_gym.physics.layout import P_FIELD_PHASE0
 from edt_gym.physics.model import EDTModel
 from edt_gym.physics.params import EDTParams
 from edt_lab.evaluation import evaluate_batched, evaluate_policy_metrics
@@ -300,8 +300,8 @@ def test_horizon_cost_is_minus_env_return_on_the_realistic_plant(scenario):
     cost = policy._costs(x0[None], xm0[None], np.stack([seq, 0 * seq])[None])
     # the observed phase is float32: the planner's field phase is within ~1e-7 rad of the episode's
     assert cost[0, 0] == pytest.approx(-expect, rel=1e-6)
-    episode_field = pack_field(env.model.field)
-    np.testing.assert_allclose(policy._st.fld[:, F_PHASE0], episode_field[F_PHASE0], atol=1e-6)
+    episode_field = env.model.packed_params  # the episode's field entries (edt_gym.physics.field.pack_field)
+    np.testing.assert_allclose(policy._st.prm[:, P_FIELD_PHASE0], episode_field[P_FIELD_PHASE0], atol=1e-6)
     # without the phase the planner would plan with the nominal field, a different cost
     policy._allocate(1)
     policy._count[:] = 3

@@ -20,12 +20,12 @@ from edt_gym.physics.circuit import (
     CircuitModel,
     DensityProfile,
     electron_density,
-    field_terms,
     interpolate,
     load_electron_density,
     power_interval,
     supply_power,
 )
+from edt_gym.physics.field import field_terms
 from edt_gym.physics.params import EARTH_ROTATION_RATE, REFERENCE_TILT, Circuit, EDTParams, Field, dipole_tilt
 
 OMEGA_E = 7.2921159e-5  # rad/s, docs/model.md E1
@@ -332,10 +332,7 @@ def test_density_loader(tmp_path):
 
 
 def test_shipped_density_profile():
-    try:
-        prof = load_electron_density()
-    except FileNotFoundError:
-        pytest.skip("edt_gym/physics/data/electron_density.csv not in this checkout yet (shipped by the docs branch)")
+    prof = load_electron_density()  # the default: the table shipped in edt_gym/physics/data/
     assert prof.altitude[0] <= 200e3 and prof.altitude[-1] >= 3600e3
     ne_ref = electron_density(400e3, prof.altitude, np.log(prof.density))
     assert 1e11 < ne_ref < 1e13

@@ -8,7 +8,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-DATA = resources.files("edt_gym") / "data"
+DATA = resources.files("edt_gym.physics") / "data"
 
 
 @pytest.fixture(scope="module")

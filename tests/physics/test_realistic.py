@@ -128,7 +128,7 @@ def test_observation_carries_bounds_and_field_phase():
     lo, hi = model.current_bounds(PAPER_X0, 0.0, 10.0)
     dec = decode_observation(obs)
     assert np.allclose(dec.bounds[0], lo / 10.0, atol=1e-6) and np.allclose(dec.bounds[1], hi / 10.0, atol=1e-6)
-    assert dec.field_phase == pytest.approx(model.electric.field_phase(0.0), abs=1e-6)
+    assert dec.field_phase == pytest.approx(model.circuit_model.field_phase(0.0), abs=1e-6)
     assert np.array_equal(info["current_bounds"], np.stack([lo, hi], axis=1))
     assert gym.make(ENV_ID, circuit=CIRCUIT).observation_space.shape == (15,)
     assert gym.make(ENV_ID, field=FIELD).observation_space.shape == (13,)
@@ -143,7 +143,7 @@ def test_applied_current_is_the_command_projected_on_the_start_bounds():
     _, _, _, _, info = env.step(np.array([1.0, -1.0], dtype=np.float32))
     assert np.array_equal(info["commanded_currents"], [10.0, -10.0])
     assert np.array_equal(info["currents"], [bounds[0, 1], bounds[1, 0]])  # hi of tether 1, lo of tether 2
-    r = env.unwrapped.model.electric.resistances
+    r = env.unwrapped.model.circuit_model.resistances
     emf0 = env.unwrapped.model.emf(PAPER_X0, 0.0)
     assert np.allclose(info["supply_power"], r * info["currents"] ** 2 - emf0 * info["currents"], rtol=1e-12)
     assert info["supply_power"][0] == pytest.approx(5000.0, rel=1e-9)  # at the interval's end: the limit
@@ -258,16 +258,15 @@ def test_model_functions_refuse_a_non_finite_time():
 def test_refresh_rows_equals_refresh_row_of_every_row():
     """task.refresh_rows (one compiled loop, for planners) gives each row the bits task.refresh_row gives it."""
     from edt_gym import transition as task
-    from edt_gym.physics.circuit import pack_field
 
     env = gym.make(ENV_ID, field=FIELD, circuit=CIRCUIT).unwrapped
     cfg = env.transition_config
     rng = np.random.default_rng(12)
     n = 11
-    a = task.make_transition_state(n, cfg.low.shape[0], env.model.packed_params, pack_field(FIELD))
+    a = task.make_transition_state(n, cfg.low.shape[0], env.model.packed_params)
     a.x[:] = _states(rng, n)
     a.t[:] = rng.uniform(0.0, 2e5, n)
-    b = task.make_transition_state(n, cfg.low.shape[0], env.model.packed_params, pack_field(FIELD))
+    b = task.make_transition_state(n, cfg.low.shape[0], env.model.packed_params)
     b.x[:], b.t[:] = a.x, a.t
     task.refresh_rows(cfg, a)
     for j in range(n):
@@ -275,3 +274,33 @@ def test_refresh_rows_equals_refresh_row_of_every_row():
     for name in ("emf", "bounds", "obs"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
     assert np.all(a.bounds[:, 0] <= a.bounds[:, 1]) and np.any(a.bounds[:, 1] < 10.0)  # the circuit acted
+
+
+def test_the_field_enters_the_compiled_code_once():
+    """The packed parameters carry the whole field (edt_gym.physics.field.pack_field, no second field row): the
+    Lorentz force's kappa and the circuit's EMF of each row both come from that row's packed parameters."""
+    from edt_gym import transition as task
+    from edt_gym.physics import layout
+    from edt_gym.physics.field import pack_field
+
+    assert "fld" not in task.TransitionState._fields
+    other = FIELD.replace(pole_phase=-2.0, node=1.1)
+    for field in (Field(), FIELD, other):
+        prm = kernel.pack_params(EDTModel().params.as_array(), field)
+        assert prm[layout.FIELD_START :].tobytes() == pack_field(field).tobytes()
+    env = gym.make(ENV_ID, field=FIELD, circuit=CIRCUIT).unwrapped
+    cfg = env.transition_config
+    rng = np.random.default_rng(4)
+    n = 6
+    st = task.make_transition_state(n, cfg.low.shape[0], env.model.packed_params)
+    st.x[:] = _states(rng, n)
+    st.t[:] = rng.uniform(0.0, 2e5, n)
+    st.prm[::2] = EDTModel(field=other).packed_params  # every other row: another field, in its prm row only
+    task.refresh_rows(cfg, st)
+    kappa = np.empty(n)
+    kernel.field_factor_rows(st.t, st.prm, kappa)
+    for j in range(n):
+        model = EDTModel(field=other if j % 2 == 0 else FIELD, circuit=CIRCUIT)
+        np.testing.assert_array_equal(st.emf[j], model.emf(st.x[j], st.t[j]))
+        assert kappa[j] == model.field_factor(st.t[j])
+    assert not np.array_equal(st.emf[0], EDTModel(field=FIELD, circuit=CIRCUIT).emf(st.x[0], st.t[0]))
