@@ -221,6 +221,68 @@ def field_factor(t, prm):
 
 
 @nb.njit(**_INLINE)
+def _geometry(rc, th1, th2, prm):
+    """The tethers' directions and the satellites' positions and radii in the local frame at C (docs/model.md).
+
+    ``rc`` (m), ``th1``, ``th2`` (rad), ``prm`` the packed parameters.  Returns 18 floats: sin, cos of
+    theta1 and of theta2, then (s2, c2) = (sin, cos) of theta1 + theta2 (the unit vectors e_k = (c_k, s_k)),
+    the positions p0..p2 relative to Earth's centre (x, y; m), their squared radii d0..d2 (m^2) and radii
+    r0..r2 (m).
+    """
+    l1 = prm[layout.P_L1]
+    l2 = prm[layout.P_L2]
+    r01 = prm[layout.P_R01]  # (m1 + m2) / M
+    r2m = prm[layout.P_R2M]  # m2 / M
+    # tether unit vectors in the local frame: e_k = (cos, sin) of theta1, theta1 + theta2
+    s1, c1 = sincos(th1)
+    sth2, cth2 = sincos(th2)
+    c2 = c1 * cth2 - s1 * sth2
+    s2 = s1 * cth2 + c1 * sth2
+    # positions relative to Earth's centre (docs/model.md) and their radii
+    p0x = rc - (r01 * l1 * c1 + r2m * l2 * c2)
+    p0y = -(r01 * l1 * s1 + r2m * l2 * s2)
+    p1x = p0x + l1 * c1
+    p1y = p0y + l1 * s1
+    p2x = p1x + l2 * c2
+    p2y = p1y + l2 * s2
+    d0 = p0x * p0x + p0y * p0y
+    d1 = p1x * p1x + p1y * p1y
+    d2 = p2x * p2x + p2y * p2y
+    r0 = math.sqrt(d0)
+    r1 = math.sqrt(d1)
+    r2 = math.sqrt(d2)
+    return s1, c1, sth2, cth2, s2, c2, p0x, p0y, p1x, p1y, p2x, p2y, d0, d1, d2, r0, r1, r2
+
+
+@nb.njit(**_INLINE)
+def _lorentz_j(mum, prm, c1, s1, c2, s2, p0x, p0y, p1x, p1y, r0, r1, r2):
+    """Lumped Lorentz forces per ampere (N/A, paper Eq. 3): F = mu_m n J, n = e x z, J in closed form.
+
+    ``mum`` = kappa mu_m (T m^3); the rest from :func:`_geometry`.  Returns ``(j0, j11, j21, j2)``: tether 1's
+    at satellites 0 and 1 (along n1), tether 2's at satellites 1 and 2 (along n2), each over its half tether
+    (the midpoint radii rm_k from the half-tether lengths).
+    """
+    l1 = prm[layout.P_L1]
+    l2 = prm[layout.P_L2]
+    h1 = prm[layout.P_HALF_L1]
+    h2 = prm[layout.P_HALF_L2]
+    b1 = p0x * c1 + p0y * s1
+    q1c = p0x * s1 - p0y * c1
+    cc1 = q1c * q1c
+    rm1 = math.sqrt((h1 + b1) * (h1 + b1) + cc1)
+    b2 = p1x * c2 + p1y * s2
+    q2c = p1x * s2 - p1y * c2
+    cc2 = q2c * q2c
+    rm2 = math.sqrt((h2 + b2) * (h2 + b2) + cc2)
+    return (
+        mum * _half_tether_from_radii(b1, cc1, 0.0, h1, r0, rm1),
+        mum * _half_tether_from_radii(b1, cc1, h1, l1, rm1, r1),
+        mum * _half_tether_from_radii(b2, cc2, 0.0, h2, r1, rm2),
+        mum * _half_tether_from_radii(b2, cc2, h2, l2, rm2, r2),
+    )
+
+
+@nb.njit(**_INLINE)
 def _core(rc, th1, th2, deta, dth1, dth2, kappa, prm):
     """Generalised-force part of the equations in p = (Rc, eta, phi1, phi2).
 
@@ -238,7 +300,6 @@ def _core(rc, th1, th2, deta, dth1, dth2, kappa, prm):
     """
     l1 = prm[layout.P_L1]
     l2 = prm[layout.P_L2]
-    mum = prm[layout.P_MU_M] * kappa  # kappa mu_m: the field along the orbit normal (docs/model.md E1)
     inv_mt = prm[layout.P_INV_MT]
     r01 = prm[layout.P_R01]  # (m1 + m2) / M
     r0m = prm[layout.P_R0M]  # m0 / M
@@ -247,28 +308,7 @@ def _core(rc, th1, th2, deta, dth1, dth2, kappa, prm):
     a11 = prm[layout.P_A11]
     a22 = prm[layout.P_A22]
     a12c = prm[layout.P_A12C]
-    h1 = prm[layout.P_HALF_L1]
-    h2 = prm[layout.P_HALF_L2]
-
-    # tether unit vectors in the local frame: e_k = (cos, sin) of theta1, theta1 + theta2
-    s1, c1 = sincos(th1)
-    sth2, cth2 = sincos(th2)
-    c2 = c1 * cth2 - s1 * sth2
-    s2 = s1 * cth2 + c1 * sth2
-
-    # positions relative to Earth's centre (docs/model.md), radii and midpoint radii of the tethers
-    p0x = rc - (r01 * l1 * c1 + r2m * l2 * c2)
-    p0y = -(r01 * l1 * s1 + r2m * l2 * s2)
-    p1x = p0x + l1 * c1
-    p1y = p0y + l1 * s1
-    p2x = p1x + l2 * c2
-    p2y = p1y + l2 * s2
-    d0 = p0x * p0x + p0y * p0y
-    d1 = p1x * p1x + p1y * p1y
-    d2 = p2x * p2x + p2y * p2y
-    rr0 = math.sqrt(d0)
-    r1 = math.sqrt(d1)
-    r2 = math.sqrt(d2)
+    s1, c1, sth2, cth2, s2, c2, p0x, p0y, p1x, p1y, p2x, p2y, d0, d1, d2, rr0, r1, r2 = _geometry(rc, th1, th2, prm)
 
     # point-mass gravity forces, N
     k0 = -prm[layout.P_MU_M0] / (d0 * rr0)
@@ -281,19 +321,8 @@ def _core(rc, th1, th2, deta, dth1, dth2, kappa, prm):
     g2x = k2 * p2x
     g2y = k2 * p2y
 
-    # lumped Lorentz forces per ampere (paper Eq. 3): F = mu_m n J, n = e x z; J in closed form
-    b1 = p0x * c1 + p0y * s1
-    q1c = p0x * s1 - p0y * c1
-    cc1 = q1c * q1c
-    rm1 = math.sqrt((h1 + b1) * (h1 + b1) + cc1)
-    j0 = mum * _half_tether_from_radii(b1, cc1, 0.0, h1, rr0, rm1)
-    j11 = mum * _half_tether_from_radii(b1, cc1, h1, l1, rm1, r1)
-    b2 = p1x * c2 + p1y * s2
-    q2c = p1x * s2 - p1y * c2
-    cc2 = q2c * q2c
-    rm2 = math.sqrt((h2 + b2) * (h2 + b2) + cc2)
-    j21 = mum * _half_tether_from_radii(b2, cc2, 0.0, h2, r1, rm2)
-    j2 = mum * _half_tether_from_radii(b2, cc2, h2, l2, rm2, r2)
+    # lumped Lorentz forces per ampere (paper Eq. 3), kappa mu_m: the field along the orbit normal (docs/model.md E1)
+    j0, j11, j21, j2 = _lorentz_j(prm[layout.P_MU_M] * kappa, prm, c1, s1, c2, s2, p0x, p0y, p1x, p1y, rr0, r1, r2)
     n1x = s1
     n1y = -c1
     n2x = s2
@@ -837,41 +866,8 @@ def lorentz_per_ampere(rc, th1, th2, t, prm):
     """Lumped Lorentz forces per ampere (N/A) of paper Eq. 3 along the tether normals n_k = e_k x z.
 
     Returns ``(F0, F11, F21, F2)``: tether 1's force at satellites 0 and 1 (along n1) and tether 2's
-    at satellites 1 and 2 (along n2), each kappa(t) mu_m J over its half tether -- the same
-    arithmetic as the equations of motion (:func:`_core`).  State in m and rad, ``t`` in s.
+    at satellites 1 and 2 (along n2), each kappa(t) mu_m J over its half tether -- the code of the equations
+    of motion (:func:`_core`): :func:`_geometry` and :func:`_lorentz_j`.  State in m and rad, ``t`` in s.
     """
-    kappa = field_factor(t, prm)
-    l1 = prm[layout.P_L1]
-    l2 = prm[layout.P_L2]
-    mum = prm[layout.P_MU_M] * kappa
-    r01 = prm[layout.P_R01]
-    r2m = prm[layout.P_R2M]
-    h1 = prm[layout.P_HALF_L1]
-    h2 = prm[layout.P_HALF_L2]
-    s1, c1 = sincos(th1)
-    sth2, cth2 = sincos(th2)
-    c2 = c1 * cth2 - s1 * sth2
-    s2 = s1 * cth2 + c1 * sth2
-    p0x = rc - (r01 * l1 * c1 + r2m * l2 * c2)
-    p0y = -(r01 * l1 * s1 + r2m * l2 * s2)
-    p1x = p0x + l1 * c1
-    p1y = p0y + l1 * s1
-    p2x = p1x + l2 * c2
-    p2y = p1y + l2 * s2
-    rr0 = math.sqrt(p0x * p0x + p0y * p0y)
-    r1 = math.sqrt(p1x * p1x + p1y * p1y)
-    r2 = math.sqrt(p2x * p2x + p2y * p2y)
-    b1 = p0x * c1 + p0y * s1
-    q1c = p0x * s1 - p0y * c1
-    cc1 = q1c * q1c
-    rm1 = math.sqrt((h1 + b1) * (h1 + b1) + cc1)
-    b2 = p1x * c2 + p1y * s2
-    q2c = p1x * s2 - p1y * c2
-    cc2 = q2c * q2c
-    rm2 = math.sqrt((h2 + b2) * (h2 + b2) + cc2)
-    return (
-        mum * _half_tether_from_radii(b1, cc1, 0.0, h1, rr0, rm1),
-        mum * _half_tether_from_radii(b1, cc1, h1, l1, rm1, r1),
-        mum * _half_tether_from_radii(b2, cc2, 0.0, h2, r1, rm2),
-        mum * _half_tether_from_radii(b2, cc2, h2, l2, rm2, r2),
-    )
+    s1, c1, _s, _c, s2, c2, p0x, p0y, p1x, p1y, _p2x, _p2y, _d0, _d1, _d2, r0, r1, r2 = _geometry(rc, th1, th2, prm)
+    return _lorentz_j(prm[layout.P_MU_M] * field_factor(t, prm), prm, c1, s1, c2, s2, p0x, p0y, p1x, p1y, r0, r1, r2)
