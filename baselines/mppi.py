@@ -248,7 +248,7 @@ class MPPIPolicy:
         self.dt = env.dt
         self.episode_steps = env.max_episode_steps
         self.n_obs = self._compiled.low.shape[0]
-        self._nominal_prm, self._nominal_fld = packed_plant(env.params, env.field)
+        self._nominal_prm = packed_plant(env.params, env.field)
         self._batch = -1
         self.reset()
 
@@ -294,7 +294,7 @@ class MPPIPolicy:
         self._rngs: list[np.random.Generator | None] = [None] * b
         self._kernel = _task.transition_batch_parallel if self.parallel else _task.transition_batch
         self._cfg = self._compiled._replace(max_steps=self.episode_steps)
-        self._st = _task.make_transition_state(n, self.n_obs, self._nominal_prm, self._nominal_fld)
+        self._st = _task.make_transition_state(n, self.n_obs, self._nominal_prm)
 
     def _start_row(self, i: int, obs_row: np.ndarray) -> None:
         self._plans[i] = 0.0
@@ -325,7 +325,7 @@ class MPPIPolicy:
         k, field, params, st = self.samples, self.config.field, self.config.params, self._st
         for i, (ph, t) in enumerate(zip(phase, self._count * self.dt, strict=True)):
             f = field.replace(pole_phase=field.node + float(ph) - EARTH_ROTATION_RATE * float(t))
-            st.prm[i * k : (i + 1) * k], st.fld[i * k : (i + 1) * k] = packed_plant(params, f)
+            st.prm[i * k : (i + 1) * k] = packed_plant(params, f)
 
     def _costs(self, x0: np.ndarray, xm0: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Horizon costs (B, K) of candidate sequences v (B, K, H, 2) from states x0 (B, 8), xm0 (B, 4)."""
@@ -336,7 +336,7 @@ class MPPIPolicy:
         st.xm[:] = np.repeat(xm0, k, axis=0)
         st.t[:] = np.repeat(self._count * self.dt, k)
         st.steps[:] = np.repeat(self._count, k)
-        if cfg.circuit or cfg.obs_phase:
+        if cfg.has_circuit or cfg.obs_phase:
             _task.refresh_rows(cfg, st)  # the feasible currents of the first step, at the start states
         left = np.repeat(self.episode_steps - self._count, k)  # steps the episode has left (>= 1 while it runs)
         active = np.ones(n, dtype=np.bool_)

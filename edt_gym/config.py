@@ -30,9 +30,9 @@ import numpy as np
 from edt_gym import transition as _task
 from edt_gym.observation import RATE_SCALE
 from edt_gym.physics import kernel
-from edt_gym.physics.circuit import DensityProfile, field_terms, load_electron_density, pack_field
+from edt_gym.physics.circuit import DensityProfile, load_electron_density
 from edt_gym.physics.model import REFERENCE_RADIUS
-from edt_gym.physics.params import FIELD_BOUNDS, Circuit, EDTParams, Field, plant_arguments
+from edt_gym.physics.params import PARAM_BOUNDS, Circuit, EDTParams, Field, plant_arguments
 from edt_gym.physics.validation import is_real, real
 
 __all__ = [
@@ -70,13 +70,13 @@ def episode_steps(dt: float, episode_orbits: float) -> int:
     return max(1, math.ceil(episode_orbits * NOMINAL_PERIOD / dt - 1e-9))
 
 
-def packed_plant(params: EDTParams, field: Field) -> tuple[np.ndarray, np.ndarray]:
-    """One transition row's plant: the packed parameters (N_PACKED,) and the packed field (N_FIELD,).
+def packed_plant(params: EDTParams, field: Field) -> np.ndarray:
+    """One transition row's plant: the packed parameters (N_PACKED,), the field's entries included.
 
     The one place the Gymnasium layer packs a plant for the compiled transition (the environments' resets
     and MPPI's rollout rows): adapt here if the packing changes.
     """
-    return kernel.pack_params(params.as_array(), field_terms(field)), pack_field(field)
+    return kernel.pack_params(params.as_array(), field)
 
 
 class ParamSpread(Mapping):
@@ -133,7 +133,7 @@ def _check_param_spread(param_spread: Mapping[str, float] | None, params: EDTPar
         if key not in names:
             raise ValueError(f"param_spread names unknown EDTParams field {key!r}; fields are {names}")
         w = real(f"param_spread[{key!r}]", value, ge=0.0, lt=1.0, why="a relative half-width")
-        low, high = FIELD_BOUNDS[key]
+        low, high = PARAM_BOUNDS[key]
         nominal = getattr(params, key)
         if nominal * (1.0 - w) < low or nominal * (1.0 + w) > high:
             raise ValueError(
@@ -278,7 +278,7 @@ class EnvConfig:
 
         ``compiled``: this config's :meth:`transition_config` (it fixes the observation size).
         """
-        return _task.make_transition_state(n, compiled.low.shape[0], *packed_plant(self.params, self.field))
+        return _task.make_transition_state(n, compiled.low.shape[0], packed_plant(self.params, self.field))
 
     # ------------------------------------------------------------ copies and keyword arguments
     def replace(self, **changes: Any) -> EnvConfig:

@@ -145,7 +145,7 @@ environment validates them once by building one, or takes a built one,
 - `param_spread`: {field: relative half-width in [0, 1)}; each episode draws the
   plant's field as nominal * (1 + U(+-half-width)) from the episode seed (model
   mismatch); nominal * (1 +- half-width) must stay inside the field's range of
-  :data:`edt_gym.physics.params.FIELD_BOUNDS`.
+  :data:`edt_gym.physics.params.PARAM_BOUNDS`.
 - `observation_noise`: standard deviation of observation noise (observation units), >= 0.
 - `max_substep`: largest RK4 step inside a control interval, s, in (0, 10], with at
   most `MAX_SUBSTEPS` = 10 000 RK4 steps per control interval (ceil(dt / max_substep);
@@ -241,7 +241,7 @@ from edt_gym.observation import (
     decode_observation,
     encode_observation,
 )
-from edt_gym.physics.circuit import field_factor_rows
+from edt_gym.physics.kernel import field_factor_rows
 from edt_gym.physics.model import EDTModel
 from edt_gym.physics.params import EDTParams, Field
 from edt_gym.physics.validation import action_array, seed_value
@@ -486,7 +486,7 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
     # -------------------------------------------------------------- helpers
     def _set_params(self, params: EDTParams, field: Field) -> None:
         self.model = EDTModel(params, field, self.circuit, profile=self._profile)
-        self._state.prm[0], self._state.fld[0] = packed_plant(params, field)
+        self._state.prm[0] = packed_plant(params, field)
         self._prm = self._state.prm
 
     @staticmethod
@@ -539,6 +539,6 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
             info["current_bounds"] = st.bounds[0].reshape(2, 2).copy()
         if self._reports_field:
             kappa = np.empty(1)
-            field_factor_rows(self._t, self._state.fld, kappa)
+            field_factor_rows(self._t, self._state.prm, kappa)
             info["field_factor"] = float(kappa[0])
         return info

@@ -77,7 +77,7 @@ from edt_gym import transition as _task
 from edt_gym.config import EnvConfig, packed_plant
 from edt_gym.env import EDTDoublePendulumEnv, resolve_config
 from edt_gym.observation import DecodedObservation, decode_observation, encode_observation
-from edt_gym.physics.circuit import field_factor_rows
+from edt_gym.physics.kernel import field_factor_rows
 from edt_gym.physics.model import EDTModel
 from edt_gym.physics.validation import action_array, seed_value
 
@@ -282,7 +282,7 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         if params is not self._params[i] or field is not self._fields[i]:
             self._params[i] = params
             self._fields[i] = field
-            self._prm[i], self._state.fld[i] = packed_plant(params, field)
+            self._prm[i] = packed_plant(params, field)
         self._x[i], self._xm[i] = x, xm
         self._t[i] = 0.0
         self._steps[i] = 0
@@ -331,7 +331,7 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
             info["current_bounds"], info["_current_bounds"] = st.bounds.reshape(-1, 2, 2).copy(), m
         if c.field.kappa_varies or c.random_pole_phase:
             kappa = np.empty(self.num_envs)
-            field_factor_rows(self._t, st.fld, kappa)
+            field_factor_rows(self._t, st.prm, kappa)
             info["field_factor"], info["_field_factor"] = kappa, m
         return info
 

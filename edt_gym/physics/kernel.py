@@ -45,10 +45,11 @@ import numba as nb
 import numpy as np
 
 from edt_gym.physics import layout
+from edt_gym.physics.field import pack_field
+from edt_gym.physics.params import Field
 
-# The packed parameter vector's layout is edt_gym.physics.layout.PARAM_NAMES
-# (the first 8 entries: EDTParams.as_array()).
-P = layout  # the packed parameters are read as prm[P.P_<NAME>] (compile-time constant indices)
+# The packed parameter vector's layout is edt_gym.physics.layout.PARAM_NAMES (the first 8 entries:
+# EDTParams.as_array(); the last ones the field's); read as prm[layout.P_<NAME>] (compile-time constant indices).
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 # The equations are inlined into their callers (numba IR inlining), so that the per-environment loops of
@@ -150,24 +151,21 @@ def half_tether_integral(px: float, py: float, ex: float, ey: float, sa: float, 
 
 
 N_PACKED = layout.N_PACKED  # length of the packed parameter vector (layout.PARAM_NAMES)
-#: The field terms (kappa0, kappa1, field_phase0, omega_e) of the paper's aligned dipole: kappa = 1 exactly.
-PAPER_FIELD_TERMS = (1.0, 0.0, 0.0, 7.2921159e-5)
 
 
-def pack_params(base: np.ndarray, field_terms: tuple[float, float, float, float] | None = None) -> np.ndarray:
+def pack_params(base: np.ndarray, field: Field | None = None) -> np.ndarray:
     """Packed parameter vector (layout.N_PACKED,) of the kernel from (m0, m1, m2, l1, l2, mu, mu_m, earth_radius).
 
     Appends the constants the equations use at every stage, so that the
     hot path has no divisions by parameters: 1/M, the mass ratios of the
     positions rho_k, the inertia coefficients A11, A22, A12/cos(theta2), mu m_k
-    and the half-tether lengths; then the field's terms ``field_terms`` = (kappa0, kappa1,
-    field_phase0, omega_e) of :func:`field_factor` (:func:`edt_gym.physics.circuit.field_terms`; default the
-    paper's aligned dipole, kappa = 1).  The order is :data:`edt_gym.physics.layout.PARAM_NAMES`.
+    and the half-tether lengths; then the entries of ``field``
+    (:func:`edt_gym.physics.field.pack_field`; default ``Field()``, the paper's aligned dipole, kappa = 1):
+    the one copy of the field that :func:`field_factor` and the circuit read.  The order is
+    :data:`edt_gym.physics.layout.PARAM_NAMES`.
     """
     m0, m1, m2, l1, l2, mu, mum, re = (float(v) for v in base)
-    if field_terms is None:
-        field_terms = PAPER_FIELD_TERMS
-    kappa0, kappa1, phase0, omega = (float(v) for v in field_terms)
+    field_entries = pack_field(Field() if field is None else field)
     mt = m0 + m1 + m2
     values = {
         "m0": m0, "m1": m1, "m2": m2, "l1": l1, "l2": l2, "mu": mu, "mu_m": mum, "earth_radius": re,
@@ -184,9 +182,9 @@ def pack_params(base: np.ndarray, field_terms: tuple[float, float, float, float]
         "mu_m2": mu * m2,
         "half_l1": 0.5 * l1,
         "half_l2": 0.5 * l2,
-        "kappa0": kappa0, "kappa1": kappa1, "field_phase0": phase0, "omega_e": omega,
     }  # fmt: skip
-    return np.array([values[name] for name in layout.PARAM_NAMES])
+    derived = np.array([values[name] for name in layout.PARAM_NAMES[: layout.FIELD_START]])
+    return np.concatenate([derived, field_entries])
 
 
 def _tuple_builder(name: str, args: str, item: str, constants: dict[str, int]) -> Any:
@@ -206,30 +204,82 @@ param_row = _tuple_builder("param_row", "prms, i", "prms[i, {k}]", {})
 
 
 @nb.njit(**_INLINE)
-def kappa_at(t, kappa0, kappa1, phase0, omega):
-    """kappa(t) = kappa0 + kappa1 sin(phase0 + omega t) (docs/model.md E1): the field's one formula.
-
-    The Lorentz force (:func:`field_factor`, from the packed parameters) and the circuit's EMF
-    (:func:`edt_gym.physics.circuit.field_factor`, from the packed field) both evaluate it here, so they give
-    the same bits.  (sincos: accurate for |omega t| < 1.6e6 rad, t < 700 years.)
-    """
-    s, _c = sincos(phase0 + omega * t)
-    return kappa0 + kappa1 * s
-
-
-@nb.njit(**_INLINE)
 def field_factor(t, prm):
     """kappa(t): the factor of the field component along the orbit normal, B.h = kappa mu_m / r^3 (docs/model.md E1).
 
     ``t`` (s) is the time since the start of the episode or simulation, ``prm`` the packed
-    parameters.  kappa(t) = cos b cos i - sin b sin i sin(a(t) - node) = kappa0 + kappa1
-    sin(field_phase0 + omega_e t) for a dipole of tilt b whose pole has right ascension
-    a(t) = pole_phase + omega_e t and an orbit of inclination i and node (docs/model.md E1).  The
-    paper's aligned dipole (kappa0 = 1, kappa1 = 0) gives 1.0 exactly, so the Lorentz forces
-    ``kappa * g(x)`` keep their bits.  The Lorentz force (:func:`_core`) calls it; its formula is
-    :func:`kappa_at`, which :mod:`edt_gym.physics.circuit` shares.
+    parameters (their field entries, :func:`edt_gym.physics.field.pack_field`).  kappa(t) = cos b cos i
+    - sin b sin i sin(a(t) - node) = kappa0 + kappa1 sin(field_phase0 + omega_e t) for a dipole of tilt b
+    whose pole has right ascension a(t) = pole_phase + omega_e t and an orbit of inclination i and
+    node (docs/model.md E1).  The paper's aligned dipole (kappa0 = 1, kappa1 = 0) gives 1.0 exactly, so
+    the Lorentz forces ``kappa * g(x)`` keep their bits.  The one formula of the field factor: the
+    Lorentz force (:func:`_core`) and the circuit's EMF (:func:`edt_gym.physics.circuit.tether_emf`) both
+    call it.  (sincos: accurate for |omega t| < 1.6e6 rad, t < 700 years.)
     """
-    return kappa_at(t, prm[P.P_KAPPA0], prm[P.P_KAPPA1], prm[P.P_FIELD_PHASE0], prm[P.P_OMEGA_E])
+    s, _c = sincos(prm[layout.P_FIELD_PHASE0] + prm[layout.P_OMEGA_E] * t)
+    return prm[layout.P_KAPPA0] + prm[layout.P_KAPPA1] * s
+
+
+@nb.njit(**_INLINE)
+def _geometry(rc, th1, th2, prm):
+    """The tethers' directions and the satellites' positions and radii in the local frame at C (docs/model.md).
+
+    ``rc`` (m), ``th1``, ``th2`` (rad), ``prm`` the packed parameters.  Returns 18 floats: sin, cos of
+    theta1 and of theta2, then (s2, c2) = (sin, cos) of theta1 + theta2 (the unit vectors e_k = (c_k, s_k)),
+    the positions p0..p2 relative to Earth's centre (x, y; m), their squared radii d0..d2 (m^2) and radii
+    r0..r2 (m).
+    """
+    l1 = prm[layout.P_L1]
+    l2 = prm[layout.P_L2]
+    r01 = prm[layout.P_R01]  # (m1 + m2) / M
+    r2m = prm[layout.P_R2M]  # m2 / M
+    # tether unit vectors in the local frame: e_k = (cos, sin) of theta1, theta1 + theta2
+    s1, c1 = sincos(th1)
+    sth2, cth2 = sincos(th2)
+    c2 = c1 * cth2 - s1 * sth2
+    s2 = s1 * cth2 + c1 * sth2
+    # positions relative to Earth's centre (docs/model.md) and their radii
+    p0x = rc - (r01 * l1 * c1 + r2m * l2 * c2)
+    p0y = -(r01 * l1 * s1 + r2m * l2 * s2)
+    p1x = p0x + l1 * c1
+    p1y = p0y + l1 * s1
+    p2x = p1x + l2 * c2
+    p2y = p1y + l2 * s2
+    d0 = p0x * p0x + p0y * p0y
+    d1 = p1x * p1x + p1y * p1y
+    d2 = p2x * p2x + p2y * p2y
+    r0 = math.sqrt(d0)
+    r1 = math.sqrt(d1)
+    r2 = math.sqrt(d2)
+    return s1, c1, sth2, cth2, s2, c2, p0x, p0y, p1x, p1y, p2x, p2y, d0, d1, d2, r0, r1, r2
+
+
+@nb.njit(**_INLINE)
+def _lorentz_j(mum, prm, c1, s1, c2, s2, p0x, p0y, p1x, p1y, r0, r1, r2):
+    """Lumped Lorentz forces per ampere (N/A, paper Eq. 3): F = mu_m n J, n = e x z, J in closed form.
+
+    ``mum`` = kappa mu_m (T m^3); the rest from :func:`_geometry`.  Returns ``(j0, j11, j21, j2)``: tether 1's
+    at satellites 0 and 1 (along n1), tether 2's at satellites 1 and 2 (along n2), each over its half tether
+    (the midpoint radii rm_k from the half-tether lengths).
+    """
+    l1 = prm[layout.P_L1]
+    l2 = prm[layout.P_L2]
+    h1 = prm[layout.P_HALF_L1]
+    h2 = prm[layout.P_HALF_L2]
+    b1 = p0x * c1 + p0y * s1
+    q1c = p0x * s1 - p0y * c1
+    cc1 = q1c * q1c
+    rm1 = math.sqrt((h1 + b1) * (h1 + b1) + cc1)
+    b2 = p1x * c2 + p1y * s2
+    q2c = p1x * s2 - p1y * c2
+    cc2 = q2c * q2c
+    rm2 = math.sqrt((h2 + b2) * (h2 + b2) + cc2)
+    return (
+        mum * _half_tether_from_radii(b1, cc1, 0.0, h1, r0, rm1),
+        mum * _half_tether_from_radii(b1, cc1, h1, l1, rm1, r1),
+        mum * _half_tether_from_radii(b2, cc2, 0.0, h2, r1, rm2),
+        mum * _half_tether_from_radii(b2, cc2, h2, l2, rm2, r2),
+    )
 
 
 @nb.njit(**_INLINE)
@@ -248,44 +298,22 @@ def _core(rc, th1, th2, deta, dth1, dth2, kappa, prm):
     solved from the tether equations (block-diagonal mass matrix, see the
     module docstring).
     """
-    l1 = prm[P.P_L1]
-    l2 = prm[P.P_L2]
-    mum = prm[P.P_MU_M] * kappa  # kappa mu_m: the field along the orbit normal (docs/model.md E1)
-    inv_mt = prm[P.P_INV_MT]
-    r01 = prm[P.P_R01]  # (m1 + m2) / M
-    r0m = prm[P.P_R0M]  # m0 / M
-    r2m = prm[P.P_R2M]  # m2 / M
-    r3m = prm[P.P_R3M]  # (m0 + m1) / M
-    a11 = prm[P.P_A11]
-    a22 = prm[P.P_A22]
-    a12c = prm[P.P_A12C]
-    h1 = prm[P.P_HALF_L1]
-    h2 = prm[P.P_HALF_L2]
-
-    # tether unit vectors in the local frame: e_k = (cos, sin) of theta1, theta1 + theta2
-    s1, c1 = sincos(th1)
-    sth2, cth2 = sincos(th2)
-    c2 = c1 * cth2 - s1 * sth2
-    s2 = s1 * cth2 + c1 * sth2
-
-    # positions relative to Earth's centre (docs/model.md), radii and midpoint radii of the tethers
-    p0x = rc - (r01 * l1 * c1 + r2m * l2 * c2)
-    p0y = -(r01 * l1 * s1 + r2m * l2 * s2)
-    p1x = p0x + l1 * c1
-    p1y = p0y + l1 * s1
-    p2x = p1x + l2 * c2
-    p2y = p1y + l2 * s2
-    d0 = p0x * p0x + p0y * p0y
-    d1 = p1x * p1x + p1y * p1y
-    d2 = p2x * p2x + p2y * p2y
-    rr0 = math.sqrt(d0)
-    r1 = math.sqrt(d1)
-    r2 = math.sqrt(d2)
+    l1 = prm[layout.P_L1]
+    l2 = prm[layout.P_L2]
+    inv_mt = prm[layout.P_INV_MT]
+    r01 = prm[layout.P_R01]  # (m1 + m2) / M
+    r0m = prm[layout.P_R0M]  # m0 / M
+    r2m = prm[layout.P_R2M]  # m2 / M
+    r3m = prm[layout.P_R3M]  # (m0 + m1) / M
+    a11 = prm[layout.P_A11]
+    a22 = prm[layout.P_A22]
+    a12c = prm[layout.P_A12C]
+    s1, c1, sth2, cth2, s2, c2, p0x, p0y, p1x, p1y, p2x, p2y, d0, d1, d2, rr0, r1, r2 = _geometry(rc, th1, th2, prm)
 
     # point-mass gravity forces, N
-    k0 = -prm[P.P_MU_M0] / (d0 * rr0)
-    k1 = -prm[P.P_MU_M1] / (d1 * r1)
-    k2 = -prm[P.P_MU_M2] / (d2 * r2)
+    k0 = -prm[layout.P_MU_M0] / (d0 * rr0)
+    k1 = -prm[layout.P_MU_M1] / (d1 * r1)
+    k2 = -prm[layout.P_MU_M2] / (d2 * r2)
     g0x = k0 * p0x
     g0y = k0 * p0y
     g1x = k1 * p1x
@@ -293,19 +321,8 @@ def _core(rc, th1, th2, deta, dth1, dth2, kappa, prm):
     g2x = k2 * p2x
     g2y = k2 * p2y
 
-    # lumped Lorentz forces per ampere (paper Eq. 3): F = mu_m n J, n = e x z; J in closed form
-    b1 = p0x * c1 + p0y * s1
-    q1c = p0x * s1 - p0y * c1
-    cc1 = q1c * q1c
-    rm1 = math.sqrt((h1 + b1) * (h1 + b1) + cc1)
-    j0 = mum * _half_tether_from_radii(b1, cc1, 0.0, h1, rr0, rm1)
-    j11 = mum * _half_tether_from_radii(b1, cc1, h1, l1, rm1, r1)
-    b2 = p1x * c2 + p1y * s2
-    q2c = p1x * s2 - p1y * c2
-    cc2 = q2c * q2c
-    rm2 = math.sqrt((h2 + b2) * (h2 + b2) + cc2)
-    j21 = mum * _half_tether_from_radii(b2, cc2, 0.0, h2, r1, rm2)
-    j2 = mum * _half_tether_from_radii(b2, cc2, h2, l2, rm2, r2)
+    # lumped Lorentz forces per ampere (paper Eq. 3), kappa mu_m: the field along the orbit normal (docs/model.md E1)
+    j0, j11, j21, j2 = _lorentz_j(prm[layout.P_MU_M] * kappa, prm, c1, s1, c2, s2, p0x, p0y, p1x, p1y, rr0, r1, r2)
     n1x = s1
     n1y = -c1
     n2x = s2
@@ -415,7 +432,7 @@ def reference_affine(thm1, thm2, dthm1, dthm2, t, a_m, prm):
 @nb.njit(**_INLINE)
 def reference_affine_kappa(thm1, thm2, dthm1, dthm2, kappa, a_m, prm):
     """:func:`reference_affine` given the field factor ``kappa`` (only gM depends on it)."""
-    n = math.sqrt(prm[P.P_MU] / (a_m * a_m * a_m))
+    n = math.sqrt(prm[layout.P_MU] / (a_m * a_m * a_m))
     _qr, _qe, fa1, fa2, _ur1, _ue1, ua11, ua12, _ur2, _ue2, ua21, ua22 = _core(
         a_m, thm1, thm2, n, dthm1, dthm2, kappa, prm
     )
@@ -491,7 +508,7 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
         L = lanes
         y = ROW_Y * L + i
         prm = _lane_params(w, i)
-        kappa = field_factor(w[ROW_TX * L + i] + dt, prm) if varying else prm[P.P_KAPPA0]
+        kappa = field_factor(w[ROW_TX * L + i] + dt, prm) if varying else prm[layout.P_KAPPA0]
         v0, v1, v2, v3 = w[y + 4 * L], w[y + 5 * L], w[y + 6 * L], w[y + 7 * L]
         a0, a1, a2, a3 = _accel_kappa(
             w[y], w[y + L], w[y + 2 * L], w[y + 3 * L], v0, v1, v2, v3,
@@ -509,7 +526,7 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
         y = ROW_Y * L + i
         r0, r1 = w[y + 2 * L], w[y + 3 * L]
         prm = _lane_params(w, i)
-        f0, f1, _g00, _g01, _g10, _g11 = reference_affine_kappa(w[y], w[y + L], r0, r1, prm[P.P_KAPPA0], a_m, prm)
+        f0, f1, _g00, _g01, _g10, _g11 = reference_affine_kappa(w[y], w[y + L], r0, r1, prm[layout.P_KAPPA0], a_m, prm)
         return r0, r1, f0, f1
 
     @nb.njit(**jit)
@@ -577,9 +594,9 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
         and ROW_K are overwritten.
         """
         # (not started from the constant False: numba then also compiled every stage for a literal False)
-        varying = w[(ROW_P + P.P_KAPPA1) * lanes] != 0.0
+        varying = w[(ROW_P + layout.P_KAPPA1) * lanes] != 0.0
         for i in range(1, lanes):
-            varying = varying or w[(ROW_P + P.P_KAPPA1) * lanes + i] != 0.0
+            varying = varying or w[(ROW_P + layout.P_KAPPA1) * lanes + i] != 0.0
         for _ in range(nsub):
             _start_substep(w, ROW_X, layout.N_STATE)
             _plant_stage(w, 1.0, 0.5 * h, 0.0, varying)
@@ -646,7 +663,7 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
     @nb.njit(**jit)
     def rk4_one(w, h, nsub):
         """:func:`rk4_block` for one lane (``w``: BLOCK_ROWS values)."""
-        varying = w[ROW_P + P.P_KAPPA1] != 0.0
+        varying = w[ROW_P + layout.P_KAPPA1] != 0.0
         for _ in range(nsub):
             _start_substep(w, ROW_X, layout.N_STATE)
             for stage in range(4):
@@ -834,10 +851,14 @@ def reference_affine_batch(xms, ts, a_m, prm, f_out, g_out):
 
 
 @nb.njit(**_JIT)
-def field_factor_batch(ts, prm, out):
-    """kappa(t) of :func:`field_factor` for times ``ts`` (N,) s into ``out`` (N,)."""
-    for i in range(ts.shape[0]):
-        out[i] = field_factor(ts[i], prm)
+def field_factor_rows(ts, prms, out):
+    """kappa of :func:`field_factor` for row j's parameters ``prms[j]`` at time ``ts[j]`` (s) into ``out[j]``.
+
+    ``ts``, ``out`` (N,); ``prms`` (N, N_PACKED), or (1, N_PACKED): one parameter vector for every time.
+    """
+    one = prms.shape[0] == 1
+    for j in range(ts.shape[0]):
+        out[j] = field_factor(ts[j], param_row(prms, 0 if one else j))
 
 
 @nb.njit(**_JIT)
@@ -845,41 +866,8 @@ def lorentz_per_ampere(rc, th1, th2, t, prm):
     """Lumped Lorentz forces per ampere (N/A) of paper Eq. 3 along the tether normals n_k = e_k x z.
 
     Returns ``(F0, F11, F21, F2)``: tether 1's force at satellites 0 and 1 (along n1) and tether 2's
-    at satellites 1 and 2 (along n2), each kappa(t) mu_m J over its half tether -- the same
-    arithmetic as the equations of motion (:func:`_core`).  State in m and rad, ``t`` in s.
+    at satellites 1 and 2 (along n2), each kappa(t) mu_m J over its half tether -- the code of the equations
+    of motion (:func:`_core`): :func:`_geometry` and :func:`_lorentz_j`.  State in m and rad, ``t`` in s.
     """
-    kappa = field_factor(t, prm)
-    l1 = prm[P.P_L1]
-    l2 = prm[P.P_L2]
-    mum = prm[P.P_MU_M] * kappa
-    r01 = prm[P.P_R01]
-    r2m = prm[P.P_R2M]
-    h1 = prm[P.P_HALF_L1]
-    h2 = prm[P.P_HALF_L2]
-    s1, c1 = sincos(th1)
-    sth2, cth2 = sincos(th2)
-    c2 = c1 * cth2 - s1 * sth2
-    s2 = s1 * cth2 + c1 * sth2
-    p0x = rc - (r01 * l1 * c1 + r2m * l2 * c2)
-    p0y = -(r01 * l1 * s1 + r2m * l2 * s2)
-    p1x = p0x + l1 * c1
-    p1y = p0y + l1 * s1
-    p2x = p1x + l2 * c2
-    p2y = p1y + l2 * s2
-    rr0 = math.sqrt(p0x * p0x + p0y * p0y)
-    r1 = math.sqrt(p1x * p1x + p1y * p1y)
-    r2 = math.sqrt(p2x * p2x + p2y * p2y)
-    b1 = p0x * c1 + p0y * s1
-    q1c = p0x * s1 - p0y * c1
-    cc1 = q1c * q1c
-    rm1 = math.sqrt((h1 + b1) * (h1 + b1) + cc1)
-    b2 = p1x * c2 + p1y * s2
-    q2c = p1x * s2 - p1y * c2
-    cc2 = q2c * q2c
-    rm2 = math.sqrt((h2 + b2) * (h2 + b2) + cc2)
-    return (
-        mum * _half_tether_from_radii(b1, cc1, 0.0, h1, rr0, rm1),
-        mum * _half_tether_from_radii(b1, cc1, h1, l1, rm1, r1),
-        mum * _half_tether_from_radii(b2, cc2, 0.0, h2, r1, rm2),
-        mum * _half_tether_from_radii(b2, cc2, h2, l2, rm2, r2),
-    )
+    s1, c1, _s, _c, s2, c2, p0x, p0y, p1x, p1y, _p2x, _p2y, _d0, _d1, _d2, r0, r1, r2 = _geometry(rc, th1, th2, prm)
+    return _lorentz_j(prm[layout.P_MU_M] * field_factor(t, prm), prm, c1, s1, c2, s2, p0x, p0y, p1x, p1y, r0, r1, r2)
