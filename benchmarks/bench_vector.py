@@ -44,6 +44,7 @@ import numba as nb
 import numpy as np
 
 import edt_gym  # noqa: F401  (registers the environment)
+from edt_gym.config import EnvConfig
 from edt_gym.physics import kernel
 from edt_gym.physics.model import EDTModel
 from edt_gym.transition import paper_initial_state
@@ -276,7 +277,7 @@ def main() -> None:
             f"native / best Acrobot = {t['native'] / acro:6.1f}x"
         )
     prof = kernel_profile(args.rounds)
-    nsub = gym.make("EDTDoublePendulum-v0").unwrapped._nsub  # RK4 steps per default control interval
+    nsub = EnvConfig().nsub  # RK4 steps per default control interval
     per_step = prof["stage_ns"] * 4 * nsub
     ops = ", ".join(f"{prof[op]} {op}" for op in _FP_OPS)
     print(f"kernel: RK4 stage = {prof['ops']} vector ops of width {prof['width']} per block of {kernel.LANES} "

@@ -97,5 +97,19 @@ def test_public_names_import_from_the_top_level():
     assert RandomRanges() == edt_gym.RandomRanges()
     for name in edt_gym.__all__:
         assert hasattr(edt_gym, name), name
+    assert edt_gym.EnvConfig().task == "stabilize"
     for name in ("DecouplingController", "ModelFollowingController", "ControllerPolicy", "ZeroPolicy", "RandomPolicy"):
         assert hasattr(baselines, name), name
+
+
+def test_the_module_paths_before_the_move_still_import_as_the_same_modules():
+    import importlib
+
+    import edt_gym
+
+    for old, new in edt_gym.MOVED_MODULES.items():
+        assert importlib.import_module(old) is importlib.import_module(new), old
+    from edt_gym.layout import RC
+    from edt_gym.params import Field
+
+    assert RC == 0 and Field is edt_gym.Field

@@ -226,7 +226,6 @@ def plan_run(request: TrainRequest) -> RunPlan:
 
     Prints the notes of the plan (an unused ``residual_cost``, the steps rounded up to whole vector steps).
     """
-    import gymnasium as gym
 
     from edt_gym import scenarios
 
@@ -260,10 +259,9 @@ def plan_run(request: TrainRequest) -> RunPlan:
     else:
         normalize = bool(hp["normalize"] if request.normalize is None else request.normalize)
     hp["normalize"] = normalize  # the config records what the run uses (load_agent requires the statistics if so)
-    probe = gym.make(scenarios.ENV_ID, **scenario.env_kwargs())
-    env_json = env_config_of(probe)
-    obs_dim = int(probe.observation_space.shape[0]) + (2 if residual != "none" and hp["observe_base"] else 0)
-    probe.close()
+    env_json = env_config_of(scenario.config)  # the scenario's settings, no throw-away environment
+    obs_dim = int(scenario.config.transition_config().low.shape[0])
+    obs_dim += 2 if residual != "none" and hp["observe_base"] else 0
     if resumed is None:
         check_buildable(algo, hp, n_envs, obs_dim)
     steps = planned_steps(algo, hp, n_envs, timesteps)
