@@ -537,191 +537,119 @@ def block_integrators(lanes: int, cache: bool = True) -> BlockIntegrators:
                 w[(ROW_Y + r) * lanes + i] = w[(src + r) * lanes + i]
                 w[(ROW_K + r) * lanes + i] = 0.0
 
-    @nb.njit(**jit)
-    def _plant_stage(w, c, f, dt, varying):
-        """RK4 stages 1-3 of the plant in every lane: k = a(Y, t + dt); K += c k; Y = X + f k.
+    def model_integrators(derivative: Any, src: int, n: int, time_row: int) -> tuple[Any, Any, Any]:
+        """The RK4 loops of one model (the plant or the reference model) over the lanes of the block.
 
-        With (c, f, dt) = (1, h/2, 0), (2, h/2, h/2), (2, h, h/2) and K = 0 before stage 1 the sums
-        are the textbook ones; t is the plant time row ROW_TX.
+        ``derivative(w, i, dt, arg)``: the ``n`` derivatives of lane ``i``'s model rows ``src ..`` at its
+        stage point Y (rows ROW_Y ..), time ``time_row`` + ``dt``; ``arg`` the model's argument (the
+        plant's ``varying``, the reference model's ``a_m``).  Returns ``(stage, run, run_one)``: one
+        RK4 stage 1-3 over the lanes, ``nsub`` RK4 steps over the lanes, and the same steps for one lane
+        (width 1) with the four stages in a loop over one inlined copy of the derivative (which halves
+        their compile time; nothing to vectorize there).  The rows are compile-time constants, so the
+        loops over them unroll and the lane loops vectorize as written out by hand (same bits, tested).
         """
-        L = lanes
-        for i in range(lanes):
-            x = ROW_X * L + i
-            y = ROW_Y * L + i
-            k = ROW_K * L + i
-            v0, v1, v2, v3, a0, a1, a2, a3 = _plant_derivative(w, i, dt, varying)
-            w[k] += c * v0
-            w[k + L] += c * v1
-            w[k + 2 * L] += c * v2
-            w[k + 3 * L] += c * v3
-            w[k + 4 * L] += c * a0
-            w[k + 5 * L] += c * a1
-            w[k + 6 * L] += c * a2
-            w[k + 7 * L] += c * a3
-            w[y] = w[x] + f * v0
-            w[y + L] = w[x + L] + f * v1
-            w[y + 2 * L] = w[x + 2 * L] + f * v2
-            w[y + 3 * L] = w[x + 3 * L] + f * v3
-            w[y + 4 * L] = w[x + 4 * L] + f * a0
-            w[y + 5 * L] = w[x + 5 * L] + f * a1
-            w[y + 6 * L] = w[x + 6 * L] + f * a2
-            w[y + 7 * L] = w[x + 7 * L] + f * a3
+
+        @nb.njit(**jit)
+        def stage(w, c, f, dt, arg):
+            """RK4 stages 1-3 in every lane: k = a(Y, t + dt); K += c k; Y = X + f k.
+
+            With (c, f, dt) = (1, h/2, 0), (2, h/2, h/2), (2, h, h/2) and K = 0 before stage 1 the sums
+            are the textbook ones; X are the model rows ``src ..``, t the time row ``time_row``.
+            """
+            L = lanes
+            for i in range(lanes):
+                d = derivative(w, i, dt, arg)
+                for r in range(n):
+                    w[(ROW_K + r) * L + i] += c * d[r]
+                    w[(ROW_Y + r) * L + i] = w[(src + r) * L + i] + f * d[r]
+
+        @nb.njit(**jit)
+        def last(w, h6, dt, arg):
+            """RK4 stage 4 (time ``time_row`` + ``dt``) and the update in every lane: X += h/6 (K + a(Y))."""
+            L = lanes
+            for i in range(lanes):
+                d = derivative(w, i, dt, arg)
+                for r in range(n):
+                    w[(src + r) * L + i] += h6 * (w[(ROW_K + r) * L + i] + d[r])
+
+        @nb.njit(**jit)
+        def run(w, arg, h, nsub):
+            """``nsub`` RK4 steps of ``h`` s in every lane; the times in row ``time_row`` advance by h per step."""
+            for _ in range(nsub):
+                _start_substep(w, src, n)
+                stage(w, 1.0, 0.5 * h, 0.0, arg)
+                stage(w, 2.0, 0.5 * h, 0.5 * h, arg)
+                stage(w, 2.0, h, 0.5 * h, arg)
+                last(w, h / 6.0, h, arg)
+                for i in range(lanes):
+                    w[time_row * lanes + i] += h
+
+        @nb.njit(**jit)
+        def run_one(w, arg, h, nsub):
+            """:func:`run` for one lane (``w``: BLOCK_ROWS values): stage s uses (c, f, dt) of
+            :func:`_stage_coefficients`, then X += h/6 (K + a(Y)) at dt = h."""
+            for _ in range(nsub):
+                _start_substep(w, src, n)
+                for s in range(4):
+                    c, f, dt = _stage_coefficients(s, h)
+                    d = derivative(w, 0, dt, arg)
+                    if s < 3:
+                        for r in range(n):
+                            w[ROW_K + r] += c * d[r]
+                            w[ROW_Y + r] = w[src + r] + f * d[r]
+                    else:
+                        h6 = h / 6.0
+                        for r in range(n):
+                            w[src + r] += h6 * (w[ROW_K + r] + d[r])
+                w[time_row] += h
+
+        return stage, run, run_one
+
+    _plant_stage, _plant, _plant_one = model_integrators(_plant_derivative, ROW_X, layout.N_STATE, ROW_TX)
+    _, _reference, _reference_one = model_integrators(_reference_derivative, ROW_M, layout.N_REFERENCE, ROW_T)
 
     @nb.njit(**jit)
-    def _plant_last(w, h6, dt, varying):
-        """RK4 stage 4 of the plant (time ROW_TX + ``dt``) and the update in every lane: X += h/6 (K + a(Y))."""
-        L = lanes
-        for i in range(lanes):
-            x = ROW_X * L + i
-            k = ROW_K * L + i
-            v0, v1, v2, v3, a0, a1, a2, a3 = _plant_derivative(w, i, dt, varying)
-            w[x] += h6 * (w[k] + v0)
-            w[x + L] += h6 * (w[k + L] + v1)
-            w[x + 2 * L] += h6 * (w[k + 2 * L] + v2)
-            w[x + 3 * L] += h6 * (w[k + 3 * L] + v3)
-            w[x + 4 * L] += h6 * (w[k + 4 * L] + a0)
-            w[x + 5 * L] += h6 * (w[k + 5 * L] + a1)
-            w[x + 6 * L] += h6 * (w[k + 6 * L] + a2)
-            w[x + 7 * L] += h6 * (w[k + 7 * L] + a3)
-
-    @nb.njit(**jit)
-    def rk4_block(w, h, nsub):
-        """``nsub`` classical RK4 steps of ``h`` s of the plant in every lane of block ``w``, currents held.
-
-        ``w``: flat float64 work array of BLOCK_ROWS * lanes values with the states (rows ROW_X),
-        currents (ROW_U), times (ROW_TX, s) and packed parameters (ROW_P) filled in; the states and
-        times are advanced in place (zero-order hold of the currents over the interval).  Rows ROW_Y
-        and ROW_K are overwritten.
-        """
+    def _varying(w):
+        """Some lane's field factor varies in time (kappa1 != 0): a block-wide flag for the plant's stages."""
         # (not started from the constant False: numba then also compiled every stage for a literal False)
         varying = w[(ROW_P + layout.P_KAPPA1) * lanes] != 0.0
         for i in range(1, lanes):
             varying = varying or w[(ROW_P + layout.P_KAPPA1) * lanes + i] != 0.0
-        for _ in range(nsub):
-            _start_substep(w, ROW_X, layout.N_STATE)
-            _plant_stage(w, 1.0, 0.5 * h, 0.0, varying)
-            _plant_stage(w, 2.0, 0.5 * h, 0.5 * h, varying)
-            _plant_stage(w, 2.0, h, 0.5 * h, varying)
-            _plant_last(w, h / 6.0, h, varying)
-            for i in range(lanes):
-                w[ROW_TX * lanes + i] += h
-
-    @nb.njit(**jit)
-    def _reference_stage(w, c, f, dt, a_m):
-        """RK4 stages 1-3 of the free reference model (uM = 0) at time ROW_T + ``dt``; as :func:`_plant_stage`."""
-        L = lanes
-        for i in range(lanes):
-            m = ROW_M * L + i
-            y = ROW_Y * L + i
-            k = ROW_K * L + i
-            r0, r1, f0, f1 = _reference_derivative(w, i, dt, a_m)
-            w[k] += c * r0
-            w[k + L] += c * r1
-            w[k + 2 * L] += c * f0
-            w[k + 3 * L] += c * f1
-            w[y] = w[m] + f * r0
-            w[y + L] = w[m + L] + f * r1
-            w[y + 2 * L] = w[m + 2 * L] + f * f0
-            w[y + 3 * L] = w[m + 3 * L] + f * f1
-
-    @nb.njit(**jit)
-    def _reference_last(w, h6, dt, a_m):
-        """RK4 stage 4 of the reference model at time ROW_T + ``dt`` and the update: M += h/6 (K + a(Y))."""
-        L = lanes
-        for i in range(lanes):
-            m = ROW_M * L + i
-            k = ROW_K * L + i
-            r0, r1, f0, f1 = _reference_derivative(w, i, dt, a_m)
-            w[m] += h6 * (w[k] + r0)
-            w[m + L] += h6 * (w[k + L] + r1)
-            w[m + 2 * L] += h6 * (w[k + 2 * L] + f0)
-            w[m + 3 * L] += h6 * (w[k + 3 * L] + f1)
-
-    @nb.njit(**jit)
-    def rk4_reference_block(w, a_m, h, nsub):
-        """``nsub`` RK4 steps of ``h`` s of the free reference model (uM = 0) in every lane of block ``w``.
-
-        Reference states in rows ROW_M, their times (s) in ROW_T (advanced too), parameters in ROW_P;
-        ``a_m`` (m) is the reference orbit radius.  Rows ROW_Y and ROW_K are overwritten.
-        """
-        for _ in range(nsub):
-            _start_substep(w, ROW_M, layout.N_REFERENCE)
-            _reference_stage(w, 1.0, 0.5 * h, 0.0, a_m)
-            _reference_stage(w, 2.0, 0.5 * h, 0.5 * h, a_m)
-            _reference_stage(w, 2.0, h, 0.5 * h, a_m)
-            _reference_last(w, h / 6.0, h, a_m)
-            for i in range(lanes):
-                w[ROW_T * lanes + i] += h
+        return varying
 
     if lanes > 1:
+
+        @nb.njit(**jit)
+        def rk4_block(w, h, nsub):
+            """``nsub`` classical RK4 steps of ``h`` s of the plant in every lane of block ``w``, currents held.
+
+            ``w``: flat float64 work array of BLOCK_ROWS * lanes values with the states (rows ROW_X),
+            currents (ROW_U), times (ROW_TX, s) and packed parameters (ROW_P) filled in; the states and
+            times are advanced in place (zero-order hold of the currents over the interval).  Rows ROW_Y
+            and ROW_K are overwritten.
+            """
+            _plant(w, _varying(w), h, nsub)
+
+        @nb.njit(**jit)
+        def rk4_reference_block(w, a_m, h, nsub):
+            """``nsub`` RK4 steps of ``h`` s of the free reference model (uM = 0) in every lane of block ``w``.
+
+            Reference states in rows ROW_M, their times (s) in ROW_T (advanced too), parameters in ROW_P;
+            ``a_m`` (m) is the reference orbit radius.  Rows ROW_Y and ROW_K are overwritten.
+            """
+            _reference(w, a_m, h, nsub)
+
         return BlockIntegrators(rk4_block, rk4_reference_block, _plant_stage)
 
-    # One lane: the same arithmetic with one inlined copy of the equations per model instead of two (stages
-    # 1-3 and stage 4 share it in a loop over the stages), which halves their compile time; nothing to
-    # vectorize here.  Stage s uses (c, f, dt) = (1, h/2, 0), (2, h/2, h/2), (2, h, h/2) and then
-    # X += h/6 (K + a(Y)) at dt = h, as rk4_block's _plant_stage / _plant_last (same bits, tested).
     @nb.njit(**jit)
     def rk4_one(w, h, nsub):
         """:func:`rk4_block` for one lane (``w``: BLOCK_ROWS values)."""
-        varying = w[ROW_P + layout.P_KAPPA1] != 0.0
-        for _ in range(nsub):
-            _start_substep(w, ROW_X, layout.N_STATE)
-            for stage in range(4):
-                c, f, dt = _stage_coefficients(stage, h)
-                v0, v1, v2, v3, a0, a1, a2, a3 = _plant_derivative(w, 0, dt, varying)
-                if stage < 3:
-                    w[ROW_K] += c * v0
-                    w[ROW_K + 1] += c * v1
-                    w[ROW_K + 2] += c * v2
-                    w[ROW_K + 3] += c * v3
-                    w[ROW_K + 4] += c * a0
-                    w[ROW_K + 5] += c * a1
-                    w[ROW_K + 6] += c * a2
-                    w[ROW_K + 7] += c * a3
-                    w[ROW_Y] = w[ROW_X] + f * v0
-                    w[ROW_Y + 1] = w[ROW_X + 1] + f * v1
-                    w[ROW_Y + 2] = w[ROW_X + 2] + f * v2
-                    w[ROW_Y + 3] = w[ROW_X + 3] + f * v3
-                    w[ROW_Y + 4] = w[ROW_X + 4] + f * a0
-                    w[ROW_Y + 5] = w[ROW_X + 5] + f * a1
-                    w[ROW_Y + 6] = w[ROW_X + 6] + f * a2
-                    w[ROW_Y + 7] = w[ROW_X + 7] + f * a3
-                else:
-                    h6 = h / 6.0
-                    w[ROW_X] += h6 * (w[ROW_K] + v0)
-                    w[ROW_X + 1] += h6 * (w[ROW_K + 1] + v1)
-                    w[ROW_X + 2] += h6 * (w[ROW_K + 2] + v2)
-                    w[ROW_X + 3] += h6 * (w[ROW_K + 3] + v3)
-                    w[ROW_X + 4] += h6 * (w[ROW_K + 4] + a0)
-                    w[ROW_X + 5] += h6 * (w[ROW_K + 5] + a1)
-                    w[ROW_X + 6] += h6 * (w[ROW_K + 6] + a2)
-                    w[ROW_X + 7] += h6 * (w[ROW_K + 7] + a3)
-            w[ROW_TX] += h
+        _plant_one(w, _varying(w), h, nsub)
 
     @nb.njit(**jit)
     def rk4_reference_one(w, a_m, h, nsub):
         """:func:`rk4_reference_block` for one lane (``w``: BLOCK_ROWS values)."""
-        for _ in range(nsub):
-            _start_substep(w, ROW_M, layout.N_REFERENCE)
-            for stage in range(4):
-                c, f, dt = _stage_coefficients(stage, h)
-                r0, r1, f0, f1 = _reference_derivative(w, 0, dt, a_m)
-                if stage < 3:
-                    w[ROW_K] += c * r0
-                    w[ROW_K + 1] += c * r1
-                    w[ROW_K + 2] += c * f0
-                    w[ROW_K + 3] += c * f1
-                    w[ROW_Y] = w[ROW_M] + f * r0
-                    w[ROW_Y + 1] = w[ROW_M + 1] + f * r1
-                    w[ROW_Y + 2] = w[ROW_M + 2] + f * f0
-                    w[ROW_Y + 3] = w[ROW_M + 3] + f * f1
-                else:
-                    h6 = h / 6.0
-                    w[ROW_M] += h6 * (w[ROW_K] + r0)
-                    w[ROW_M + 1] += h6 * (w[ROW_K + 1] + r1)
-                    w[ROW_M + 2] += h6 * (w[ROW_K + 2] + f0)
-                    w[ROW_M + 3] += h6 * (w[ROW_K + 3] + f1)
-            w[ROW_T] += h
+        _reference_one(w, a_m, h, nsub)
 
     return BlockIntegrators(rk4_one, rk4_reference_one, _plant_stage)
 
