@@ -44,7 +44,7 @@ from baselines.model_following import PAPER_KP as MF_KP
 from baselines.model_following import ModelFollowingController
 from baselines.policy import solve_decoupling
 from edt_gym.observation import DecodedObservation
-from edt_gym.physics import layout as L
+from edt_gym.physics import layout
 from edt_gym.physics.circuit import CircuitModel, DensityProfile
 from edt_gym.physics.model import REFERENCE_RADIUS, EDTModel, wrap_angle
 from edt_gym.physics.params import Circuit, EDTParams, Field
@@ -131,21 +131,21 @@ class _FieldInformed:
         """The controller's model with the field and circuit it knows: its affine(x, t) carries kappa(t)."""
         model = self.model  # type: ignore[has-type]
         self.model = EDTModel(model.params, field, circuit, reference_radius=model.reference_radius, profile=profile)
-        self.electric = self.model.circuit_model
+        self.circuit_model = self.model.circuit_model
 
     @property
     def field(self) -> Field:
-        return self.electric.field
+        return self.circuit_model.field
 
     @property
     def circuit(self) -> Circuit | None:
-        return self.electric.circuit
+        return self.circuit_model.circuit
 
     def decoded_time(self, decoded: DecodedObservation) -> float | np.ndarray:
         """A time at which the controller's field equals the observed one (s); 0.0 when the field is constant."""
         phase = getattr(decoded, "field_phase", None)
         if phase is not None:
-            return self.electric.equivalent_time(phase)
+            return self.circuit_model.equivalent_time(phase)
         if self.field.kappa_varies:
             raise ValueError(
                 f"{type(self).__name__} knows a varying field but the observation carries no field phase: "
@@ -172,7 +172,7 @@ class _FieldInformed:
     def model_bounds(self, xs: np.ndarray, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Feasible currents (A) (N, 2) each of the controller's circuit model at states xs (N, 8), time(s) t (s)."""
         ts = np.broadcast_to(np.asarray(t, dtype=np.float64), (xs.shape[0],))
-        return self.electric.current_bounds(xs, ts, self.max_current)
+        return self.circuit_model.current_bounds(xs, ts, self.max_current)
 
     def allocate(
         self,
@@ -223,7 +223,7 @@ class InformedDecouplingController(_FieldInformed, DecouplingController):
         """(kappa b, -a + v): decoupling matrix (N, 2, 2) in rad/s^2/A and target (N, 2) in rad/s^2."""
         xs, _ = _rows(x)
         f, g = self.model.affine(xs, t)  # g(x, t) = kappa(t) g(x) of the field it knows
-        return g[:, L.CONTROLLED, :], -f[:, L.CONTROLLED] + self.fictitious_input(xs)
+        return g[:, layout.CONTROLLED, :], -f[:, layout.CONTROLLED] + self.fictitious_input(xs)
 
     def unsaturated_currents(self, x: np.ndarray, t: float | np.ndarray = 0.0) -> np.ndarray:
         """u = (kappa b)^-1 (-a + v) (A), (2,) or (N, 2), for state(s) x and time(s) t (s)."""
@@ -299,7 +299,7 @@ class InformedModelFollowingController(_FieldInformed, ModelFollowingController)
         w = fm - fp[:, 2:4] + self.kp * e + self.kd * de
         if um is not None:
             w = w + np.einsum("nij,nj->ni", gm, np.broadcast_to(np.asarray(um, dtype=np.float64), (xs.shape[0], 2)))
-        return gp[:, L.CONTROLLED, :], w
+        return gp[:, layout.CONTROLLED, :], w
 
     def unsaturated_currents(
         self, x: np.ndarray, xm: np.ndarray, t: float | np.ndarray = 0.0, um: np.ndarray | None = None

@@ -26,7 +26,7 @@ import numpy as np
 
 from baselines.policy import ControllerPolicy
 from edt_gym.observation import DecodedObservation
-from edt_gym.physics import layout as L
+from edt_gym.physics import layout
 from edt_gym.physics.model import wrap_angle
 from edt_gym.physics.params import EDTParams
 
@@ -60,16 +60,16 @@ class DecouplingController(ControllerPolicy):
 
     def fictitious_input(self, x: np.ndarray) -> np.ndarray:
         """v of paper Eq. 10 (rad/s^2) for state(s) (N, 8)."""
-        e = np.stack([wrap_angle(x[:, L.THETA1] - np.pi), wrap_angle(x[:, L.THETA2])], axis=-1)
-        return -self.kp * e - self.kd * x[:, L.DTHETA1 : L.DTHETA2 + 1]
+        e = np.stack([wrap_angle(x[:, layout.THETA1] - np.pi), wrap_angle(x[:, layout.THETA2])], axis=-1)
+        return -self.kp * e - self.kd * x[:, layout.DTHETA1 : layout.DTHETA2 + 1]
 
     def unsaturated_currents(self, x: np.ndarray, t: float | np.ndarray = 0.0) -> np.ndarray:
         """u = b^-1 (-a + v) (A) before saturation, for state(s) (8,) or (N, 8) at time(s) t (s)."""
         xs = np.asarray(x, dtype=np.float64)
         single = xs.ndim == 1
-        xs = xs.reshape(-1, L.N_STATE) if xs.shape[-1:] == (L.N_STATE,) else xs
+        xs = xs.reshape(-1, layout.N_STATE) if xs.shape[-1:] == (layout.N_STATE,) else xs
         f, g = self.model.affine(xs, t)
-        u = self.solve(g[:, L.CONTROLLED, :], -f[:, L.CONTROLLED] + self.fictitious_input(xs))
+        u = self.solve(g[:, layout.CONTROLLED, :], -f[:, layout.CONTROLLED] + self.fictitious_input(xs))
         return u[0] if single else u
 
     def currents(self, x: np.ndarray, t: float | np.ndarray = 0.0) -> np.ndarray:

@@ -23,7 +23,7 @@ import numpy as np
 
 from baselines.policy import ControllerPolicy
 from edt_gym.observation import DecodedObservation
-from edt_gym.physics import layout as L
+from edt_gym.physics import layout
 from edt_gym.physics.model import REFERENCE_RADIUS, wrap_angle
 from edt_gym.physics.params import EDTParams
 
@@ -66,16 +66,16 @@ class ModelFollowingController(ControllerPolicy):
         xs = np.asarray(x, dtype=np.float64)
         xms = np.asarray(xm, dtype=np.float64)
         single = xs.ndim == 1
-        xs = xs.reshape(-1, L.N_STATE)
-        xms = np.broadcast_to(xms.reshape(-1, L.N_REFERENCE), (xs.shape[0], L.N_REFERENCE))
+        xs = xs.reshape(-1, layout.N_STATE)
+        xms = np.broadcast_to(xms.reshape(-1, layout.N_REFERENCE), (xs.shape[0], layout.N_REFERENCE))
         fp, gp = self.model.affine(xs, t)
         fm, gm = self.model.reference_affine(np.ascontiguousarray(xms), t)
-        e = wrap_angle(xms[:, L.THETAM1 : L.THETAM2 + 1] - xs[:, L.CONTROLLED])
-        de = xms[:, L.DTHETAM1 : L.DTHETAM2 + 1] - xs[:, L.DTHETA1 : L.DTHETA2 + 1]
-        rhs = fm - fp[:, L.CONTROLLED] + self.kp * e + self.kd * de
+        e = wrap_angle(xms[:, layout.THETAM1 : layout.THETAM2 + 1] - xs[:, layout.CONTROLLED])
+        de = xms[:, layout.DTHETAM1 : layout.DTHETAM2 + 1] - xs[:, layout.DTHETA1 : layout.DTHETA2 + 1]
+        rhs = fm - fp[:, layout.CONTROLLED] + self.kp * e + self.kd * de
         if um is not None:
             rhs = rhs + np.einsum("nij,nj->ni", gm, np.broadcast_to(np.asarray(um, dtype=np.float64), (xs.shape[0], 2)))
-        u = self.solve(gp[:, L.CONTROLLED, :], rhs)
+        u = self.solve(gp[:, layout.CONTROLLED, :], rhs)
         return u[0] if single else u
 
     def currents(

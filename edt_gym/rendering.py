@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from edt_gym.physics import layout as L
+from edt_gym.physics import layout
 from edt_gym.physics.model import EDTModel
 
 __all__ = ["HEIGHT", "KEY_RECT", "WIDTH", "Renderer"]
@@ -77,7 +77,7 @@ class Renderer:
         # --- orbit view (left half), 1 px = scale m
         cx, cy, half = 210, 200, 190
         mu = p.mu
-        rc, eta, drc, deta = x[L.RC], x[L.ETA], x[L.DRC], x[L.DETA]
+        rc, eta, drc, deta = x[layout.RC], x[layout.ETA], x[layout.DRC], x[layout.DETA]
         h = rc * rc * deta
         semi_latus = h * h / mu
         ec, es = semi_latus / rc - 1.0, drc * h / mu
@@ -113,8 +113,8 @@ class Renderer:
             return [(ox - length * py, oy - length * px) for px, py in pts_local]
 
         if xm is not None:
-            pg.draw.lines(s, _REF, False, local_points(xm[L.THETAM1], xm[L.THETAM2]), 2)
-        sat = local_points(x[L.THETA1], x[L.THETA2])
+            pg.draw.lines(s, _REF, False, local_points(xm[layout.THETAM1], xm[layout.THETAM2]), 2)
+        sat = local_points(x[layout.THETA1], x[layout.THETA2])
         pg.draw.lines(s, _TETHER, False, sat, 2)
         for pt, colour, radius in zip(sat, _SATS, _SAT_RADII, strict=False):
             pg.draw.circle(s, colour, (int(pt[0]), int(pt[1])), radius)

@@ -217,7 +217,7 @@ class TransitionConfig(NamedTuple):
     low: np.ndarray  # (n_obs,) float32, observation bounds
     high: np.ndarray
     angle_error_scale: float  # rad, angle error of unit cost
-    rate_error_scale: float  # rad/s, rate error of unit cost
+    rate_error_scale_rad_s: float  # rad/s, rate error of unit cost
     current_cost_weight: float  # weight of the ohmic term
     cost_cap: float  # per-step cost cap
     has_circuit: bool  # E2/E3 (docs/model.md): currents projected onto the feasible intervals, supply power as cost
@@ -237,7 +237,7 @@ def make_transition_config(
     max_substep: float,
     max_steps: int,
     angle_error_scale: float = SIGMA_ANGLE,
-    rate_error_scale: float = SIGMA_RATE,
+    rate_error_scale_rad_s: float = SIGMA_RATE,
     current_cost_weight: float = RHO_CURRENT,
     cost_cap: float = COST_CAP,
     circuit: Circuit | None = None,
@@ -253,7 +253,7 @@ def make_transition_config(
         dt: control interval, s.
         max_substep: largest RK4 step, s: ``nsub = ceil(dt / max_substep)`` steps of ``h = dt / nsub``.
         max_steps: steps of an episode.
-        angle_error_scale: rad; rate_error_scale: rad/s; current_cost_weight; cost_cap: the reward's
+        angle_error_scale: rad; rate_error_scale_rad_s: rad/s; current_cost_weight; cost_cap: the reward's
             weights (module docstring: SIGMA_ANGLE, SIGMA_RATE, RHO_CURRENT, COST_CAP).
         circuit: docs/model.md E2/E3 (None: the paper's actuator); its bounds are then observed.
         field_varies: kappa(t) varies (E1): the field phase is observed.
@@ -269,7 +269,7 @@ def make_transition_config(
     circ, alt, log_ne = pack_circuit(circuit, profile)
     return TransitionConfig(
         bool(tracking), float(max_current), float(reference_radius), dt / nsub, int(nsub), float(dt),
-        dt / DT_REF, int(max_steps), low, high, float(angle_error_scale), float(rate_error_scale),
+        dt / DT_REF, int(max_steps), low, high, float(angle_error_scale), float(rate_error_scale_rad_s),
         float(current_cost_weight), float(cost_cap), circuit is not None, circ, alt, log_ne, int(n_base),
         circuit is not None, bool(field_varies),
     )  # fmt: skip
@@ -327,7 +327,7 @@ def make_transition_state(n: int, n_obs: int, prm: np.ndarray) -> TransitionStat
 # Field indices of the bundles in the compiled code, which receives them as plain tuples (see transition_batch).
 (
     CFG_TRACKING, CFG_MAX_CURRENT, CFG_REFERENCE_RADIUS, CFG_H, CFG_NSUB, CFG_DT, CFG_DT_SCALE, CFG_MAX_STEPS,
-    CFG_LOW, CFG_HIGH, CFG_ANGLE_ERROR_SCALE, CFG_RATE_ERROR_SCALE, CFG_CURRENT_COST_WEIGHT, CFG_COST_CAP,
+    CFG_LOW, CFG_HIGH, CFG_ANGLE_ERROR_SCALE, CFG_RATE_ERROR_SCALE_RAD_S, CFG_CURRENT_COST_WEIGHT, CFG_COST_CAP,
     CFG_HAS_CIRCUIT, CFG_PACKED_CIRCUIT, CFG_DENSITY_ALTITUDE, CFG_DENSITY_LOG, CFG_N_BASE, CFG_OBS_BOUNDS,
     CFG_OBS_PHASE,
 ) = range(len(TransitionConfig._fields))  # fmt: skip
@@ -568,7 +568,7 @@ def _finish_row(j, lanes, i, w, cfg, st, actions, active):
         return
     ca, cr, ci = cost_terms(
         q2, q3, v2, v3, m0, m1, m2, m3, cfg[CFG_TRACKING], a1, a2,
-        cfg[CFG_ANGLE_ERROR_SCALE], cfg[CFG_RATE_ERROR_SCALE], cfg[CFG_CURRENT_COST_WEIGHT],
+        cfg[CFG_ANGLE_ERROR_SCALE], cfg[CFG_RATE_ERROR_SCALE_RAD_S], cfg[CFG_CURRENT_COST_WEIGHT],
     )  # fmt: skip
     cost = ca + cr + ci
     code = status(q0, q2, q3, v2, v3, kernel.param_row(st[S_PRM], j))

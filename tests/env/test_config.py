@@ -269,7 +269,7 @@ def test_transition_config_is_the_envs_historical_call(name):
     got = cfg.transition_config()
     for key, value in expected._asdict().items():
         np.testing.assert_array_equal(getattr(got, key), value, err_msg=key)
-    assert got.rate_error_scale == 0.3 * RATE_SCALE == cfg.rate_error_scale_rad_s
+    assert got.rate_error_scale_rad_s == 0.3 * RATE_SCALE == cfg.rate_error_scale_rad_s
     assert got.nsub == cfg.nsub and got.max_steps == cfg.max_episode_steps
 
 
