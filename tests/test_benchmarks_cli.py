@@ -20,6 +20,13 @@ TIMEOUT = 60  # s; the checks take an interpreter start and the imports, the wor
 # (id, command after the interpreter ({tmp}: the test's folder), words of the error line)
 CASES = [
     ("bench_env rounds 0", ["benchmarks/bench_env.py", "--rounds", "0"], "--rounds"),
+    ("compare ref unknown", ["benchmarks/compare_revisions.py", "--ref", "no-such-commit"], "--ref"),
+    ("compare repeats 0", ["benchmarks/compare_revisions.py", "--ref", "HEAD", "--repeats", "0"], "--repeats"),
+    (
+        "compare out exists",
+        ["benchmarks/compare_revisions.py", "--ref", "HEAD", "--out", "{tmp}/exists.json"],
+        "--overwrite",
+    ),
     ("bench_env steps -1", ["benchmarks/bench_env.py", "--steps", "-1"], "--steps"),
     ("bench_env -m", ["-m", "benchmarks.bench_env", "--steps", "x"], "--steps"),
     ("conditioning step 0", ["benchmarks/conditioning.py", "--step-deg", "0"], "--step-deg"),
