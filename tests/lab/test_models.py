@@ -23,6 +23,8 @@ from edt_gym import scenarios
 from edt_lab.agents.bundle import load_agent
 from edt_lab.evaluation import evaluate_batched
 
+pytestmark = pytest.mark.slow  # shipped-model evaluations over held-out episodes (end to end)
+
 MODELS = Path(__file__).parents[2] / "models"
 HELD_OUT_SEED = 90_000  # seeds 90000-90099: used neither in training (seeds 0-2 + rank) nor in selection (50000-)
 EPISODES = 100

@@ -240,6 +240,7 @@ def test_smoke_sweep_summary_has_mean_iqm_and_ci_per_policy(smoke):
         assert sum(f"{name}: trained" in line for line in stdout.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_smoke_trials_ran_train_py_with_one_thread(smoke):
     out, _ = smoke
     for name in RUNS:
@@ -249,6 +250,7 @@ def test_smoke_trials_ran_train_py_with_one_thread(smoke):
         assert "trained ppo" in (out / "logs" / f"{name}.log").read_text()
 
 
+@pytest.mark.slow
 def test_smoke_interrupted_run_was_moved_aside_and_restarted(smoke):
     out, stdout = smoke
     (aside,) = (out / "partial").iterdir()
@@ -257,6 +259,7 @@ def test_smoke_interrupted_run_was_moved_aside_and_restarted(smoke):
     assert (out / "runs" / RUNS[0] / "model.zip").read_bytes() != b"an old network"
 
 
+@pytest.mark.slow
 def test_smoke_baseline_is_evaluated_on_the_held_out_seeds(smoke):
     from baselines import DecouplingController
     from edt_gym import scenarios
@@ -271,6 +274,7 @@ def test_smoke_baseline_is_evaluated_on_the_held_out_seeds(smoke):
     assert got == pytest.approx(want["mean_return"], rel=1e-12)
 
 
+@pytest.mark.slow
 def test_smoke_second_call_reruns_nothing(smoke):
     out, _ = smoke
     before = {name: (out / "runs" / name / "model.zip").stat().st_mtime_ns for name in RUNS}
@@ -281,6 +285,7 @@ def test_smoke_second_call_reruns_nothing(smoke):
     assert json.loads((out / "summary.json").read_text())["scenarios"]["nominal"]["policies"]["ppo"]["runs"]
 
 
+@pytest.mark.slow
 def test_smoke_finished_run_with_other_settings_is_an_error(smoke):
     out, _ = smoke
     argv = [*TINY, "--out", str(out)]

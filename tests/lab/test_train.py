@@ -58,6 +58,7 @@ def test_residual_smoke_run_saves_model_config_and_logs(residual_run):
     assert cfg["hyperparams"]["warmup_steps"] == 100  # the command-line override reached the config
 
 
+@pytest.mark.slow
 def test_edt_eval_loads_the_saved_agent(residual_run, tmp_path):
     report = tmp_path / "r.json"
     argv = [
@@ -152,6 +153,7 @@ def test_pure_rl_smoke_runs(algo, extra, tmp_path):
     assert action.shape == (2,) and np.all(np.abs(action) <= 1)
 
 
+@pytest.mark.slow
 def test_checkpoints_and_best_model_have_their_own_configs(residual_run):
     ckpts = sorted((residual_run / "checkpoints").glob("model_*_steps.zip"))
     assert [c.name for c in ckpts] == ["model_150_steps.zip", "model_300_steps.zip"]
@@ -290,12 +292,14 @@ def resume_refusals(residual_run, tmp_path_factory):
     return results
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", range(len(RESUME_REFUSALS)), ids=[" ".join(a) for a, _ in RESUME_REFUSALS])
 def test_resume_refuses_overrides_it_cannot_apply(resume_refusals, case):
     code, stderr = resume_refusals[case]
     assert code == 2 and RESUME_REFUSALS[case][1] in stderr and stderr.count("\n") == 1, stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", range(len(BROKEN_CONFIGS)), ids=[n for _, n in BROKEN_CONFIGS])
 def test_resume_with_broken_config_names_the_file(resume_refusals, case):
     code, stderr = resume_refusals[len(RESUME_REFUSALS) + case]

@@ -72,6 +72,7 @@ def test_short_run_leaves_best_model_checkpoint_and_evaluations(tiny_run):
     assert best["best_mean_reward"] == pytest.approx(float(np.load(out / "eval" / "evaluations.npz")["results"].max()))
 
 
+@pytest.mark.slow
 def test_short_run_prints_one_line_per_evaluation_and_the_tensorboard_command(tiny_run):
     out, proc = tiny_run
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("eval at ")]
@@ -197,6 +198,7 @@ def resume_refusals(ppo_runs):
     return cases, results, before, files_of(work)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["another run's folder", "n_envs", "vec", "seed", "algo", "no timesteps"])
 def test_resume_refuses_contradictions_and_writes_nothing(resume_refusals, name):
     cases, results, before, after = resume_refusals
@@ -232,6 +234,7 @@ def test_resume_from_an_older_checkpoint_would_replace_the_final_model(tmp_path)
     assert files_of(run) == before
 
 
+@pytest.mark.slow
 def test_resume_of_a_file_outside_a_run_folder_needs_out(residual_ckpt_copy):
     code, _, err = run_main(["--resume", str(residual_ckpt_copy), "--trust-checkpoint", "--timesteps", "64"])
     assert code == 2 and "cannot tell the run folder" in err and err.count("\n") == 1, err
@@ -246,6 +249,7 @@ def residual_ckpt_copy(ppo_runs, tmp_path):
     return tmp_path / "model_64_steps.zip"
 
 
+@pytest.mark.slow
 def test_failed_resume_load_leaves_no_folder(ppo_runs, tmp_path):
     _, run3, _ = ppo_runs
     broken = tmp_path / "broken.zip"

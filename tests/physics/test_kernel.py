@@ -211,6 +211,7 @@ def test_field_factor_is_exactly_one_for_the_paper_and_time_leaves_it_unchanged(
         model.affine(xs, np.zeros(3))
 
 
+@pytest.mark.slow
 def test_the_block_carries_the_plant_time():
     # the plant time row starts at the lane's time and advances by h per substep
     w = np.zeros(kernel.BLOCK_ROWS)
