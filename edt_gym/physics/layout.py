@@ -140,3 +140,37 @@ for _name, _k in PARAM_INDEX.items():
     if globals()[f"P_{_name.upper()}"] != _k:  # pragma: no cover (an edit of the list without the names)
         raise ImportError(f"edt_gym.physics.layout: P_{_name.upper()} does not match PARAM_NAMES")
 del _name, _k
+
+# ------------------------------------------------ 3-D plant state (docs/model.md E4)
+# The out-of-plane model (edt_gym.physics.out_of_plane) adds the tethers' elevations phi1, phi2 out of the orbit
+# plane (rad, positive toward the orbit normal h): q = [Rc, eta, theta1, theta2, phi1, phi2], x = [q, dq/dt].
+# The planar names above keep their meaning; the first four coordinates sit at the same indices, the rates move.
+#: Names of the 3-D plant state's entries, in order (m, rad, rad, rad, rad, rad, then their rates).
+STATE3D_NAMES = (
+    "rc", "eta", "theta1", "theta2", "phi1", "phi2",
+    "drc", "deta", "dtheta1", "dtheta2", "dphi1", "dphi2",
+)  # fmt: skip
+#: Number of 3-D generalised coordinates and of 3-D state entries.
+N_COORD3D = 6
+N_STATE3D = 12
+#: Indices of the out-of-plane angles and of every rate in the 3-D state.
+PHI1, PHI2 = 4, 5
+DRC3D, DETA3D, DTHETA1_3D, DTHETA2_3D, DPHI1, DPHI2 = range(6, 12)
+#: The tethers' elevations (phi1, phi2) as a slice of the 3-D coordinates, and of the 3-D state.
+OUT_OF_PLANE = slice(PHI1, PHI2 + 1)
+__all__ += [
+    "DETA3D",
+    "DPHI1",
+    "DPHI2",
+    "DRC3D",
+    "DTHETA1_3D",
+    "DTHETA2_3D",
+    "N_COORD3D",
+    "N_STATE3D",
+    "OUT_OF_PLANE",
+    "PHI1",
+    "PHI2",
+    "STATE3D_NAMES",
+]
+if STATE3D_NAMES.index("dphi2") != DPHI2 or STATE3D_NAMES[N_COORD3D + RC] != "drc":  # pragma: no cover
+    raise ImportError("edt_gym.physics.layout: the 3-D state's indices do not match STATE3D_NAMES")

@@ -16,9 +16,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from edt_gym.physics import kernel, layout
-from edt_gym.physics.circuit import CircuitModel, DensityProfile
+from edt_gym.physics import kernel, layout, out_of_plane
+from edt_gym.physics.circuit import CircuitModel, DensityProfile, pack_circuit
 from edt_gym.physics.params import Circuit, EDTParams, Field, plant_arguments
+from edt_gym.physics.validation import real
 
 __all__ = [
     "REFERENCE_RADIUS",
@@ -60,6 +61,22 @@ def _as_batch(value: object, width: int, name: str) -> tuple[np.ndarray, bool]:
     raise ValueError(f"{name} must have shape ({width},) or (N, {width}), got {arr.shape}")
 
 
+def _rotate_z(v: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
+    """Vectors ``v`` (..., 3) of the local frame at C (angle ``eta``, rad) rotated into the orbit frame: R_z(eta) v.
+
+    ``angle`` scalar or (N,) for ``v`` of shape (N, K, 3).
+    """
+    a = np.asarray(angle, dtype=np.float64)
+    c, s = np.cos(a), np.sin(a)
+    if a.ndim == 1:
+        c, s = c[:, None], s[:, None]
+    out = np.empty_like(v)
+    out[..., 0] = c * v[..., 0] - s * v[..., 1]
+    out[..., 1] = s * v[..., 0] + c * v[..., 1]
+    out[..., 2] = v[..., 2]
+    return out
+
+
 class KeplerOrbit(NamedTuple):
     """Orbit of the centre of mass at a true anomaly: radius (m), radial rate (m/s), anomaly rate (rad/s)."""
 
@@ -92,6 +109,10 @@ class EDTModel:
             [-max_current, max_current]); it changes the feasible currents, not the equations of motion.
         reference_radius: radius of the reference model's circular orbit, m (keyword).
         profile: electron-density table for E3 (default: the shipped one; read only if ``circuit.plasma``).
+        out_of_plane: docs/model.md E4 (keyword): the 3-D model of :mod:`edt_gym.physics.out_of_plane`, states
+            (12,) or (N, 12) (``layout.STATE3D_NAMES``), ``affine`` returning f (6,) and g (6, 2); the full 3-D
+            field along the tethers, E2/E3 on the 3-D tether motion.  False (default): the planar model, bit for
+            bit.  (The circular reference model stays planar either way.)
     """
 
     def __init__(
@@ -102,8 +123,11 @@ class EDTModel:
         *,
         reference_radius: float = REFERENCE_RADIUS,
         profile: DensityProfile | None = None,
+        out_of_plane: bool = False,
     ) -> None:
         params, field, circuit = plant_arguments(params, field, circuit)
+        if not isinstance(out_of_plane, (bool, np.bool_)):
+            raise TypeError(f"out_of_plane must be a bool, got {type(out_of_plane).__name__}")
         if not (math.isfinite(reference_radius) and reference_radius > params.earth_radius):
             raise ValueError(f"reference_radius must be finite and above the Earth's radius, got {reference_radius!r}")
         self.params = params
@@ -113,12 +137,21 @@ class EDTModel:
         self._prm = kernel.pack_params(params.as_array(), field)
         #: The field and the tether circuit (docs/model.md E1-E3): EMFs, supply powers, current bounds.
         self.circuit_model = CircuitModel(params, field, circuit, profile)
+        #: docs/model.md E4: the 3-D model (states of 12) instead of the planar one.
+        self.out_of_plane = bool(out_of_plane)
+        if self.out_of_plane:
+            self._circ3d = pack_circuit(circuit, profile)
 
     def __repr__(self) -> str:
         return (
             f"EDTModel(params={self.params!r}, field={self.field!r}, circuit={self.circuit!r}, "
-            f"reference_radius={self.reference_radius!r})"
+            f"reference_radius={self.reference_radius!r}" + (", out_of_plane=True)" if self.out_of_plane else ")")
         )
+
+    @property
+    def state_size(self) -> int:
+        """Entries of a plant state: layout.N_STATE (8) for the planar model, layout.N_STATE3D (12) for E4."""
+        return layout.N_STATE3D if self.out_of_plane else layout.N_STATE
 
     @property
     def packed_params(self) -> np.ndarray:
@@ -143,16 +176,27 @@ class EDTModel:
         """Motional EMFs (V) of the two tethers (docs/model.md E2), (2,) or (N, 2); positive drives current along e_k.
 
         ``x`` (8,) or (N, 8), ``t`` (s) scalar or (N,).  :class:`edt_gym.physics.circuit.CircuitModel`.
+        With ``out_of_plane``: x (12,) or (N, 12), the EMF of the 3-D tether motion in the full field.
         """
+        if self.out_of_plane:
+            return self._circuit3d(x, t, math.inf)[2]
         return self.circuit_model.emf(x, t)
 
     def current_bounds(self, x: np.ndarray, t: np.ndarray | float, max_current: float) -> tuple[np.ndarray, np.ndarray]:
         """Feasible currents (lo, hi) in A, each (2,) or (N, 2) (docs/model.md E2, E3; [-max_current, max_current]
-        without a circuit)."""
+        without a circuit; with ``out_of_plane`` x is (12,) or (N, 12))."""
+        if self.out_of_plane:
+            lo, hi, _emf = self._circuit3d(x, t, max_current)
+            return lo, hi
         return self.circuit_model.current_bounds(x, t, max_current)
 
     def supply_power(self, x: np.ndarray, t: np.ndarray | float, currents: np.ndarray) -> np.ndarray:
         """Power the supplies deliver (W) at currents (A) (2,) or (N, 2): R I^2 - EMF I (docs/model.md E2)."""
+        if self.out_of_plane:
+            u = np.asarray(currents, dtype=np.float64)
+            if u.shape[-1:] != (2,):
+                raise ValueError(f"currents must have shape (2,) or (N, 2), got {u.shape}")
+            return self.circuit_model.resistances * u * u - self.emf(x, t) * u
         return self.circuit_model.supply_power(x, t, currents)
 
     def affine(self, x: np.ndarray, t: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -163,8 +207,15 @@ class EDTModel:
             t: time(s), s, scalar or (N,) (python-control's f(t, x, u) convention; the paper's model ignores it).
         Returns:
             ``f`` of shape (4,) or (N, 4) in (m/s^2, rad/s^2, rad/s^2, rad/s^2) and
-            ``g`` of shape (4, 2) or (N, 4, 2), the same per ampere.
+            ``g`` of shape (4, 2) or (N, 4, 2), the same per ampere.  With ``out_of_plane`` (docs/model.md E4):
+            x (12,) or (N, 12), f (6,) or (N, 6), g (6, 2) or (N, 6, 2) (:func:`edt_gym.physics.out_of_plane.affine3d`).
         """
+        if self.out_of_plane:
+            xs, single = _as_batch(x, layout.N_STATE3D, "x")
+            f = np.empty((xs.shape[0], layout.N_COORD3D))
+            g = np.empty((xs.shape[0], layout.N_COORD3D, 2))
+            out_of_plane.affine3d_batch(xs, _times(t, xs.shape[0]), self._prm, f, g)
+            return (f[0], g[0]) if single else (f, g)
         xs, single = _as_batch(x, layout.N_STATE, "x")
         f = np.empty((xs.shape[0], 4))
         g = np.empty((xs.shape[0], 4, 2))
@@ -172,7 +223,18 @@ class EDTModel:
         return (f[0], g[0]) if single else (f, g)
 
     def rhs(self, x: np.ndarray, u: np.ndarray, t: np.ndarray | float = 0.0) -> np.ndarray:
-        """dx/dt for state(s) ``x`` (8,) or (N, 8), currents ``u`` (2,) or (N, 2) in A, time(s) ``t`` (s)."""
+        """dx/dt for state(s) ``x`` (8,) or (N, 8) (out_of_plane: (12,) or (N, 12)), currents ``u`` (2,) or (N, 2)
+        in A, time(s) ``t`` (s)."""
+        if self.out_of_plane:
+            xs, single = _as_batch(x, layout.N_STATE3D, "x")
+            us, _ = _as_batch(u, layout.N_CURRENT, "u")
+            if us.shape[0] not in (1, xs.shape[0]):
+                raise ValueError(f"u has {us.shape[0]} rows but x has {xs.shape[0]}")
+            f, g = self.affine(xs, t)
+            dx = np.empty_like(xs)
+            dx[:, : layout.N_COORD3D] = xs[:, layout.N_COORD3D :]
+            dx[:, layout.N_COORD3D :] = f + np.einsum("nij,nj->ni", g, np.broadcast_to(us, (xs.shape[0], 2)))
+            return dx[0] if single else dx
         xs, single = _as_batch(x, layout.N_STATE, "x")
         us, _ = _as_batch(u, layout.N_CURRENT, "u")
         if us.shape[0] not in (1, xs.shape[0]):
@@ -184,7 +246,12 @@ class EDTModel:
         return dx[0] if single else dx
 
     def positions(self, x: np.ndarray) -> np.ndarray:
-        """Inertial positions P0, P1, P2 (m) of the three satellites: shape (3, 2) or (N, 3, 2)."""
+        """Inertial positions P0, P1, P2 (m) of the three satellites: shape (3, 2) or (N, 3, 2).
+
+        With ``out_of_plane``: (3, 3) or (N, 3, 3), in the orbit frame (X toward eta = 0, Y, Z = h).
+        """
+        if self.out_of_plane:
+            return self._motion3d(x)[0]
         xs, single = _as_batch(x, layout.N_STATE, "x")
         p = self.params
         rc, eta, th1, th2 = xs[:, layout.RC], xs[:, layout.ETA], xs[:, layout.THETA1], xs[:, layout.THETA2]
@@ -200,7 +267,12 @@ class EDTModel:
         return out[0] if single else out
 
     def velocities(self, x: np.ndarray) -> np.ndarray:
-        """Inertial velocities dP_k/dt (m/s) of the three satellites: shape (3, 2) or (N, 3, 2)."""
+        """Inertial velocities dP_k/dt (m/s) of the three satellites: shape (3, 2) or (N, 3, 2).
+
+        With ``out_of_plane``: (3, 3) or (N, 3, 3), in the orbit frame (X toward eta = 0, Y, Z = h).
+        """
+        if self.out_of_plane:
+            return self._motion3d(x)[1]
         xs, single = _as_batch(x, layout.N_STATE, "x")
         p = self.params
         rc, eta, drc, deta = xs[:, layout.RC], xs[:, layout.ETA], xs[:, layout.DRC], xs[:, layout.DETA]
@@ -231,6 +303,8 @@ class EDTModel:
 
     def energy(self, x: np.ndarray) -> np.ndarray | float:
         """Total energy T + V (J) with exact point-mass gravity; scalar or (N,)."""
+        if self.out_of_plane:
+            return self._invariants3d(x)[0]
         xs, single = _as_batch(x, layout.N_STATE, "x")
         p = self.params
         a11, a22, a12, w1, w2 = self._kinetic_terms(xs)
@@ -242,7 +316,12 @@ class EDTModel:
         return float(e[0]) if single else e
 
     def angular_momentum(self, x: np.ndarray) -> np.ndarray | float:
-        """Angular momentum about Earth's centre along the orbit normal (kg m^2/s); scalar or (N,)."""
+        """Angular momentum about Earth's centre along the orbit normal (kg m^2/s); scalar or (N,).
+
+        With ``out_of_plane``: its component along h (conserved with zero current, docs/model.md E4 (c)).
+        """
+        if self.out_of_plane:
+            return self._invariants3d(x)[1]
         xs, single = _as_batch(x, layout.N_STATE, "x")
         p = self.params
         a11, a22, a12, w1, w2 = self._kinetic_terms(xs)
@@ -254,7 +333,16 @@ class EDTModel:
 
         Inertial frame; the magnitudes come from the kernel (:func:`edt_gym.physics.kernel.lorentz_per_ampere`,
         the arithmetic of the equations of motion, with the field of :func:`edt_gym.physics.kernel.field_factor`).
+        With ``out_of_plane``: x (12,), shape (4, 3) in the orbit frame (X, Y, Z = h), the full 3-D forces of
+        :func:`edt_gym.physics.out_of_plane.lorentz3d`.
         """
+        if self.out_of_plane:
+            xs, _ = _as_batch(x, layout.N_STATE3D, "x")
+            us, _ = _as_batch(u, layout.N_CURRENT, "u")
+            per_amp = np.empty((1, 12))
+            out_of_plane.lorentz3d_batch(xs[:1], _times(t, 1), self._prm, per_amp)
+            forces = per_amp.reshape(4, 3) * np.repeat(us[0], 2)[:, None]
+            return _rotate_z(forces, float(xs[0, layout.ETA]))
         xs, _ = _as_batch(x, layout.N_STATE, "x")
         us, _ = _as_batch(u, layout.N_CURRENT, "u")
         x0 = xs[0]
@@ -267,6 +355,50 @@ class EDTModel:
         n2 = np.array([math.sin(phi2), -math.cos(phi2)])
         i1, i2 = us[0]
         return np.array([i1 * j0 * n1, i1 * j11 * n1, i2 * j21 * n2, i2 * j2 * n2])
+
+    # ------------------------------------------------------------- 3-D (E4)
+    def _circuit3d(self, x: np.ndarray, t: np.ndarray | float, max_current: float) -> tuple[np.ndarray, ...]:
+        """(lo, hi, emf) of the 3-D model, each (2,) or (N, 2) (:func:`edt_gym.physics.out_of_plane.circuit_row_3d`)."""
+        real("max_current", max_current, gt=0.0, unit="A", why="math.inf allowed", finite=False)
+        xs, single = _as_batch(x, layout.N_STATE3D, "x")
+        n = xs.shape[0]
+        lo, hi, emf = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+        circ, alt, log_ne = self._circ3d
+        out_of_plane.circuit_batch_3d(xs, _times(t, n), self._prm, circ, alt, log_ne, float(max_current), emf, lo, hi)
+        return (lo[0], hi[0], emf[0]) if single else (lo, hi, emf)
+
+    def _motion3d(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (m) and velocities (m/s) of the satellites in the orbit frame, each (3, 3) or (N, 3, 3)."""
+        xs, single = _as_batch(x, layout.N_STATE3D, "x")
+        k = np.empty((xs.shape[0], 24))
+        out_of_plane.kinematics3d_batch(xs, self._prm, k)
+        eta = xs[:, layout.ETA]
+        pos = _rotate_z(k[:, :9].reshape(-1, 3, 3), eta)
+        vel = _rotate_z(k[:, 9:18].reshape(-1, 3, 3), eta)
+        return (pos[0], vel[0]) if single else (pos, vel)
+
+    def _invariants3d(self, x: np.ndarray) -> tuple[np.ndarray | float, np.ndarray | float]:
+        """T + V (J) and the angular momentum about Earth's centre along h (kg m^2/s) of 3-D states.
+
+        T = M (dRc^2 + Rc^2 deta^2) / 2 + sum m_k |drho_k/dt|^2 / 2 and H = M Rc^2 deta + sum m_k (rho_k x
+        drho_k/dt).h (the cross terms vanish: sum m_k rho_k = 0), evaluated in the local frame at C.
+        """
+        xs, single = _as_batch(x, layout.N_STATE3D, "x")
+        p = self.params
+        k = np.empty((xs.shape[0], 24))
+        out_of_plane.kinematics3d_batch(xs, self._prm, k)
+        rc, drc, deta = xs[:, layout.RC], xs[:, layout.DRC3D], xs[:, layout.DETA3D]
+        pos = k[:, :9].reshape(-1, 3, 3)
+        vel = k[:, 9:18].reshape(-1, 3, 3)
+        rho = pos - np.stack([rc, np.zeros_like(rc), np.zeros_like(rc)], axis=-1)[:, None, :]
+        drho = vel - np.stack([drc, rc * deta, np.zeros_like(rc)], axis=-1)[:, None, :]
+        masses = np.array([p.m0, p.m1, p.m2])
+        t_int = 0.5 * np.einsum("k,nkj,nkj->n", masses, drho, drho)
+        energy = 0.5 * p.total_mass * (drc**2 + (rc * deta) ** 2) + t_int
+        energy = energy - p.mu * np.sum(masses / np.linalg.norm(pos, axis=-1), axis=-1)
+        h_int = np.einsum("k,nk->n", masses, rho[..., 0] * drho[..., 1] - rho[..., 1] * drho[..., 0])
+        h = p.total_mass * rc**2 * deta + h_int
+        return (float(energy[0]), float(h[0])) if single else (energy, h)
 
     # -------------------------------------------------------------- reference
     def reference_affine(self, xm: np.ndarray, t: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
