@@ -37,6 +37,9 @@ frame at C; the field's geometry (ex, ey, h = ex x ey, the pole) comes from the 
 entries (:func:`edt_gym.physics.field.pack_field`).  E2/E3 (:func:`circuit_row_3d`): the EMF of each tether
 by 8-point Gauss-Legendre of ((v - v_pl) x B) . e along it with the 3-D positions and velocities, and the
 power and plasma bounds of :mod:`edt_gym.physics.circuit` on it.
+
+Trigonometry by :func:`edt_gym.physics.kernel.sincos` (branch-free, within about 1 ulp of libm; the planar kernel's),
+so that a later SIMD block of these equations can vectorize; the scalar functions here are written per state.
 """
 
 from __future__ import annotations
@@ -57,6 +60,7 @@ from edt_gym.physics.circuit import (
     interpolate,
     power_interval,
 )
+from edt_gym.physics.kernel import sincos
 
 __all__ = [
     "N_GAUSS",
@@ -89,8 +93,7 @@ def _moment_local(eta, t, prm):
     axes ex, ey, h = ex x ey from the packed parameters' field entries.  Also returns Z (the Earth's axis) in
     the local frame, for the plasma's co-rotation.
     """
-    sa = math.sin(prm[layout.P_POLE_PHASE] + prm[layout.P_OMEGA_E] * t)
-    ca = math.cos(prm[layout.P_POLE_PHASE] + prm[layout.P_OMEGA_E] * t)
+    sa, ca = sincos(prm[layout.P_POLE_PHASE] + prm[layout.P_OMEGA_E] * t)
     sb = prm[layout.P_SIN_TILT]
     nx = sb * ca
     ny = sb * sa
@@ -103,8 +106,7 @@ def _moment_local(eta, t, prm):
     mex = -(nx * exx + ny * exy + nz * exz)
     mey = -(nx * eyx + ny * eyy + nz * eyz)
     mh = -(nx * hx + ny * hy + nz * hz)
-    se = math.sin(eta)
-    ce = math.cos(eta)
+    se, ce = sincos(eta)
     return ce * mex + se * mey, ce * mey - se * mex, mh, ce * exz + se * eyz, ce * eyz - se * exz, hz
 
 
@@ -154,16 +156,12 @@ def _geometry3d(rc, th1, th2, ph1, ph2, prm):
     l2 = prm[layout.P_L2]
     r01 = prm[layout.P_R01]
     r2m = prm[layout.P_R2M]
-    s1 = math.sin(th1)
-    c1 = math.cos(th1)
-    sth2 = math.sin(th2)
-    cth2 = math.cos(th2)
+    s1, c1 = sincos(th1)
+    sth2, cth2 = sincos(th2)
     c2 = c1 * cth2 - s1 * sth2  # cos, sin of a2 = theta1 + theta2 (as the planar kernel)
     s2 = s1 * cth2 + c1 * sth2
-    sp1 = math.sin(ph1)
-    cp1 = math.cos(ph1)
-    sp2 = math.sin(ph2)
-    cp2 = math.cos(ph2)
+    sp1, cp1 = sincos(ph1)
+    sp2, cp2 = sincos(ph2)
     e1x, e1y, e1z = cp1 * c1, cp1 * s1, sp1
     e2x, e2y, e2z = cp2 * c2, cp2 * s2, sp2
     # dE/dpsi = cos(phi) (-sin a, cos a, 0), dE/dphi = (-sin(phi) cos a, -sin(phi) sin a, cos(phi))
