@@ -46,6 +46,7 @@ COMPILED_MODULES = (
     "physics/circuit.py",
     "physics/kernel.py",
     "physics/layout.py",
+    "physics/out_of_plane.py",
     "observation.py",
     "transition.py",
 )
