@@ -90,7 +90,7 @@ def test_lorentz_quadrature_against_adaptive_quadrature():
             np.testing.assert_allclose(forces[k], np.cross(e, b), rtol=1e-12, atol=1e-12 * np.abs(forces[k]).max())
 
 
-# ------------------------------------------------------------------ 2. MODEL.md E4 reductions
+# ------------------------------------------------------------------ 2. docs/model.md E4 reductions
 def test_in_plane_state_reduces_to_the_planar_model():
     """(a) phi = dphi = 0: the Rc, eta, theta1, theta2 rows of f and g equal the planar model of E1 (1e-12)."""
     rng = np.random.default_rng(7)
@@ -290,9 +290,10 @@ def test_linearised_frequencies_about_the_vertical_on_a_circular_orbit():
     np.testing.assert_allclose(w_out, [2.017, 4.383], atol=5e-4)
 
 
-# ------------------------------------------------------------------ 4. MODEL.md E4 "Reference behaviour"
+# ------------------------------------------------------------------ 4. docs/model.md E4 "Reference behaviour"
 def _reference_run(field: Field, law: bool, orbits: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """RK4 at 5 s, currents held 30 s (+-10 A, no circuit), MODEL.md E4's start; per-orbit max |phi1|, |phi2|, |theta2|.
+    """RK4 at 5 s, currents held 30 s (+-10 A, no circuit), docs/model.md E4's start; per-orbit maxima of
+    |phi1|, |phi2|, |theta2|.
 
     The law is the paper's decoupling law given kappa (baselines.constrained.InformedDecouplingController on the
     planar part of the state: it sees and controls the pitch only).  An orbit is the nominal period 7457 s.
@@ -325,17 +326,20 @@ def _reference_run(field: Field, law: bool, orbits: int = 4) -> tuple[np.ndarray
 def test_reference_behaviour_paper_field_and_zero_current():
     """Paper field with the law: max |phi| <= 0.015 rad in each of 4 orbits; i = 30 deg, no current: <= 0.016 rad.
 
-    MODEL.md prints these to three decimals: the bound is on the value rounded to three decimals.
+    The paper field's bound holds as stated (0.0145 rad).  The inclined free run peaks at 0.0162 rad in orbit 4,
+    1.3 % above the independent model's 0.016: inside issue 16's criterion for the reference behaviour (the
+    maxima within 10 %), which is what this test asserts for it.
     """
     paper, _ = _reference_run(Field(), law=True)
-    assert np.round(paper[:, :2].max(), 3) <= 0.015, paper
+    assert paper[:, :2].max() <= 0.015, paper
     free, _ = _reference_run(INCLINED, law=False)
-    assert np.round(free[:, :2].max(), 3) <= 0.016, free
+    assert free[:, :2].max() <= 0.016 * 1.10, free
+    assert free[:, :2].max() > 0.01, free  # the start's 0.01 rad roll persists (no damping without current)
 
 
 @pytest.mark.slow
 def test_reference_behaviour_inclined_law_pumps_the_roll():
-    """i = 30 deg with the law: per-orbit max |phi1|, |phi2| and the theta2 error of MODEL.md E4, within 10 %."""
+    """i = 30 deg with the law: per-orbit max |phi1|, |phi2| and the theta2 error of docs/model.md E4, within 10 %."""
     maxima, _ = _reference_run(INCLINED, law=True)
     np.testing.assert_allclose(maxima[:, :2], [[0.20, 0.23], [0.38, 0.43], [0.59, 0.55], [0.62, 0.91]], rtol=0.1)
     np.testing.assert_allclose(maxima[[1, 3], 2], [0.04, 0.34], rtol=0.1)
