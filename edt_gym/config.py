@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from edt_gym import transition as _task
+from edt_gym import transition3d as _task3d
 from edt_gym.observation import RATE_SCALE
 from edt_gym.physics import kernel
 from edt_gym.physics.circuit import DensityProfile, load_electron_density
@@ -152,7 +153,10 @@ def _check_param_spread(param_spread: Mapping[str, float] | None, params: EDTPar
 #: Keys of the JSON form saved only when they differ from the paper's defaults (older configs lack them),
 #: in the order ``env_config_of`` wrote them.
 _OPTIONAL_JSON_KEYS = ("field", "circuit", "random_pole_phase", "angle_error_scale", "rate_error_scale",
-                       "current_cost_weight", "cost_cap")  # fmt: skip
+                       "current_cost_weight", "cost_cap", "out_of_plane", "roll_error_scale",
+                       "roll_rate_error_scale")  # fmt: skip
+#: RandomRanges fields saved only when they differ from the defaults (the out-of-plane start; older configs lack them).
+_OPTIONAL_RANGES_KEYS = ("roll", "roll_rate")
 #: The label a model's ``env_kwargs`` may carry beside the arguments (the scenario it was trained on).
 _LABEL_KEY = "scenario"
 _MAX_CURRENT_WHY = "the rigid-tether model's validity region; see the Arguments section"
@@ -189,6 +193,9 @@ class EnvConfig:
     field: Field = None  # type: ignore[assignment]  # None -> Field()
     circuit: Circuit | None = None
     random_pole_phase: bool = False
+    out_of_plane: bool = False
+    roll_error_scale: float = _task.SIGMA_ANGLE
+    roll_rate_error_scale: float = 0.1  # units of RATE_SCALE, as rate_error_scale
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -207,6 +214,9 @@ class EnvConfig:
         if not isinstance(self.random_pole_phase, (bool, np.bool_)):
             raise TypeError(f"random_pole_phase must be a bool, got {type(self.random_pole_phase).__name__}")
         set_(self, "random_pole_phase", bool(self.random_pole_phase))
+        if not isinstance(self.out_of_plane, (bool, np.bool_)):
+            raise TypeError(f"out_of_plane must be a bool, got {type(self.out_of_plane).__name__}")
+        set_(self, "out_of_plane", bool(self.out_of_plane))
         dt = real("dt", self.dt, gt=0.0, le=MAX_DT, unit="s")
         set_(self, "dt", dt)
         set_(self, "max_current", real("max_current", self.max_current, gt=0.0, le=MAX_CURRENT, unit="A",
@@ -232,6 +242,8 @@ class EnvConfig:
         set_(self, "rate_error_scale", real("rate_error_scale", self.rate_error_scale, gt=0.0, unit="n"))
         set_(self, "current_cost_weight", real("current_cost_weight", self.current_cost_weight, ge=0.0))
         set_(self, "cost_cap", real("cost_cap", self.cost_cap, gt=0.0))
+        set_(self, "roll_error_scale", real("roll_error_scale", self.roll_error_scale, gt=0.0, unit="rad"))
+        set_(self, "roll_rate_error_scale", real("roll_rate_error_scale", self.roll_rate_error_scale, gt=0.0, unit="n"))
 
     # ------------------------------------------------------------ derived
     @property
@@ -255,6 +267,21 @@ class EnvConfig:
         return self.rate_error_scale * RATE_SCALE
 
     @property
+    def observes_field_phase(self) -> bool:
+        """The observation carries cos, sin of the field phase a(t) - node: kappa varies (E1), or out of the plane
+        (E4) the pole moves (0 < tilt < pi: the in-plane components of the field turn with the Earth)."""
+        return self.field.kappa_varies or (self.out_of_plane and 0.0 < self.field.tilt < math.pi)
+
+    @property
+    def n_state(self) -> int:
+        """Entries of the plant state: 8 (planar, layout.STATE_NAMES) or 12 (out_of_plane, layout.STATE3D_NAMES)."""
+        return 12 if self.out_of_plane else 8
+
+    def roll_config(self) -> _task3d.RollConfig:
+        """The out-of-plane reward's weights in the compiled transition's units (rad, rad/s)."""
+        return _task3d.make_roll_config(self.roll_error_scale, self.roll_rate_error_scale * RATE_SCALE)
+
+    @property
     def is_realistic(self) -> bool:
         """A field other than the paper's, a circuit or a drawn pole phase (docs/model.md E1-E3)."""
         return not self.field.is_paper or self.circuit is not None or self.random_pole_phase
@@ -267,18 +294,25 @@ class EnvConfig:
     # ------------------------------------------------------------ compiled transition
     def transition_config(self) -> _task.TransitionConfig:
         """The constants of the compiled transition of an environment of this config (a new one per call)."""
-        return _task.make_transition_config(
+        cfg = _task.make_transition_config(
             self.tracking, self.max_current, REFERENCE_RADIUS, self.dt, self.max_substep, self.max_episode_steps,
             self.angle_error_scale, self.rate_error_scale_rad_s, self.current_cost_weight, self.cost_cap,
-            self.circuit, self.field.kappa_varies, self.density_profile,
+            self.circuit, self.observes_field_phase, self.density_profile,
         )  # fmt: skip
+        if self.out_of_plane:  # the roll entries after the planar ones (edt_gym.transition3d)
+            low, high = _task3d.roll_bounds()
+            cfg = cfg._replace(low=np.concatenate([cfg.low, low]), high=np.concatenate([cfg.high, high]))
+        return cfg
 
     def transition_state(self, n: int, compiled: _task.TransitionConfig) -> _task.TransitionState:
         """Zeroed rows of the compiled transition for ``n`` environments, each with the nominal plant and field.
 
         ``compiled``: this config's :meth:`transition_config` (it fixes the observation size).
         """
-        return _task.make_transition_state(n, compiled.low.shape[0], packed_plant(self.params, self.field))
+        st = _task.make_transition_state(n, compiled.low.shape[0], packed_plant(self.params, self.field))
+        if self.out_of_plane:  # plant rows of 12 (layout.STATE3D_NAMES)
+            st = st._replace(x=np.zeros((n, 12)))
+        return st
 
     # ------------------------------------------------------------ copies and keyword arguments
     def replace(self, **changes: Any) -> EnvConfig:
@@ -300,8 +334,10 @@ class EnvConfig:
 
         Always ``task``, ``dt``, ``max_current``, ``initial_state``, ``episode_orbits``, ``params``,
         ``random_ranges``, ``param_spread``, ``observation_noise``, ``max_substep``; the realistic model's
-        ``field`` / ``circuit`` / ``random_pole_phase`` and the reward's weights only when they differ from
-        the defaults (so the configs of the paper's model keep their shape).
+        ``field`` / ``circuit`` / ``random_pole_phase``, the out-of-plane model's ``out_of_plane``, the reward's
+        weights (``roll_error_scale``, ``roll_rate_error_scale`` included) and the ranges' ``roll`` /
+        ``roll_rate`` only when they differ from the defaults (so the configs of the paper's model keep their
+        shape).
         """
         out: dict[str, Any] = {
             "task": self.task,
@@ -320,6 +356,9 @@ class EnvConfig:
             value = getattr(self, key)
             if value != getattr(default, key):
                 out[key] = dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
+        for key in _OPTIONAL_RANGES_KEYS:
+            if getattr(self.random_ranges, key) == getattr(default.random_ranges, key):
+                del out["random_ranges"][key]
         return json.loads(json.dumps(out))  # tuples -> lists, as in a saved config
 
     @classmethod
@@ -396,7 +435,7 @@ def _from_json_value(key: str, value: Any, where: str) -> Any:
     if key in ("task", "initial_state"):
         _expect(isinstance(value, str), where, key, "a string", value)
         return value
-    if key == "random_pole_phase":
+    if key in ("random_pole_phase", "out_of_plane"):
         _expect(isinstance(value, bool), where, key, "a boolean", value)
         return value
     if key == "params":

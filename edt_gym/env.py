@@ -158,6 +158,8 @@ environment validates them once by building one, or takes a built one,
   `cost_cap`: the reward's weights (see Rewards): finite, positive (`current_cost_weight` >= 0).
 - `render_mode`: None, "human" or "rgb_array".
 - `field`, `circuit`, `random_pole_phase`: the realistic model, below.
+- `out_of_plane` (bool), `roll_error_scale` (rad), `roll_rate_error_scale` (units of n):
+  the out-of-plane model and its reward weights, below.
 
 ## The realistic model
 
@@ -190,6 +192,42 @@ bit for bit):
   `current_cost_weight * sum_k max(P_k, 0) / (R_k (10 A)^2)`: the paper's ohmic
   term when the EMF is zero, nothing for a current the EMF drives.
 
+## The out-of-plane model
+
+`out_of_plane=True` (docs/model.md E4; default False: the planar model bit for bit)
+adds the tethers' rolls phi1, phi2 (elevations out of the orbit plane, rad, positive
+toward the orbit normal): the plant is `EDTModel(..., out_of_plane=True)`, integrated
+by the same RK4 substeps with the currents held (edt_gym/transition3d.py), the full
+3-D field of E1 acting on each tether; every other argument works with it (field,
+circuit, tasks, noise, `param_spread`, the vector environments).
+
+- State: `env.state` and `info["state"]` are (12,): [Rc, eta, theta1, theta2, phi1,
+  phi2, dRc, deta, dtheta1, dtheta2, dphi1, dphi2] (`edt_gym.physics.layout.STATE3D_NAMES`);
+  `reset(options={"state": ...})` takes (12,).
+- Observation: the planar entries above (with their extras), then 6 more:
+
+  | Num (from the end) | Observation                 | Min | Max |
+  |--------------------|-----------------------------|-----|-----|
+  | -6, -5             | cos phi1, sin phi1          | -1  | 1   |
+  | -4, -3             | cos phi2, sin phi2          | -1  | 1   |
+  | -2, -1             | dphi1 / n, dphi2 / n        | -25 | 25  |
+
+  (11 -> 17 entries for "stabilize", 21 -> 27 for "track"); the field phase is also
+  observed when the pole moves (0 < tilt < pi), since out of the plane the field's
+  in-plane components turn with it.  `decode_observation` returns the 12-state.
+- Reward: the rolls join the angle and rate terms (folded into `reward_angle` and
+  `reward_rate`; no new `info` key): c adds (wrap(phi1)^2 + wrap(phi2)^2) / sphi^2 +
+  (dphi1^2 + dphi2^2) / (sdphi n)^2 with `roll_error_scale` sphi = 0.1 rad and
+  `roll_rate_error_scale` sdphi = 0.1 (units of n); in "track" the reference's rolls
+  are 0 (the reference model stays planar).
+- Termination: "tumbling" also when a roll leaves |wrap(phi_k)| <= pi/3
+  (`edt_gym.transition.ROLL_TUMBLE_ANGLE`) or a roll rate exceeds 10 n; "crash" by
+  the satellites' 3-D distances.
+- Starting state: "random" draws, after every planar draw, phi_k ~ U(+-0.05 rad)
+  and dphi_k ~ U(+-1e-4 rad/s) (`RandomRanges.roll`, `RandomRanges.roll_rate`);
+  "paper" starts in the plane (phi = dphi = 0).
+- Rendering shows the in-plane projection.
+
 Numbers may be Python or numpy scalars (`np.float32(0.5)`); a bad argument
 raises `TypeError`/`ValueError` naming it and its range at construction.
 
@@ -208,7 +246,9 @@ with the recording).
   the observation grows only when they are given); the "diverged" termination
   (finite outputs where the integration fails); `numpy` scalars accepted
   everywhere; `config=` (an `edt_gym.EnvConfig`, the same arguments validated
-  once) beside the keyword arguments; results identical on every x86-64 CPU.
+  once) beside the keyword arguments; results identical on every x86-64 CPU;
+  `out_of_plane=True` (docs/model.md E4: the rolls in the state, observation,
+  reward and termination; off by default).
 """
 
 from __future__ import annotations
@@ -222,6 +262,7 @@ import numpy as np
 from gymnasium import spaces
 
 from edt_gym import transition as _task
+from edt_gym import transition3d as _task3d
 from edt_gym.config import (
     DEFAULT_MAX_CURRENT,
     INITIAL_STATES,
@@ -241,6 +282,7 @@ from edt_gym.observation import (
     decode_observation,
     encode_observation,
 )
+from edt_gym.physics import layout
 from edt_gym.physics.kernel import field_factor_rows
 from edt_gym.physics.model import EDTModel
 from edt_gym.physics.params import EDTParams, Field
@@ -250,6 +292,7 @@ __all__ = ["DEFAULT_MAX_CURRENT", "NOMINAL_PERIOD", "TASKS", "EDTDoublePendulumE
 
 # re-exported from edt_gym.config (their home), where older code imports them from
 _REEXPORTED = (INITIAL_STATES, MAX_CURRENT, MAX_DT, MAX_EPISODE_STEPS, MAX_SUBSTEP, MAX_SUBSTEPS)
+_PLANAR_OF_3D = _task3d.PLANAR_OF_3D  # the planar state's entries in the 3-D state
 MAX_ANGLE = 1.0e6  # rad: |angles| of an explicit reset state (the kernel's sin/cos is exact below 1.6e6)
 
 
@@ -301,6 +344,8 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         self._tracking, self._noise_std = cfg.tracking, cfg.observation_noise
         self._has_circuit = cfg.circuit is not None
         self._reports_field = cfg.field.kappa_varies or cfg.random_pole_phase
+        self._oop = cfg.out_of_plane  # docs/model.md E4: plant rows of 12, edt_gym.transition3d
+        self._roll = cfg.roll_config()
 
         low, high = self._config.low, self._config.high
         self._low, self._high = low, high
@@ -313,7 +358,7 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         self._x, self._xm, self._t, self._steps, self._obs = st.x, st.xm, st.t, st.steps, st.obs
         self._currents, self._codes, self._clipped = st.currents, st.status, st.clipped
         x, xm = _task.paper_initial_state(self.tracking)
-        self._x[0], self._xm[0] = x, xm
+        self._x[0], self._xm[0] = (_task3d.state_3d(x) if self._oop else x), xm
         self._active = np.ones(1, dtype=np.bool_)
         self._set_params(cfg.params, cfg.field)
         self._ended = False  # the last step ended the episode: step() refuses until reset()
@@ -344,12 +389,16 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
     field = _view("field", "The field (docs/model.md E1; Field() is the paper's).")
     circuit = _view("circuit", "The circuit (docs/model.md E2, E3) or None (the paper's actuator).")
     random_pole_phase = _view("random_pole_phase", "The pole phase is drawn at every reset.")
+    out_of_plane = _view("out_of_plane", "The out-of-plane (3-D) model of docs/model.md E4: a plant state of 12.")
+    roll_error_scale = _view("roll_error_scale", "The reward's roll scale, rad (out_of_plane).")
+    roll_rate_error_scale = _view("roll_rate_error_scale", "The reward's roll-rate scale, units of n (out_of_plane).")
     _profile = _view("density_profile", "E3's electron-density table, or None.")
 
     # ------------------------------------------------------------------ API
     @property
     def state(self) -> np.ndarray:
-        """A copy of the plant state [Rc, eta, theta1, theta2, dRc, deta, dtheta1, dtheta2] (SI)."""
+        """A copy of the plant state [Rc, eta, theta1, theta2, dRc, deta, dtheta1, dtheta2] (SI), (8,); with
+        ``out_of_plane`` the 3-D state [Rc, eta, theta1, theta2, phi1, phi2, then their rates] (12,)."""
         return self._x[0].copy()
 
     @property
@@ -374,10 +423,13 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def decode_observation(self, obs: np.ndarray) -> DecodedObservation:
         """Physical plant (and reference) state(s) of observation(s); see :mod:`edt_gym.observation`."""
-        return decode_observation(obs)
+        return decode_observation(obs, out_of_plane=self._oop)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an episode; ``options`` may give ``{"state": x (8,), "reference": xM (4,)}`` explicitly.
+
+        With ``out_of_plane`` the state is (12,) (layout.STATE3D_NAMES) and its rolls must lie within
+        pi/3 (ROLL_TUMBLE_ANGLE), their rates within 10 n.
 
         ``seed``: None or a non-negative integer.  An explicit ``state`` must be finite, have C
         between the Earth's radius and the escape radius with every satellite above the Earth's
@@ -414,6 +466,9 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
             self.tracking,
         )
         field = _task.draw_field(self.np_random, self.field, self.random_pole_phase)
+        if self._oop:  # the rolls after every planar draw; the paper's start is in the plane
+            rolls = _task3d.draw_rolls(self.np_random, self.random_ranges) if self.initial_state == "random" else ()
+            x = _task3d.state_3d(x, *rolls)
         if params is not self.model.params or field is not self.model.field:
             self._set_params(params, field)
         if x_opt is not None:
@@ -427,8 +482,11 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         self._state.command[0] = 0.0
         self._state.power[0] = 0.0
         self._ended = False
-        encode_observation(self._x[0], self._xm[0], self.tracking, self._low, self._high, self._obs[0])
-        _task.refresh_row(self._config, self._state, 0)
+        if self._oop:
+            _task3d.observe_row_3d(self._config, self._state, 0)
+        else:
+            encode_observation(self._x[0], self._xm[0], self.tracking, self._low, self._high, self._obs[0])
+            _task.refresh_row(self._config, self._state, 0)
         if self.render_mode == "human":
             self.render()
         return self._observation(), self._info(None)
@@ -449,7 +507,10 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         if not _task.actions_finite(a):
             raise ValueError(f"action must be finite, got {a[0]}")
         st = self._state
-        _task.transition_batch(self._config, st, a, self._active)
+        if self._oop:
+            _task3d.transition_batch_3d(self._config, self._roll, st, a, self._active)
+        else:
+            _task.transition_batch(self._config, st, a, self._active)
         code = int(st.status[0])
         terminated = bool(st.terminated[0])
         truncated = bool(st.truncated[0])
@@ -475,7 +536,12 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
 
             self._renderer = Renderer(self.render_mode, self.metadata["render_fps"])
         return self._renderer.draw(
-            self.model, self._x[0], self._currents[0], self.max_current, self.t, self._xm[0] if self.tracking else None
+            self.model,
+            self._x[0][_PLANAR_OF_3D] if self._oop else self._x[0],
+            self._currents[0],
+            self.max_current,
+            self.t,
+            self._xm[0] if self.tracking else None,
         )
 
     def close(self) -> None:
@@ -485,7 +551,7 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # -------------------------------------------------------------- helpers
     def _set_params(self, params: EDTParams, field: Field) -> None:
-        self.model = EDTModel(params, field, self.circuit, profile=self._profile)
+        self.model = EDTModel(params, field, self.circuit, profile=self._profile, out_of_plane=self._oop)
         self._state.prm[0] = packed_plant(params, field)
         self._prm = self._state.prm
 
@@ -497,8 +563,23 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         return arr
 
     def _check_state(self, value: object) -> np.ndarray:
-        """``options["state"]`` as a float64 (8,) array after the physical checks of :meth:`reset`."""
-        x = self._check_vector(value, 8, "options['state']")
+        """``options["state"]`` as a float64 (8,) (out_of_plane: (12,)) array after the checks of :meth:`reset`."""
+        if self._oop:
+            x3 = self._check_vector(value, 12, "options['state']")
+            self._check_planar_state(x3[_PLANAR_OF_3D], x3)
+            ph, dph = x3[[layout.PHI1, layout.PHI2]], x3[[layout.DPHI1, layout.DPHI2]]
+            if np.any(np.abs(ph) > _task.ROLL_TUMBLE_ANGLE) or np.any(np.abs(dph) > _task.TUMBLE_RATE):
+                raise ValueError(
+                    f"options['state'] needs rolls within +-pi/3 rad and roll rates within +-10 n = "
+                    f"{_task.TUMBLE_RATE:.4g} rad/s, got {x3.tolist()}"
+                )
+            if _task3d.status3d(x3, self._prm[0]) == _task.STATUS_CRASH:
+                raise ValueError(f"options['state']: a satellite is below the Earth's radius; got {x3.tolist()}")
+            return x3
+        return self._check_planar_state(self._check_vector(value, 8, "options['state']"))
+
+    def _check_planar_state(self, x: np.ndarray, shown: np.ndarray | None = None) -> np.ndarray:
+        """The physical checks of :meth:`reset` on a planar state ``x`` (8,) (``shown`` in the message)."""
         p = self.nominal_params
         rc, eta, th1, th2, drc, deta, dth1, dth2 = (float(v) for v in x)
         problems = []
@@ -513,7 +594,8 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         if max(abs(dth1), abs(dth2)) > _task.TUMBLE_RATE:
             problems.append(f"tether rates must lie within +-10 n = {_task.TUMBLE_RATE:.4g} rad/s")
         if problems:
-            raise ValueError(f"options['state'] is outside the model's region: {'; '.join(problems)}; got {x.tolist()}")
+            got = (x if shown is None else shown).tolist()
+            raise ValueError(f"options['state'] is outside the model's region: {'; '.join(problems)}; got {got}")
         return x
 
     def _observation(self) -> np.ndarray:

@@ -23,6 +23,10 @@ orbit ``R_SCALE`` = 8250 km and its mean motion ``RATE_SCALE``):
 | 17, 18 | e_k = wrap(thetaM_k - theta_k) (redundant)   | rad    |
 | 19, 20 | de_k / RATE_SCALE (redundant)                | rad/s  |
 
+With the out-of-plane model (``out_of_plane=True``, docs/model.md E4) six entries follow everything else
+(the realistic model's extras included): cos phi1, sin phi1, cos phi2, sin phi2, dphi1 / RATE_SCALE,
+dphi2 / RATE_SCALE (bounds +-1, +-25); ``decode_observation(obs, out_of_plane=True)`` then returns the 12-state.
+
 The observation is complete: :func:`decode_observation` recovers the plant
 state (angles wrapped: eta, theta2 into (-pi, pi], theta1 into [0, 2 pi)) and
 the reference state, so every controller is computable from it.
@@ -139,11 +143,16 @@ def encode_observation(x, xm, tracking, low, high, out):
 EXTRA_SIZES = {0: (False, False), 2: (False, True), 4: (True, False), 6: (True, True)}
 
 
+_ROLL_SIZE = 6  # the out-of-plane observation's roll entries (edt_gym.transition3d.ROLL_OBS_SIZE)
+
+
 class DecodedObservation(NamedTuple):
     """Physical quantities recovered from observation(s).
 
     Attributes:
-        state: plant state(s) [Rc, eta, theta1, theta2, dRc, deta, dtheta1, dtheta2], (8,) or (N, 8), SI.
+        state: plant state(s) [Rc, eta, theta1, theta2, dRc, deta, dtheta1, dtheta2], (8,) or (N, 8), SI;
+            with ``out_of_plane`` the 3-D state(s) [Rc, eta, theta1, theta2, phi1, phi2, then the rates] (12,)
+            or (N, 12) (phi_k wrapped into (-pi, pi]).
         reference: reference state(s) [thetaM1, thetaM2, dthetaM1, dthetaM2], (4,) or (N, 4), or None ("stabilize").
         bounds: with a circuit, the feasible currents (lo, hi) / max_current, each (2,) or (N, 2); else None.
         field_phase: when kappa varies, the field phase a(t) - node (rad), scalar or (N,); else None.
@@ -164,18 +173,35 @@ def _layout(n: int) -> tuple[int, bool, bool]:
     raise ValueError(f"obs must have shape (n,) or (N, n) with n in {sizes}, got n = {n}")
 
 
-def decode_observation(obs: np.ndarray) -> DecodedObservation:
+def decode_observation(obs: np.ndarray, out_of_plane: bool = False) -> DecodedObservation:
     """Invert :func:`encode_observation` (to float32 precision) for one observation or a batch.
 
     Args:
         obs: shape (11,) / (N, 11) for "stabilize" or (21,) / (N, 21) for "track", plus the realistic
-            model's extras (:data:`EXTRA_SIZES`: 2, 4 or 6 more entries).
+            model's extras (:data:`EXTRA_SIZES`: 2, 4 or 6 more entries), plus with ``out_of_plane`` the
+            6 roll entries (module docstring).
+        out_of_plane: the observation of an ``out_of_plane=True`` environment (the state is then (12,)).
     Raises:
         ValueError: another shape.
     """
     o = np.asarray(obs, dtype=np.float64)
     if o.ndim not in (1, 2):
         raise ValueError(f"obs must have shape (n,) or (N, n), got {o.shape}")
+    if out_of_plane:
+        if o.shape[-1] < _ROLL_SIZE + OBS_SIZE_STABILIZE:
+            raise ValueError(
+                f"an out-of-plane obs has at least {_ROLL_SIZE + OBS_SIZE_STABILIZE} entries, got {o.shape}"
+            )
+        planar = decode_observation(o[..., :-_ROLL_SIZE])
+        r = o[..., -_ROLL_SIZE:]
+        x = np.empty((*o.shape[:-1], layout.N_STATE3D))
+        x[..., : layout.N_COORD] = planar.state[..., : layout.N_COORD]
+        x[..., layout.N_COORD3D : layout.N_COORD3D + layout.N_COORD] = planar.state[..., layout.N_COORD :]
+        x[..., layout.PHI1] = np.arctan2(r[..., 1], r[..., 0])
+        x[..., layout.PHI2] = np.arctan2(r[..., 3], r[..., 2])
+        x[..., layout.DPHI1] = r[..., 4] * RATE_SCALE
+        x[..., layout.DPHI2] = r[..., 5] * RATE_SCALE
+        return planar._replace(state=x)
     base, has_bounds, has_phase = _layout(o.shape[-1])
     single = o.ndim == 1
     o = o.reshape(-1, o.shape[-1])

@@ -42,6 +42,7 @@ __all__ = [
     "DT_REF",
     "REWARD_TERMS",
     "RHO_CURRENT",
+    "ROLL_TUMBLE_ANGLE",
     "SIGMA_ANGLE",
     "SIGMA_RATE",
     "STATUS_NAMES",
@@ -65,6 +66,8 @@ COST_CAP = 100.0  # per-step cost cap (an angle error of 1 rad on one tether)
 DT_REF = 30.0  # s, the default control interval: reward = -cost at dt = DT_REF
 TUMBLE_ANGLE = 0.5 * math.pi  # rad, a tether past the local horizontal is tumbling
 TUMBLE_RATE = 10.0 * RATE_SCALE  # rad/s, a tether spinning faster is tumbling
+#: rad, out_of_plane=True (docs/model.md E4): a tether rolled further out of the orbit plane is tumbling
+ROLL_TUMBLE_ANGLE = math.pi / 3.0
 ESCAPE_RADIUS = 2.0 * REFERENCE_RADIUS  # m, beyond this the orbit left the modelled region
 
 STATUS_OK, STATUS_TUMBLING, STATUS_CRASH, STATUS_ESCAPE, STATUS_DIVERGED = 0, 1, 2, 3, 4
@@ -684,6 +687,8 @@ class RandomRanges:
     eccentricity in ``eccentricity`` and a true anomaly in ``true_anomaly``.
     Plant: theta1 = pi + U(+-theta1), theta2 = U(+-theta2), dtheta_k = U(+-rate).
     Reference ("track"): thetaM1 = pi + U(+-reference_theta1), thetaM2 = U(+-reference_theta2), at rest.
+    Out of the plane (``out_of_plane=True`` only, drawn after every planar draw): phi_k = U(+-roll),
+    dphi_k = U(+-roll_rate).
 
     Allowed ranges (numbers may be Python or numpy scalars; else ``TypeError``/``ValueError``
     naming the field and its range):
@@ -696,6 +701,8 @@ class RandomRanges:
     - ``theta1``, ``reference_theta1`` in [0, pi/2): a start beyond the local horizontal is tumbling.
     - ``theta2``, ``reference_theta2`` in [0, pi]: the relative angle covers every direction at pi.
     - ``rate`` in [0, TUMBLE_RATE] = [0, 10 n] = [0, 8.42e-3] rad/s: a tether spinning faster is tumbling.
+    - ``roll`` in [0, ROLL_TUMBLE_ANGLE) = [0, pi/3) rad (default 0.05 rad), ``roll_rate`` in [0, TUMBLE_RATE]
+      (default 1e-4 rad/s): the out-of-plane start (docs/model.md E4); unused by the planar model.
     """
 
     perigee_radius: float = PAPER_PERIGEE
@@ -706,6 +713,8 @@ class RandomRanges:
     rate: float = 1.0e-4
     reference_theta1: float = 0.15
     reference_theta2: float = 0.1
+    roll: float = 0.05
+    roll_rate: float = 1.0e-4
 
     def __post_init__(self) -> None:
         name = "RandomRanges"
@@ -719,6 +728,10 @@ class RandomRanges:
             set_(self, field_, real(f"{name}.{field_}", getattr(self, field_), ge=0.0, le=math.pi, unit="rad"))
         set_(self, "rate", real(f"{name}.rate", self.rate, ge=0.0, le=TUMBLE_RATE, unit="rad/s",
                                 why="10 n, the tumbling rate"))  # fmt: skip
+        set_(self, "roll", real(f"{name}.roll", self.roll, ge=0.0, lt=ROLL_TUMBLE_ANGLE, unit="rad",
+                                why="pi/3 is the roll's tumbling bound"))  # fmt: skip
+        set_(self, "roll_rate", real(f"{name}.roll_rate", self.roll_rate, ge=0.0, le=TUMBLE_RATE, unit="rad/s",
+                                     why="10 n, the tumbling rate"))  # fmt: skip
         e_max = (ESCAPE_RADIUS - self.perigee_radius) / (ESCAPE_RADIUS + self.perigee_radius)
         limits = {"eccentricity": (0.0, e_max, "the apogee must stay below the escape radius"),
                   "true_anomaly": (-2.0 * math.pi, 2.0 * math.pi, "")}  # fmt: skip

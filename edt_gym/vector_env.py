@@ -28,7 +28,7 @@ the ending step, its last observation in ``info["final_obs"]``; the other
 ``DISABLED`` (an ended environment is frozen: not stepped, reward 0, until
 ``reset``) are available with ``autoreset_mode=``.
 
-``info`` holds arrays over the environments: ``state`` (N, 8), ``currents``
+``info`` holds arrays over the environments: ``state`` (N, 8) ((N, 12) with ``out_of_plane``), ``currents``
 (N, 2) A, ``t`` (N,) s, ``status`` (N,) (0 running, 1 tumbling, 2 crash,
 3 escape, 4 diverged; names in :data:`edt_gym.transition.STATUS_NAMES`),
 ``action_clipped`` (N,), the reward's terms ``reward_angle``, ``reward_rate``,
@@ -74,6 +74,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from edt_gym import transition as _task
+from edt_gym import transition3d as _task3d
 from edt_gym.config import EnvConfig, packed_plant
 from edt_gym.env import EDTDoublePendulumEnv, resolve_config
 from edt_gym.observation import DecodedObservation, decode_observation, encode_observation
@@ -232,6 +233,9 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
             raise TypeError(f"parallel_threshold must be an integer, got {type(parallel_threshold).__name__}")
         self.thread_policy = ThreadPolicy(num_threads)
         self._kernel = self._parallel_kernel if self.num_envs >= parallel_threshold else _task.transition_batch
+        if cfg.out_of_plane:  # docs/model.md E4: the 3-D rows, row by row (edt_gym.transition3d)
+            self._roll = cfg.roll_config()
+            self._kernel = self._kernel_3d
 
         n = self.num_envs
         self._state = cfg.transition_state(n, self._config)
@@ -255,12 +259,16 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
 
     @property
     def state(self) -> np.ndarray:
-        """A copy of the plant states (N, 8)."""
+        """A copy of the plant states (N, 8), or (N, 12) with ``out_of_plane``."""
         return self._x.copy()
 
     def decode_observation(self, obs: np.ndarray) -> DecodedObservation:
         """Physical states of a batch of observations (see :mod:`edt_gym.observation`)."""
-        return decode_observation(obs)
+        return decode_observation(obs, out_of_plane=self.config.out_of_plane)
+
+    def _kernel_3d(self, cfg: _task.TransitionConfig, st: _task.TransitionState, a: np.ndarray, active) -> None:
+        """:func:`edt_gym.transition3d.transition_batch_3d` with this environment's roll weights."""
+        _task3d.transition_batch_3d(cfg, self._roll, st, a, active)
 
     def _parallel_kernel(self, *args: Any) -> None:
         """:func:`edt_gym.transition.transition_batch_parallel` with the policy's thread count, one launch at a time."""
@@ -278,6 +286,8 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
             rng, c.params, c.param_spread, c.initial_state, c.random_ranges, self.tracking
         )
         field = _task.draw_field(rng, c.field, c.random_pole_phase)
+        if c.out_of_plane:  # the rolls after every planar draw (as the single environment)
+            x = _task3d.state_3d(x, *(_task3d.draw_rolls(rng, c.random_ranges) if c.initial_state == "random" else ()))
         self._rngs[i] = rng  # only once the draw succeeded
         if params is not self._params[i] or field is not self._fields[i]:
             self._params[i] = params
@@ -293,8 +303,11 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         self._clipped[i] = False
         self._done[i] = False
         cfg = self._config
-        encode_observation(self._x[i], self._xm[i], self.tracking, cfg.low, cfg.high, self._obs[i])
-        _task.refresh_row(cfg, self._state, i)
+        if c.out_of_plane:
+            _task3d.observe_row_3d(cfg, self._state, i)
+        else:
+            encode_observation(self._x[i], self._xm[i], self.tracking, cfg.low, cfg.high, self._obs[i])
+            _task.refresh_row(cfg, self._state, i)
         self._noise(i)
 
     def _noise(self, i: int) -> None:
@@ -430,7 +443,8 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         for i in range(self.num_envs):
             model = EDTModel(self._params[i])
             xm = self._xm[i] if self.tracking else None
-            frames.append(self._renderer.draw(model, self._x[i], self._currents[i], self.max_current, self._t[i], xm))
+            x = self._x[i][_task3d.PLANAR_OF_3D] if self.config.out_of_plane else self._x[i]
+            frames.append(self._renderer.draw(model, x, self._currents[i], self.max_current, self._t[i], xm))
         return tuple(frames)
 
     def close_extras(self, **kwargs: Any) -> None:
