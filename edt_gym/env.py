@@ -226,7 +226,8 @@ circuit, tasks, noise, `param_spread`, the vector environments).
 - Starting state: "random" draws, after every planar draw, phi_k ~ U(+-0.05 rad)
   and dphi_k ~ U(+-1e-4 rad/s) (`RandomRanges.roll`, `RandomRanges.roll_rate`);
   "paper" starts in the plane (phi = dphi = 0).
-- Rendering shows the in-plane projection.
+- Rendering: the in-plane close-up shows the tethers' in-plane angles; a roll view beside it
+  (seen along the track, the orbit normal to the right, the bound pi/3 marked) and the rolls in text.
 
 Numbers may be Python or numpy scalars (`np.float32(0.5)`); a bad argument
 raises `TypeError`/`ValueError` naming it and its range at construction.
@@ -542,6 +543,7 @@ class EDTDoublePendulumEnv(gym.Env[np.ndarray, np.ndarray]):
             self.max_current,
             self.t,
             self._xm[0] if self.tracking else None,
+            (float(self._x[0][layout.PHI1]), float(self._x[0][layout.PHI2])) if self._oop else None,
         )
 
     def close(self) -> None:

@@ -34,6 +34,9 @@ _SAT_RADII = (8, 5, 5)  # px
 _POSITIVE, _NEGATIVE = (210, 50, 50), (50, 80, 210)  # current bars
 _BAR_TRACK = (230, 230, 230)
 _ORBIT_PERIOD = 7457.5  # s, the paper's orbit (for the time in orbits)
+_ROLL = (150, 40, 150)  # the tethers in the roll view (out_of_plane)
+_ROLL_BOUND = math.pi / 3.0  # rad, edt_gym.transition.ROLL_TUMBLE_ANGLE (marked in the roll view)
+ROLL_VIEW_ORIGIN = (668, 96)  # px: the mother satellite in the roll view (right edge, beside the close-up)
 
 
 class Renderer:
@@ -68,7 +71,10 @@ class Renderer:
         max_current: float,
         t: float,
         xm: np.ndarray | None,
+        rolls: tuple[float, float] | None = None,
     ) -> np.ndarray | None:
+        """Draw state ``x`` (8,: the planar state, or the 3-D state's in-plane part), the currents (A), the time
+        (s) and the reference ``xm`` (4,) or None; ``rolls`` (phi1, phi2) rad (out_of_plane) adds the roll view."""
         pg = self._pg
         s = self.screen
         s.fill(_BACKGROUND)
@@ -122,6 +128,9 @@ class Renderer:
         s.blit(self.font.render("<- along-track", True, _GREY_TEXT), (ox - 150, oy - 5))
         s.blit(self.font.render("local vertical (Earth below), tethers not to scale", True, _GREY_TEXT), (400, 395))
 
+        if rolls is not None:
+            self._draw_rolls(x[layout.THETA1], x[layout.THETA2], rolls)
+
         # --- currents: signed bars on a scale of +-max_current
         bx, bw = 470, 100
         for k, (label, y) in enumerate((("I1", 318), ("I2", 342))):
@@ -146,6 +155,26 @@ class Renderer:
             pg.display.flip()
             return None
         return np.transpose(np.array(pg.surfarray.pixels3d(s)), axes=(1, 0, 2))
+
+    def _draw_rolls(self, th1: float, th2: float, rolls: tuple[float, float]) -> None:
+        """The roll view (out_of_plane): the tethers seen along the track, radial up, the orbit normal to the
+        right (tether lengths exaggerated as in the close-up), the roll bound pi/3 in light red, the rolls in text."""
+        pg, s = self._pg, self.screen
+        ox, oy, length = ROLL_VIEW_ORIGIN[0], ROLL_VIEW_ORIGIN[1], 80.0  # px per tether
+        for sign in (-1.0, 1.0):  # the tumbling bound |phi| = pi/3 of a radial tether
+            end = (ox + sign * 1.2 * length * math.sin(_ROLL_BOUND), oy + 1.2 * length * math.cos(_ROLL_BOUND))
+            pg.draw.line(s, (225, 200, 200), (ox, oy), end, 1)
+        pg.draw.line(s, (220, 220, 220), (ox, oy + 10), (ox, oy + 2.1 * length), 1)
+        pts = [(float(ox), float(oy))]
+        for ang, phi in ((th1, rolls[0]), (th1 + th2, rolls[1])):
+            radial, normal = math.cos(phi) * math.cos(ang), math.sin(phi)
+            pts.append((pts[-1][0] + length * normal, pts[-1][1] - length * radial))
+        pg.draw.lines(s, _ROLL, False, pts, 2)
+        for pt, colour, radius in zip(pts, _SATS, _SAT_RADII, strict=False):
+            pg.draw.circle(s, colour, (int(pt[0]), int(pt[1])), radius)
+        s.blit(self.small.render("roll view, normal ->", True, _GREY_TEXT), (ox - 75, oy - 22))
+        for k, phi in enumerate(rolls):
+            s.blit(self.small.render(f"phi{k + 1} = {phi:+.3f} rad", True, _TEXT), (ox - 40, oy + 176 + 14 * k))
 
     def _draw_key(self, tracking: bool, max_current: float) -> None:
         """The key, in :data:`KEY_RECT` on a white box (drawn last, so over a tether swung up into it)."""

@@ -78,6 +78,7 @@ from edt_gym import transition3d as _task3d
 from edt_gym.config import EnvConfig, packed_plant
 from edt_gym.env import EDTDoublePendulumEnv, resolve_config
 from edt_gym.observation import DecodedObservation, decode_observation, encode_observation
+from edt_gym.physics import layout
 from edt_gym.physics.kernel import field_factor_rows
 from edt_gym.physics.model import EDTModel
 from edt_gym.physics.validation import action_array, seed_value
@@ -443,8 +444,10 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         for i in range(self.num_envs):
             model = EDTModel(self._params[i])
             xm = self._xm[i] if self.tracking else None
-            x = self._x[i][_task3d.PLANAR_OF_3D] if self.config.out_of_plane else self._x[i]
-            frames.append(self._renderer.draw(model, x, self._currents[i], self.max_current, self._t[i], xm))
+            oop = self.config.out_of_plane
+            x = self._x[i][_task3d.PLANAR_OF_3D] if oop else self._x[i]
+            rolls = (float(self._x[i, layout.PHI1]), float(self._x[i, layout.PHI2])) if oop else None
+            frames.append(self._renderer.draw(model, x, self._currents[i], self.max_current, self._t[i], xm, rolls))
         return tuple(frames)
 
     def close_extras(self, **kwargs: Any) -> None:

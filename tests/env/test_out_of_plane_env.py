@@ -230,3 +230,38 @@ def test_residual_wrapper_and_sb3_adapter_with_out_of_plane():
             ended = True
             assert infos[i]["terminal_observation"].shape == (17,) and infos[i]["state"].shape == (12,)
     assert ended
+
+
+def _has_colour(frame, colour):
+    return bool(np.any(np.all(frame == np.array(colour, dtype=np.uint8), axis=-1)))
+
+
+def test_render_shows_the_roll_view_only_out_of_plane():
+    from edt_gym import rendering
+
+    env = _make(field=INCLINED, initial_state="paper", render_mode="rgb_array").unwrapped
+    env.reset(seed=0)
+    x = env.state.copy()
+    x[layout.PHI1], x[layout.PHI2] = 0.4, -0.3
+    env.reset(seed=0, options={"state": x})
+    frame = env.render()
+    assert frame.shape == (rendering.HEIGHT, rendering.WIDTH, 3) and _has_colour(frame, rendering._ROLL)
+    x[layout.PHI1], x[layout.PHI2] = -0.4, 0.3  # the view follows the rolls
+    env.reset(seed=0, options={"state": x})
+    assert np.any(env.render() != frame)
+    planar = gym.make(ENV_ID, field=INCLINED, initial_state="paper", render_mode="rgb_array")
+    planar.reset(seed=0)
+    assert not _has_colour(planar.render(), rendering._ROLL)
+    v = EDTDoublePendulumVectorEnv(2, out_of_plane=True, field=INCLINED, render_mode="rgb_array")
+    v.reset(seed=0)
+    assert all(_has_colour(f, rendering._ROLL) for f in v.render())
+
+
+def test_the_field_phase_is_observed_when_the_pole_moves_out_of_the_plane():
+    tilted = Field(tilt=math.radians(9.4))  # kappa constant (i = 0), but the in-plane field turns with the Earth
+    assert gym.make(ENV_ID, field=tilted).observation_space.shape == (11,)
+    env = _make(field=tilted)
+    assert env.observation_space.shape == (11 + 2 + 6,)
+    obs, _ = env.reset(seed=0)
+    dec = env.unwrapped.decode_observation(obs)
+    assert dec.field_phase is not None and dec.state.shape == (12,)
