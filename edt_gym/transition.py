@@ -629,7 +629,13 @@ def _transition_parallel(cfg, st, actions, active):
 
 
 def _check_rows(cfg: TransitionConfig, st: TransitionState) -> None:
-    """A field phase or circuit needs the state's realistic-model rows (make_transition_state gives them)."""
+    """A field phase or circuit needs the state's realistic-model rows (make_transition_state gives them); the
+    planar transition needs planar rows (an out_of_plane state goes through edt_gym.transition3d)."""
+    if st.x.ndim != 2 or st.x.shape[1] != layout.N_STATE:
+        raise ValueError(
+            f"the planar transition needs plant rows of {layout.N_STATE}, got x of shape {st.x.shape} "
+            "(an out_of_plane=True state of 12 goes through edt_gym.transition3d.transition_batch_3d)"
+        )
     if (cfg.has_circuit or cfg.obs_phase) and not (
         st.emf.shape[0] == st.bounds.shape[0] == st.command.shape[0] == st.power.shape[0] == st.x.shape[0]
     ):
