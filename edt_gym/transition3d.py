@@ -103,6 +103,7 @@ __all__ = [
     "state_3d",
     "status3d",
     "transition_batch_3d",
+    "transition_batch_3d_parallel",
 ]
 
 #: Observation entries of the rolls (after the planar ones): cos phi1, sin phi1, cos phi2, sin phi2, dphi1/n, dphi2/n.
@@ -231,111 +232,128 @@ def _finite(v):
 
 
 @nb.njit(cache=True, nogil=True)
-def _transition_rows(cfg, roll, st, actions, active):
-    """One control interval of every active row (3-D plant rows of 12); arguments as transition_batch_3d's."""
+def _step_row(j, xw, uw, tw, w, cfg, roll, st, actions, active):
+    """One control interval of row ``j`` (3-D plant row of 12); ``xw`` (1, 12), ``uw`` (1, 2), ``tw`` (1,) and ``w``
+    (kernel.BLOCK_ROWS,) scratch; the other arguments as :func:`transition_batch_3d`'s (plain tuples)."""
     xs, xms, terms, prms = st[S_X], st[S_XM], st[S_REWARD_TERMS], st[S_PRM]
-    n = xs.shape[0]
-    xw = np.empty((1, layout.N_STATE3D))  # the row being integrated (the pre-step state stays in xs)
-    uw = np.empty((1, 2))
-    tw = np.empty(1)
-    w = np.empty(kernel.BLOCK_ROWS)  # the reference model's one-lane block
     tracking = cfg[CFG_TRACKING]
     dts = cfg[CFG_DT_SCALE]
     worst = cfg[CFG_COST_CAP] * dts
-    for j in range(n):
-        if not active[j]:
-            st[S_REWARD][j] = 0.0
-            st[S_TERMINATED][j] = False
-            st[S_TRUNCATED][j] = False
-            for r in range(len(REWARD_TERMS)):
-                terms[j, r] = 0.0
-            continue
-        c1, c2, clip = action_to_currents(actions[j, 0], actions[j, 1], cfg[CFG_MAX_CURRENT])
-        i1, i2 = _applied_currents(cfg, st, j, c1, c2)
+    if not active[j]:
+        st[S_REWARD][j] = 0.0
+        st[S_TERMINATED][j] = False
+        st[S_TRUNCATED][j] = False
+        for r in range(len(REWARD_TERMS)):
+            terms[j, r] = 0.0
+        return
+    c1, c2, clip = action_to_currents(actions[j, 0], actions[j, 1], cfg[CFG_MAX_CURRENT])
+    i1, i2 = _applied_currents(cfg, st, j, c1, c2)
+    for r in range(layout.N_STATE3D):
+        xw[0, r] = xs[j, r]
+    uw[0, 0] = i1
+    uw[0, 1] = i2
+    tw[0] = st[S_T][j]
+    out_of_plane._rk4_rows_3d(xw, uw, tw, cfg[CFG_H], cfg[CFG_NSUB], prms[j : j + 1])
+    finite = _finite(xw[0])
+    m0, m1, m2, m3 = (
+        xms[j, layout.THETAM1],
+        xms[j, layout.THETAM2],
+        xms[j, layout.DTHETAM1],
+        xms[j, layout.DTHETAM2],
+    )
+    if tracking:
+        for r in range(layout.N_PACKED):
+            w[kernel.ROW_P + r] = prms[j, r]
+        for r in range(layout.N_REFERENCE):
+            w[kernel.ROW_M + r] = xms[j, r]
+        w[kernel.ROW_T] = st[S_T][j]
+        kernel.rk4_reference_single(w, cfg[CFG_REFERENCE_RADIUS], cfg[CFG_H], cfg[CFG_NSUB])
+        m0, m1, m2, m3 = w[kernel.ROW_M], w[kernel.ROW_M + 1], w[kernel.ROW_M + 2], w[kernel.ROW_M + 3]
+        finite = finite and math.isfinite(m0) and math.isfinite(m1) and math.isfinite(m2) and math.isfinite(m3)
+    st[S_CURRENTS][j, layout.I1] = i1
+    st[S_CURRENTS][j, layout.I2] = i2
+    st[S_CLIPPED][j] = clip
+    a1, a2 = i1, i2
+    if cfg[CFG_HAS_CIRCUIT]:  # the supplies' power as equivalent currents (edt_gym.transition._finish_row)
+        st[S_COMMAND][j, layout.I1] = c1
+        st[S_COMMAND][j, layout.I2] = c2
+        circ, emf = cfg[CFG_PACKED_CIRCUIT], st[S_EMF]
+        r1 = circ[C_RESISTIVITY] * prms[j, layout.P_L1] / circ[C_AREA]
+        r2 = circ[C_RESISTIVITY] * prms[j, layout.P_L2] / circ[C_AREA]
+        p1 = r1 * i1 * i1 - emf[j, 0] * i1
+        p2 = r2 * i2 * i2 - emf[j, 1] * i2
+        st[S_POWER][j, 0] = p1
+        st[S_POWER][j, 1] = p2
+        a1 = math.sqrt(max(p1, 0.0) / r1)
+        a2 = math.sqrt(max(p2, 0.0) / r2)
+    st[S_T][j] += cfg[CFG_DT]
+    st[S_STEPS][j] += 1
+    if finite:
         for r in range(layout.N_STATE3D):
-            xw[0, r] = xs[j, r]
-        uw[0, 0] = i1
-        uw[0, 1] = i2
-        tw[0] = st[S_T][j]
-        out_of_plane._rk4_rows_3d(xw, uw, tw, cfg[CFG_H], cfg[CFG_NSUB], prms[j : j + 1])
-        finite = _finite(xw[0])
-        m0, m1, m2, m3 = (
-            xms[j, layout.THETAM1],
-            xms[j, layout.THETAM2],
-            xms[j, layout.DTHETAM1],
-            xms[j, layout.DTHETAM2],
-        )
+            xs[j, r] = xw[0, r]
         if tracking:
-            for r in range(layout.N_PACKED):
-                w[kernel.ROW_P + r] = prms[j, r]
-            for r in range(layout.N_REFERENCE):
-                w[kernel.ROW_M + r] = xms[j, r]
-            w[kernel.ROW_T] = st[S_T][j]
-            kernel.rk4_reference_single(w, cfg[CFG_REFERENCE_RADIUS], cfg[CFG_H], cfg[CFG_NSUB])
-            m0, m1, m2, m3 = w[kernel.ROW_M], w[kernel.ROW_M + 1], w[kernel.ROW_M + 2], w[kernel.ROW_M + 3]
-            finite = finite and math.isfinite(m0) and math.isfinite(m1) and math.isfinite(m2) and math.isfinite(m3)
-        st[S_CURRENTS][j, layout.I1] = i1
-        st[S_CURRENTS][j, layout.I2] = i2
-        st[S_CLIPPED][j] = clip
-        a1, a2 = i1, i2
-        if cfg[CFG_HAS_CIRCUIT]:  # the supplies' power as equivalent currents (edt_gym.transition._finish_row)
-            st[S_COMMAND][j, layout.I1] = c1
-            st[S_COMMAND][j, layout.I2] = c2
-            circ, emf = cfg[CFG_PACKED_CIRCUIT], st[S_EMF]
-            r1 = circ[C_RESISTIVITY] * prms[j, layout.P_L1] / circ[C_AREA]
-            r2 = circ[C_RESISTIVITY] * prms[j, layout.P_L2] / circ[C_AREA]
-            p1 = r1 * i1 * i1 - emf[j, 0] * i1
-            p2 = r2 * i2 * i2 - emf[j, 1] * i2
-            st[S_POWER][j, 0] = p1
-            st[S_POWER][j, 1] = p2
-            a1 = math.sqrt(max(p1, 0.0) / r1)
-            a2 = math.sqrt(max(p2, 0.0) / r2)
-        st[S_T][j] += cfg[CFG_DT]
-        st[S_STEPS][j] += 1
-        if finite:
-            for r in range(layout.N_STATE3D):
-                xs[j, r] = xw[0, r]
-            if tracking:
-                xms[j, layout.THETAM1], xms[j, layout.THETAM2] = m0, m1
-                xms[j, layout.DTHETAM1], xms[j, layout.DTHETAM2] = m2, m3
-        _observe_row(cfg, st, j)
-        if not finite:  # diverged: the pre-step state reported, the worst reward and the lump
-            reward = -worst - worst * (cfg[CFG_MAX_STEPS] - st[S_STEPS][j])
-            terms[j, 0] = 0.0
-            terms[j, 1] = 0.0
-            terms[j, 2] = 0.0
-            terms[j, 3] = reward
-            st[S_STATUS][j] = STATUS_DIVERGED
-            st[S_REWARD][j] = reward
-            st[S_TERMINATED][j] = True
-            st[S_TRUNCATED][j] = False
-            continue
-        ca, cr, ci = cost_terms(
-            xs[j, layout.THETA1], xs[j, layout.THETA2], xs[j, layout.DTHETA1_3D], xs[j, layout.DTHETA2_3D],
-            m0, m1, m2, m3, tracking, a1, a2,
-            cfg[CFG_ANGLE_ERROR_SCALE], cfg[CFG_RATE_ERROR_SCALE_RAD_S], cfg[CFG_CURRENT_COST_WEIGHT],
-        )  # fmt: skip
-        p1, p2 = _wrap(xs[j, layout.PHI1]), _wrap(xs[j, layout.PHI2])
-        d1, d2 = xs[j, layout.DPHI1], xs[j, layout.DPHI2]
-        ca += (p1 * p1 + p2 * p2) / (roll[0] * roll[0])
-        cr += (d1 * d1 + d2 * d2) / (roll[1] * roll[1])
-        cost = ca + cr + ci
-        code = status3d(xs[j], prms[j])
-        st[S_STATUS][j] = code
-        reward = -min(cost, cfg[CFG_COST_CAP]) * dts
-        ka, kr, ki = _capped_terms(ca, cr, ci, cost, cfg[CFG_COST_CAP])
-        terms[j, 0] = -ka * dts
-        terms[j, 1] = -kr * dts
-        terms[j, 2] = -ki * dts
-        term = code != STATUS_OK
-        lump = 0.0
-        if term:
-            lump = worst * (cfg[CFG_MAX_STEPS] - st[S_STEPS][j])
-            reward -= lump
-        terms[j, 3] = -lump
+            xms[j, layout.THETAM1], xms[j, layout.THETAM2] = m0, m1
+            xms[j, layout.DTHETAM1], xms[j, layout.DTHETAM2] = m2, m3
+    _observe_row(cfg, st, j)
+    if not finite:  # diverged: the pre-step state reported, the worst reward and the lump
+        reward = -worst - worst * (cfg[CFG_MAX_STEPS] - st[S_STEPS][j])
+        terms[j, 0] = 0.0
+        terms[j, 1] = 0.0
+        terms[j, 2] = 0.0
+        terms[j, 3] = reward
+        st[S_STATUS][j] = STATUS_DIVERGED
         st[S_REWARD][j] = reward
-        st[S_TERMINATED][j] = term
-        st[S_TRUNCATED][j] = (not term) and st[S_STEPS][j] >= cfg[CFG_MAX_STEPS]
+        st[S_TERMINATED][j] = True
+        st[S_TRUNCATED][j] = False
+        return
+    ca, cr, ci = cost_terms(
+        xs[j, layout.THETA1], xs[j, layout.THETA2], xs[j, layout.DTHETA1_3D], xs[j, layout.DTHETA2_3D],
+        m0, m1, m2, m3, tracking, a1, a2,
+        cfg[CFG_ANGLE_ERROR_SCALE], cfg[CFG_RATE_ERROR_SCALE_RAD_S], cfg[CFG_CURRENT_COST_WEIGHT],
+    )  # fmt: skip
+    p1, p2 = _wrap(xs[j, layout.PHI1]), _wrap(xs[j, layout.PHI2])
+    d1, d2 = xs[j, layout.DPHI1], xs[j, layout.DPHI2]
+    ca += (p1 * p1 + p2 * p2) / (roll[0] * roll[0])
+    cr += (d1 * d1 + d2 * d2) / (roll[1] * roll[1])
+    cost = ca + cr + ci
+    code = status3d(xs[j], prms[j])
+    st[S_STATUS][j] = code
+    reward = -min(cost, cfg[CFG_COST_CAP]) * dts
+    ka, kr, ki = _capped_terms(ca, cr, ci, cost, cfg[CFG_COST_CAP])
+    terms[j, 0] = -ka * dts
+    terms[j, 1] = -kr * dts
+    terms[j, 2] = -ki * dts
+    term = code != STATUS_OK
+    lump = 0.0
+    if term:
+        lump = worst * (cfg[CFG_MAX_STEPS] - st[S_STEPS][j])
+        reward -= lump
+    terms[j, 3] = -lump
+    st[S_REWARD][j] = reward
+    st[S_TERMINATED][j] = term
+    st[S_TRUNCATED][j] = (not term) and st[S_STEPS][j] >= cfg[CFG_MAX_STEPS]
+
+
+@nb.njit(cache=True, nogil=True)
+def _transition_rows(cfg, roll, st, actions, active):
+    """One control interval of every active row (3-D plant rows of 12), in turn; arguments as transition_batch_3d's."""
+    xw = np.empty((1, layout.N_STATE3D))  # the row being integrated (the pre-step state stays in st's x)
+    uw = np.empty((1, 2))
+    tw = np.empty(1)
+    w = np.empty(kernel.BLOCK_ROWS)  # the reference model's one-lane block
+    for j in range(st[S_X].shape[0]):
+        _step_row(j, xw, uw, tw, w, cfg, roll, st, actions, active)
+
+
+@nb.njit(cache=True, nogil=True, parallel=True)
+def _transition_rows_parallel(cfg, roll, st, actions, active):
+    """:func:`_transition_rows` with the rows shared out over numba's threads (each row's arithmetic unchanged)."""
+    for j in nb.prange(st[S_X].shape[0]):
+        xw = np.empty((1, layout.N_STATE3D))
+        uw = np.empty((1, 2))
+        tw = np.empty(1)
+        w = np.empty(kernel.BLOCK_ROWS)
+        _step_row(j, xw, uw, tw, w, cfg, roll, st, actions, active)
 
 
 def _check(cfg: TransitionConfig, st: TransitionState) -> None:
@@ -362,6 +380,16 @@ def transition_batch_3d(
     """
     _check(cfg, st)
     _transition_rows(tuple(cfg), tuple(roll), tuple(st), np.ascontiguousarray(actions, dtype=np.float64), active)
+
+
+def transition_batch_3d_parallel(
+    cfg: TransitionConfig, roll: RollConfig, st: TransitionState, actions: np.ndarray, active: np.ndarray
+) -> None:
+    """:func:`transition_batch_3d` with the rows shared out over numba's threads (the same bits per row)."""
+    _check(cfg, st)
+    _transition_rows_parallel(
+        tuple(cfg), tuple(roll), tuple(st), np.ascontiguousarray(actions, dtype=np.float64), active
+    )
 
 
 def observe_row_3d(cfg: TransitionConfig, st: TransitionState, j: int) -> None:

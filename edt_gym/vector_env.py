@@ -236,7 +236,7 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
         self._kernel = self._parallel_kernel if self.num_envs >= parallel_threshold else _task.transition_batch
         if cfg.out_of_plane:  # docs/model.md E4: the 3-D rows, row by row (edt_gym.transition3d)
             self._roll = cfg.roll_config()
-            self._kernel = self._kernel_3d
+            self._kernel = self._parallel_kernel if self.num_envs >= parallel_threshold else self._kernel_3d
 
         n = self.num_envs
         self._state = cfg.transition_state(n, self._config)
@@ -278,7 +278,10 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
             if getattr(_LAST_SET, "n", None) != n:  # set_num_threads costs microseconds: only on a change
                 numba.set_num_threads(n)
                 _LAST_SET.n = n
-            _task.transition_batch_parallel(*args)
+            if self.config.out_of_plane:
+                _task3d.transition_batch_3d_parallel(args[0], self._roll, *args[1:])
+            else:
+                _task.transition_batch_parallel(*args)
 
     def _reset_one(self, i: int, seed: int | None) -> None:
         c = self.config
