@@ -24,7 +24,7 @@ from llvmlite import ir
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from edt_gym.observation import DecodedObservation, decode_observation
+from edt_gym.observation import ROLL_OBSERVATION_SIZE, DecodedObservation, decode_observation
 from edt_gym.physics.model import REFERENCE_RADIUS, EDTModel
 from edt_gym.physics.params import EDTParams
 from edt_gym.physics.validation import real
@@ -317,6 +317,9 @@ class ControllerPolicy(ABC):
 
     #: Observation width this controller needs (11: any task, 21: "track").
     needs_reference = False
+    #: Set by :func:`baselines.registry.make_policy` for an ``out_of_plane=True`` environment: the law then reads
+    #: the observation's pitch entries only (the paper's laws are blind to the rolls, docs/model.md E4).
+    observes_rolls = False
 
     def __init__(
         self,
@@ -377,7 +380,10 @@ class ControllerPolicy(ABC):
 
         Follows SB3's ``predict``; the controllers are deterministic and memoryless.
         """
-        decoded = decode_observation(observation)
+        obs = np.asarray(observation)
+        if self.observes_rolls:  # an out_of_plane=True observation: the planar law reads its pitch entries only
+            obs = obs[..., : obs.shape[-1] - ROLL_OBSERVATION_SIZE]
+        decoded = decode_observation(obs)
         if self.needs_reference and decoded.reference is None:
             raise ValueError(f"{type(self).__name__} needs observations of task='track' (21 entries)")
         action = np.clip(self.currents_from_decoded(decoded) / self.action_scale, -1.0, 1.0)
@@ -386,6 +392,8 @@ class ControllerPolicy(ABC):
 
 class ZeroPolicy:
     """No current, ever: the uncontrolled (chaotic) libration."""
+
+    observes_rolls = False  # any observation: it reads none
 
     def reset(self) -> None:
         pass
@@ -398,6 +406,8 @@ class ZeroPolicy:
 
 class RandomPolicy:
     """Uniform random normalised currents from its own seeded generator."""
+
+    observes_rolls = False  # any observation: it reads none
 
     def __init__(self, seed: int | None = None) -> None:
         self.rng = np.random.default_rng(seed)

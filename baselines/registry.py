@@ -251,9 +251,16 @@ def make_policy(
         task = config.task
     if spec.needs_reference and task == "stabilize":
         raise ValueError(f"policy {name!r} needs task 'track' (it follows the reference model)")
+    if config is not None and config.out_of_plane and name == "mppi":
+        raise ValueError("policy 'mppi' does not plan on the out-of-plane plant yet (out_of_plane=True)")
     if config is not None and "config" in inspect.signature(spec.factory).parameters:
         options["config"] = config
-    return spec.factory(max_current, seed, **options)
+    policy = spec.factory(max_current, seed, **options)
+    if config is not None and config.out_of_plane:
+        if not hasattr(policy, "observes_rolls"):
+            raise ValueError(f"policy {name!r} does not take out-of-plane observations yet (out_of_plane=True)")
+        policy.observes_rolls = True  # a planar law then reads the pitch entries only (blind to the rolls)
+    return policy
 
 
 _FIXED = ("self", "max_current", "seed", "config", "env_kwargs")  # set by the caller of the factory, not options

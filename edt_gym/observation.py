@@ -143,7 +143,8 @@ def encode_observation(x, xm, tracking, low, high, out):
 EXTRA_SIZES = {0: (False, False), 2: (False, True), 4: (True, False), 6: (True, True)}
 
 
-_ROLL_SIZE = 6  # the out-of-plane observation's roll entries (edt_gym.transition3d.ROLL_OBS_SIZE)
+ROLL_OBSERVATION_SIZE = 6  # the out-of-plane observation's roll entries, last (edt_gym.transition3d.ROLL_OBS_SIZE)
+_ROLL_SIZE = ROLL_OBSERVATION_SIZE
 
 
 class DecodedObservation(NamedTuple):
