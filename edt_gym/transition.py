@@ -354,19 +354,29 @@ def _refresh_row(cfg, st, j):
     the ``n_base`` observation entries: the bounds / max_current (with a circuit), and cos, sin of the
     field phase a(t) - node (when kappa varies).
     """
-    x, p, bounds, imax = st[S_X], st[S_PRM], st[S_BOUNDS], cfg[CFG_MAX_CURRENT]
+    x, p, imax = st[S_X], st[S_PRM], cfg[CFG_MAX_CURRENT]
     if cfg[CFG_HAS_CIRCUIT]:
         e1, e2, lo1, hi1, lo2, hi2 = circuit.circuit_row(
             x[j, layout.RC], x[j, layout.ETA], x[j, layout.THETA1], x[j, layout.THETA2], x[j, layout.DRC],
             x[j, layout.DETA], x[j, layout.DTHETA1], x[j, layout.DTHETA2], st[S_T][j], p, j,
             cfg[CFG_PACKED_CIRCUIT], cfg[CFG_DENSITY_ALTITUDE], cfg[CFG_DENSITY_LOG], imax,
         )  # fmt: skip
+        store_refresh(cfg, st, j, e1, e2, lo1, hi1, lo2, hi2)
+    else:
+        store_refresh(cfg, st, j, 0.0, 0.0, -imax, imax, -imax, imax)
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def store_refresh(cfg, st, j, e1, e2, lo1, hi1, lo2, hi2):
+    """Store row ``j``'s EMFs (with a circuit) and feasible currents of the next step, and the observation's extra
+    entries after the ``n_base`` ones: the bounds / max_current (with a circuit), cos and sin of the field phase
+    a(t) - node (when kappa varies).  Returns the index of the observation entry after them.  Shared by the
+    planar and the out-of-plane refresh (edt_gym.transition3d)."""
+    bounds, imax, obs, p = st[S_BOUNDS], cfg[CFG_MAX_CURRENT], st[S_OBS], st[S_PRM]
+    if cfg[CFG_HAS_CIRCUIT]:
         st[S_EMF][j, 0] = e1
         st[S_EMF][j, 1] = e2
-        bounds[j, 0], bounds[j, 1], bounds[j, 2], bounds[j, 3] = lo1, hi1, lo2, hi2
-    else:
-        bounds[j, 0], bounds[j, 1], bounds[j, 2], bounds[j, 3] = -imax, imax, -imax, imax
-    obs = st[S_OBS]
+    bounds[j, 0], bounds[j, 1], bounds[j, 2], bounds[j, 3] = lo1, hi1, lo2, hi2
     k = cfg[CFG_N_BASE]
     if cfg[CFG_OBS_BOUNDS]:
         for r in range(4):
@@ -376,6 +386,8 @@ def _refresh_row(cfg, st, j):
         s, c = kernel.sincos(p[j, layout.P_FIELD_PHASE0] + p[j, layout.P_OMEGA_E] * st[S_T][j])
         obs[j, k] = c
         obs[j, k + 1] = s
+        k += 2
+    return k
 
 
 def refresh_row(cfg: TransitionConfig, st: TransitionState, j: int) -> None:
@@ -559,22 +571,36 @@ def _finish_row(j, lanes, i, w, cfg, st, actions, active):
     if refresh:
         _refresh_row(cfg, st, j)
     if not finite:  # diverged
-        reward = -worst - worst * (cfg[CFG_MAX_STEPS] - st[S_STEPS][j])
-        terms[j, 0] = 0.0
-        terms[j, 1] = 0.0
-        terms[j, 2] = 0.0
-        terms[j, 3] = reward
-        st[S_STATUS][j] = STATUS_DIVERGED
-        st[S_REWARD][j] = reward
-        st[S_TERMINATED][j] = True
-        st[S_TRUNCATED][j] = False
+        store_diverged(cfg, st, j, terms, worst)
         return
     ca, cr, ci = cost_terms(
         q2, q3, v2, v3, m0, m1, m2, m3, cfg[CFG_TRACKING], a1, a2,
         cfg[CFG_ANGLE_ERROR_SCALE], cfg[CFG_RATE_ERROR_SCALE_RAD_S], cfg[CFG_CURRENT_COST_WEIGHT],
     )  # fmt: skip
+    store_outcome(cfg, st, j, terms, ca, cr, ci, status(q0, q2, q3, v2, v3, kernel.param_row(st[S_PRM], j)), worst)
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def store_diverged(cfg, st, j, terms, worst):
+    """Row ``j``'s integration gave a non-finite state: status "diverged", the worst reward plus the terminal lump,
+    all in ``terms[j, 3]`` (the pre-step state stays).  Shared by the planar and the out-of-plane rows."""
+    reward = -worst - worst * (cfg[CFG_MAX_STEPS] - st[S_STEPS][j])
+    terms[j, 0] = 0.0
+    terms[j, 1] = 0.0
+    terms[j, 2] = 0.0
+    terms[j, 3] = reward
+    st[S_STATUS][j] = STATUS_DIVERGED
+    st[S_REWARD][j] = reward
+    st[S_TERMINATED][j] = True
+    st[S_TRUNCATED][j] = False
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def store_outcome(cfg, st, j, terms, ca, cr, ci, code, worst):
+    """Row ``j``'s status ``code``, reward (the capped cost of the terms ``ca``, ``cr``, ``ci`` times dt / DT_REF,
+    minus the terminal lump ``worst`` per step not lived when it terminates), reward terms, termination and
+    truncation.  Shared by the planar and the out-of-plane rows."""
     cost = ca + cr + ci
-    code = status(q0, q2, q3, v2, v3, kernel.param_row(st[S_PRM], j))
     st[S_STATUS][j] = code
     reward = -min(cost, cfg[CFG_COST_CAP]) * cfg[CFG_DT_SCALE]
     ka, kr, ki = _capped_terms(ca, cr, ci, cost, cfg[CFG_COST_CAP])

@@ -46,11 +46,7 @@ from edt_gym.transition import (
     CFG_HIGH,
     CFG_LOW,
     CFG_MAX_CURRENT,
-    CFG_MAX_STEPS,
-    CFG_N_BASE,
     CFG_NSUB,
-    CFG_OBS_BOUNDS,
-    CFG_OBS_PHASE,
     CFG_PACKED_CIRCUIT,
     CFG_RATE_ERROR_SCALE_RAD_S,
     CFG_REFERENCE_RADIUS,
@@ -58,7 +54,6 @@ from edt_gym.transition import (
     ESCAPE_RADIUS,
     REWARD_TERMS,
     ROLL_TUMBLE_ANGLE,
-    S_BOUNDS,
     S_CLIPPED,
     S_COMMAND,
     S_CURRENTS,
@@ -68,7 +63,6 @@ from edt_gym.transition import (
     S_PRM,
     S_REWARD,
     S_REWARD_TERMS,
-    S_STATUS,
     S_STEPS,
     S_T,
     S_TERMINATED,
@@ -76,7 +70,6 @@ from edt_gym.transition import (
     S_X,
     S_XM,
     STATUS_CRASH,
-    STATUS_DIVERGED,
     STATUS_ESCAPE,
     STATUS_OK,
     STATUS_TUMBLING,
@@ -84,10 +77,12 @@ from edt_gym.transition import (
     TransitionConfig,
     TransitionState,
     _applied_currents,
-    _capped_terms,
     _wrap,
     action_to_currents,
     cost_terms,
+    store_diverged,
+    store_outcome,
+    store_refresh,
 )  # fmt: skip
 
 __all__ = [
@@ -182,7 +177,7 @@ def status3d(x, prm):
 @nb.njit(cache=True, nogil=True)
 def _observe_row(cfg, st, j):
     """Row ``j``'s observation (planar entries, extras, rolls), EMFs and bounds at its 3-D state and time."""
-    x, xm, p, bounds, imax, obs = st[S_X], st[S_XM], st[S_PRM], st[S_BOUNDS], cfg[CFG_MAX_CURRENT], st[S_OBS]
+    x, xm, p, imax, obs = st[S_X], st[S_XM], st[S_PRM], cfg[CFG_MAX_CURRENT], st[S_OBS]
     low, high = cfg[CFG_LOW], cfg[CFG_HIGH]
     encode_row(
         obs, j, x[j, layout.RC], x[j, layout.ETA], x[j, layout.THETA1], x[j, layout.THETA2], x[j, layout.DRC3D],
@@ -193,21 +188,9 @@ def _observe_row(cfg, st, j):
         e1, e2, lo1, hi1, lo2, hi2 = out_of_plane.circuit_row_3d(
             x[j], st[S_T][j], p[j], cfg[CFG_PACKED_CIRCUIT], cfg[CFG_DENSITY_ALTITUDE], cfg[CFG_DENSITY_LOG], imax
         )
-        st[S_EMF][j, 0] = e1
-        st[S_EMF][j, 1] = e2
-        bounds[j, 0], bounds[j, 1], bounds[j, 2], bounds[j, 3] = lo1, hi1, lo2, hi2
+        k = store_refresh(cfg, st, j, e1, e2, lo1, hi1, lo2, hi2)
     else:
-        bounds[j, 0], bounds[j, 1], bounds[j, 2], bounds[j, 3] = -imax, imax, -imax, imax
-    k = cfg[CFG_N_BASE]
-    if cfg[CFG_OBS_BOUNDS]:
-        for r in range(4):
-            obs[j, k + r] = bounds[j, r] / imax
-        k += 4
-    if cfg[CFG_OBS_PHASE]:
-        s, c = kernel.sincos(p[j, layout.P_FIELD_PHASE0] + p[j, layout.P_OMEGA_E] * st[S_T][j])
-        obs[j, k] = c
-        obs[j, k + 1] = s
-        k += 2
+        k = store_refresh(cfg, st, j, 0.0, 0.0, -imax, imax, -imax, imax)
     s, c = kernel.sincos(x[j, layout.PHI1])
     obs[j, k] = c
     obs[j, k + 1] = s
@@ -296,15 +279,7 @@ def _step_row(j, xw, uw, tw, w, cfg, roll, st, actions, active):
             xms[j, layout.DTHETAM1], xms[j, layout.DTHETAM2] = m2, m3
     _observe_row(cfg, st, j)
     if not finite:  # diverged: the pre-step state reported, the worst reward and the lump
-        reward = -worst - worst * (cfg[CFG_MAX_STEPS] - st[S_STEPS][j])
-        terms[j, 0] = 0.0
-        terms[j, 1] = 0.0
-        terms[j, 2] = 0.0
-        terms[j, 3] = reward
-        st[S_STATUS][j] = STATUS_DIVERGED
-        st[S_REWARD][j] = reward
-        st[S_TERMINATED][j] = True
-        st[S_TRUNCATED][j] = False
+        store_diverged(cfg, st, j, terms, worst)
         return
     ca, cr, ci = cost_terms(
         xs[j, layout.THETA1], xs[j, layout.THETA2], xs[j, layout.DTHETA1_3D], xs[j, layout.DTHETA2_3D],
@@ -315,23 +290,7 @@ def _step_row(j, xw, uw, tw, w, cfg, roll, st, actions, active):
     d1, d2 = xs[j, layout.DPHI1], xs[j, layout.DPHI2]
     ca += (p1 * p1 + p2 * p2) / (roll[0] * roll[0])
     cr += (d1 * d1 + d2 * d2) / (roll[1] * roll[1])
-    cost = ca + cr + ci
-    code = status3d(xs[j], prms[j])
-    st[S_STATUS][j] = code
-    reward = -min(cost, cfg[CFG_COST_CAP]) * dts
-    ka, kr, ki = _capped_terms(ca, cr, ci, cost, cfg[CFG_COST_CAP])
-    terms[j, 0] = -ka * dts
-    terms[j, 1] = -kr * dts
-    terms[j, 2] = -ki * dts
-    term = code != STATUS_OK
-    lump = 0.0
-    if term:
-        lump = worst * (cfg[CFG_MAX_STEPS] - st[S_STEPS][j])
-        reward -= lump
-    terms[j, 3] = -lump
-    st[S_REWARD][j] = reward
-    st[S_TERMINATED][j] = term
-    st[S_TRUNCATED][j] = (not term) and st[S_STEPS][j] >= cfg[CFG_MAX_STEPS]
+    store_outcome(cfg, st, j, terms, ca, cr, ci, status3d(xs[j], prms[j]), worst)
 
 
 @nb.njit(cache=True, nogil=True)

@@ -341,15 +341,23 @@ def circuit_row(x0, x1, x2, x3, x4, x5, x6, x7, t, prms, j, circ, alt, log_ne, i
     corot = circ[C_COROTATION] != 0.0
     emf1 = tether_emf(p0x, p0y, v0x, v0y, v1x, v1y, e1x, e1y, l1, t, prms, j, mu_m, corot)
     emf2 = tether_emf(p1x, p1y, v1x, v1y, v2x, v2y, e2x, e2y, l2, t, prms, j, mu_m, corot)
+    r1 = math.sqrt(0.25 * ((p0x + p1x) ** 2 + (p0y + p1y) ** 2))
+    r2 = math.sqrt(0.25 * ((p1x + p2x) ** 2 + (p1y + p2y) ** 2))
+    return feasible_currents(emf1, emf2, r1, r2, l1, l2, prms[j, layout.P_EARTH_RADIUS], circ, alt, log_ne, imax)
+
+
+@nb.njit(**_INLINE)
+def feasible_currents(emf1, emf2, r1, r2, l1, l2, earth_radius, circ, alt, log_ne, imax):
+    """(emf1, emf2, lo1, hi1, lo2, hi2): each tether's power interval (:func:`power_interval`, EMF ``emf_k`` V,
+    length ``l_k`` m) intersected with [-I_k, I_k], I_k = ``imax`` or, with E3, imax min(1, N_e(h_k) / N_e(h_ref))
+    at the altitude h_k = ``r_k`` - ``earth_radius`` of the tether's midpoint (m).  The one copy of E2/E3's bounds
+    for the planar and the out-of-plane tethers."""
     lim1 = imax
     lim2 = imax
     if circ[C_PLASMA] != 0.0:
-        re = prms[j, layout.P_EARTH_RADIUS]
-        h1 = math.sqrt(0.25 * ((p0x + p1x) ** 2 + (p0y + p1y) ** 2)) - re
-        h2 = math.sqrt(0.25 * ((p1x + p2x) ** 2 + (p1y + p2y) ** 2)) - re
         ref = circ[C_LOG_NE_REF]
-        lim1 = imax * min(1.0, math.exp(interpolate(h1, alt, log_ne) - ref))
-        lim2 = imax * min(1.0, math.exp(interpolate(h2, alt, log_ne) - ref))
+        lim1 = imax * min(1.0, math.exp(interpolate(r1 - earth_radius, alt, log_ne) - ref))
+        lim2 = imax * min(1.0, math.exp(interpolate(r2 - earth_radius, alt, log_ne) - ref))
     lo1, hi1 = power_interval(emf1, circ[C_RESISTIVITY] * l1 / circ[C_AREA], circ[C_MAX_POWER])
     lo2, hi2 = power_interval(emf2, circ[C_RESISTIVITY] * l2 / circ[C_AREA], circ[C_MAX_POWER])
     return emf1, emf2, max(lo1, -lim1), min(hi1, lim1), max(lo2, -lim2), min(hi2, lim2)

@@ -51,14 +51,8 @@ import numpy as np
 
 from edt_gym.physics import layout
 from edt_gym.physics.circuit import (
-    C_AREA,
     C_COROTATION,
-    C_LOG_NE_REF,
-    C_MAX_POWER,
-    C_PLASMA,
-    C_RESISTIVITY,
-    interpolate,
-    power_interval,
+    feasible_currents,
 )
 from edt_gym.physics.kernel import sincos
 
@@ -523,18 +517,9 @@ def circuit_row_3d(x, t, prm, circ, alt, log_ne, imax):
                 mx, my, mz, zx, zy, zz, om, mum)  # fmt: skip
     emf2 = _emf(k[3], k[4], k[5], k[12], k[13], k[14], k[15], k[16], k[17], k[21], k[22], k[23], l2,
                 mx, my, mz, zx, zy, zz, om, mum)  # fmt: skip
-    lim1 = imax
-    lim2 = imax
-    if circ[C_PLASMA] != 0.0:
-        re = prm[layout.P_EARTH_RADIUS]
-        h1 = 0.5 * math.sqrt((k[0] + k[3]) ** 2 + (k[1] + k[4]) ** 2 + (k[2] + k[5]) ** 2) - re
-        h2 = 0.5 * math.sqrt((k[3] + k[6]) ** 2 + (k[4] + k[7]) ** 2 + (k[5] + k[8]) ** 2) - re
-        ref = circ[C_LOG_NE_REF]
-        lim1 = imax * min(1.0, math.exp(interpolate(h1, alt, log_ne) - ref))
-        lim2 = imax * min(1.0, math.exp(interpolate(h2, alt, log_ne) - ref))
-    lo1, hi1 = power_interval(emf1, circ[C_RESISTIVITY] * l1 / circ[C_AREA], circ[C_MAX_POWER])
-    lo2, hi2 = power_interval(emf2, circ[C_RESISTIVITY] * l2 / circ[C_AREA], circ[C_MAX_POWER])
-    return emf1, emf2, max(lo1, -lim1), min(hi1, lim1), max(lo2, -lim2), min(hi2, lim2)
+    r1 = 0.5 * math.sqrt((k[0] + k[3]) ** 2 + (k[1] + k[4]) ** 2 + (k[2] + k[5]) ** 2)
+    r2 = 0.5 * math.sqrt((k[3] + k[6]) ** 2 + (k[4] + k[7]) ** 2 + (k[5] + k[8]) ** 2)
+    return feasible_currents(emf1, emf2, r1, r2, l1, l2, prm[layout.P_EARTH_RADIUS], circ, alt, log_ne, imax)
 
 
 @nb.njit(**_JIT)
