@@ -49,6 +49,7 @@ COMPILED_MODULES = (
     "physics/out_of_plane.py",
     "observation.py",
     "transition.py",
+    "transition3d.py",
 )
 STAMP_NAME = "edt_gym-numba-sources.sha256"
 
