@@ -514,11 +514,7 @@ def _finish_row(j, lanes, i, w, cfg, st, actions, active):
     """
     xs, xms, terms = st[S_X], st[S_XM], st[S_REWARD_TERMS]
     if not active[j]:
-        st[S_REWARD][j] = 0.0
-        st[S_TERMINATED][j] = False
-        st[S_TRUNCATED][j] = False
-        for r in range(len(REWARD_TERMS)):
-            terms[j, r] = 0.0
+        store_inactive(st, j, terms)
         return
     o = kernel.ROW_X * lanes + i
     q0, q1, q2, q3 = w[o], w[o + lanes], w[o + 2 * lanes], w[o + 3 * lanes]
@@ -578,6 +574,16 @@ def _finish_row(j, lanes, i, w, cfg, st, actions, active):
         cfg[CFG_ANGLE_ERROR_SCALE], cfg[CFG_RATE_ERROR_SCALE_RAD_S], cfg[CFG_CURRENT_COST_WEIGHT],
     )  # fmt: skip
     store_outcome(cfg, st, j, terms, ca, cr, ci, status(q0, q2, q3, v2, v3, kernel.param_row(st[S_PRM], j)), worst)
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def store_inactive(st, j, terms):
+    """Row ``j`` was not stepped (masked): reward, its terms, termination and truncation all zero / False."""
+    st[S_REWARD][j] = 0.0
+    st[S_TERMINATED][j] = False
+    st[S_TRUNCATED][j] = False
+    for r in range(len(REWARD_TERMS)):
+        terms[j, r] = 0.0
 
 
 @nb.njit(cache=True, nogil=True, inline="always")

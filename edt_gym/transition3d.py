@@ -52,7 +52,6 @@ from edt_gym.transition import (
     CFG_REFERENCE_RADIUS,
     CFG_TRACKING,
     ESCAPE_RADIUS,
-    REWARD_TERMS,
     ROLL_TUMBLE_ANGLE,
     S_CLIPPED,
     S_COMMAND,
@@ -61,12 +60,9 @@ from edt_gym.transition import (
     S_OBS,
     S_POWER,
     S_PRM,
-    S_REWARD,
     S_REWARD_TERMS,
     S_STEPS,
     S_T,
-    S_TERMINATED,
-    S_TRUNCATED,
     S_X,
     S_XM,
     STATUS_CRASH,
@@ -81,6 +77,7 @@ from edt_gym.transition import (
     action_to_currents,
     cost_terms,
     store_diverged,
+    store_inactive,
     store_outcome,
     store_refresh,
 )  # fmt: skip
@@ -223,11 +220,7 @@ def _step_row(j, xw, uw, tw, w, cfg, roll, st, actions, active):
     dts = cfg[CFG_DT_SCALE]
     worst = cfg[CFG_COST_CAP] * dts
     if not active[j]:
-        st[S_REWARD][j] = 0.0
-        st[S_TERMINATED][j] = False
-        st[S_TRUNCATED][j] = False
-        for r in range(len(REWARD_TERMS)):
-            terms[j, r] = 0.0
+        store_inactive(st, j, terms)
         return
     c1, c2, clip = action_to_currents(actions[j, 0], actions[j, 1], cfg[CFG_MAX_CURRENT])
     i1, i2 = _applied_currents(cfg, st, j, c1, c2)
