@@ -268,8 +268,9 @@ class EnvConfig:
 
     @property
     def observes_field_phase(self) -> bool:
-        """The observation carries cos, sin of the field phase a(t) - node: kappa varies (E1), or out of the plane
-        (E4) the pole moves (0 < tilt < pi: the in-plane components of the field turn with the Earth)."""
+        """The observation carries cos and sin of the field phase (the pole's right ascension minus the node) when
+        kappa varies (E1), or out of the plane (E4) when the pole moves (0 < tilt < pi: the in-plane components of
+        the field turn with the Earth)."""
         return self.field.kappa_varies or (self.out_of_plane and 0.0 < self.field.tilt < math.pi)
 
     @property
