@@ -207,7 +207,7 @@ def settings_from_args(args: argparse.Namespace) -> tuple[SweepSettings, list[Ru
         if "mppi" not in POLICIES:
             raise SweepError("--mppi-option given, but baselines.registry has no 'mppi' policy")
         first = chosen[0]
-        make_baseline("mppi", first.env_kwargs(), first.max_current, first.task, args.test_seed, mppi_options)
+        make_baseline("mppi", first.env_kwargs(), args.test_seed, mppi_options)
     runs, notes = build_grid(list(resolved), residuals, args.algo, args.seeds, lambda s: resolved[s].task)
     for note in notes:
         print(f"note: {note}")

@@ -169,19 +169,14 @@ def baseline_names(task: str, include_mppi: bool, realistic: bool = False) -> li
     return names
 
 
-def make_baseline(
-    name: str, env_kwargs: dict[str, Any], max_current: float, task: str, seed: int, options: dict[str, Any]
-):
+def make_baseline(name: str, env_kwargs: dict[str, Any], seed: int, options: dict[str, Any]):
     """The registry's policy ``name`` for the env of ``env_kwargs`` (its config: MPPI plans on it, the
     field-informed laws read its field); bad ``options`` are a SweepError."""
     from baselines.registry import make_policy
     from edt_gym.config import EnvConfig
 
     try:
-        config = EnvConfig(**env_kwargs)
-        if config.max_current != max_current or config.task != task:
-            raise ValueError(f"max_current {max_current!r} / task {task!r} differ from the evaluated environment's")
-        return make_policy(name, config, seed=seed, **options)
+        return make_policy(name, EnvConfig(**env_kwargs), seed=seed, **options)
     except (TypeError, ValueError) as e:
         raise SweepError(f"policy {name!r}: {e}") from None
 
@@ -234,7 +229,6 @@ def evaluate_sweep(complete: list[Run], settings: SweepSettings, out: Path) -> d
     for scenario in settings.scenarios:
         name = scenario.name
         env_kwargs = scenario.env_kwargs()
-        max_current = scenario.max_current
         policies: dict[str, Any] = {}
         held_out = eval_key(env_kwargs, n_episodes, test_seed=test_seed)
         for base in baseline_names(scenario.task, not settings.no_mppi, _realistic(env_kwargs)):
@@ -244,7 +238,7 @@ def evaluate_sweep(complete: list[Run], settings: SweepSettings, out: Path) -> d
             values = evaluate_cached(
                 out / "eval" / name / f"{base}.json",
                 eval_key(env_kwargs, episodes, test_seed=test_seed, policy=base, options=options),
-                functools.partial(make_baseline, base, env_kwargs, max_current, scenario.task, test_seed, options),
+                functools.partial(make_baseline, base, env_kwargs, test_seed, options),
                 env_kwargs,
                 episodes,
                 test_seed,
@@ -283,14 +277,12 @@ def _reference_base(run: Run, task: str) -> str:
     return "model-following" if task == "track" else "decoupling"
 
 
-def _validation_means(
-    folder: Path, env_kwargs: dict[str, Any], max_current: float, task: str, base: str
-) -> dict[str, float]:
+def _validation_means(folder: Path, env_kwargs: dict[str, Any], base: str) -> dict[str, float]:
     """Mean metrics of the baseline ``base`` on the validation episodes (cached in ``folder``)."""
     values = evaluate_cached(
         folder / f"{base}.json",
         eval_key(env_kwargs, VALIDATION_EPISODES, validation_seed=VALIDATION_SEED, policy=base),
-        functools.partial(make_baseline, base, env_kwargs, max_current, task, VALIDATION_SEED, {}),
+        functools.partial(make_baseline, base, env_kwargs, VALIDATION_SEED, {}),
         env_kwargs,
         VALIDATION_EPISODES,
         VALIDATION_SEED,
@@ -337,10 +329,9 @@ def select_models(complete: list[Run], settings: SweepSettings, out: Path) -> di
         if not runs:
             continue
         env_kwargs = scenario.env_kwargs()
-        max_current = scenario.max_current
         folder = out / "eval" / name / "validation"
         realistic = _realistic(env_kwargs)
-        validate = functools.partial(_validation_means, folder, env_kwargs, max_current, scenario.task)
+        validate = functools.partial(_validation_means, folder, env_kwargs)
         key = eval_key(env_kwargs, VALIDATION_EPISODES, validation_seed=VALIDATION_SEED)
         groups: dict[str, list[Run]] = {}
         for run in runs:
