@@ -474,6 +474,7 @@ def command_env(args, console) -> dict[str, Any]:
     inputs = [(what, path) for name, agent in agents.items() for what, path in _model_files(name, agent)]
     check_distinct([(what, path) for what, path in outputs if path is not None], inputs)
     task = resolved["task"]
+    config = EnvConfig(**env_kwargs)  # valid: resolve_environment probed it
     policies = {}
     for name in args.policy:
         if name in agents:
@@ -484,7 +485,7 @@ def command_env(args, console) -> dict[str, Any]:
             raise CLIError(f"policy {name!r} needs --task track (it follows the reference model)")
         try:
             opts = options.get(name, {})
-            policies[name] = make_policy(name, EnvConfig(**env_kwargs), seed=args.seed, **opts)
+            policies[name] = make_policy(name, config, seed=args.seed, **opts)
         except (TypeError, ValueError, OverflowError) as e:
             raise CLIError(f"policy {name!r}: {e}") from None
 
