@@ -7,6 +7,7 @@ written.  A case that got past the check would start the benchmark's work and ru
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -96,6 +97,14 @@ CASES = [
         ["benchmarks/trajopt_reference.py", "--agent", "{tmp}/nope.zip", "--out", "{tmp}/n.json"],
         "--agent",
     ),
+    ("decision out exists", ["benchmarks/decision_cost.py", "--out", "{tmp}/exists.json"], "--overwrite"),
+    ("decision rounds", ["benchmarks/decision_cost.py", "--rounds", "0"], "--rounds"),
+    ("decision not held out", ["benchmarks/decision_cost.py", "--seed", "50000"], "held-out"),
+    (
+        "decision agent elsewhere",
+        ["benchmarks/decision_cost.py", "--scenario", "coarse", "--agent", "models/sac-saturated.zip"],
+        "not on one of --scenario",
+    ),
     ("orbit out exists", ["benchmarks/realistic_orbit.py", "--out", "{tmp}/exists.png"], "--overwrite"),
     ("orbit json exists", ["benchmarks/realistic_orbit.py", "--out", "{tmp}/exists.png"], "--overwrite"),
     ("orbit out folder", ["benchmarks/realistic_orbit.py", "--out", "{tmp}/missing/x.png"], "does not exist"),
@@ -172,3 +181,27 @@ def test_bench_env_out_of_plane_times_both_models_in_the_same_rounds():
     summary = [line for line in lines if line.startswith("median: out_of_plane=True")]
     assert len(summary) == 1 and "cost ratio of a 3-D env-step to a planar one" in summary[0]
     assert lines[-3].startswith("median: EDTDoublePendulum-v0")  # the planar summary lines kept, before it
+
+
+@pytest.mark.slow
+def test_decision_cost_times_every_policy_in_the_same_rounds(tmp_path):
+    """``decision_cost.py``: the law, MPPI and an agent per round; MPPI's own fraction is 1, the others below."""
+    out = tmp_path / "cost.json"
+    proc = subprocess.run(
+        [sys.executable, "benchmarks/decision_cost.py", "--scenario", "saturated", "--rounds", "2",
+         "--agent", "models/sac-saturated.zip", "--out", str(out)],
+        cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    data = json.loads(out.read_text())
+    rows = data["results"]["saturated"]["policies"]
+    assert list(rows) == ["decoupling", "mppi", "sac-saturated"]
+    assert rows["mppi"]["fraction_of_mppi"] == 1.0
+    # one warm-up round and two timed rounds, in blocks of 5 (MPPI) or 200 decisions
+    assert rows["mppi"]["decisions"] == 15 and rows["sac-saturated"]["decisions"] == 600
+    for row in rows.values():
+        assert 0 < row["min_us"] <= row["median_us"] <= row["max_us"]
+        assert row["fraction_of_mppi"] == pytest.approx(row["median_us"] / rows["mppi"]["median_us"])
+    assert rows["sac-saturated"]["fraction_of_mppi"] < 1  # a network decides faster than a 7680-row planner
+    assert data["meta"]["threads"]["torch"] == 1 and data["meta"]["rounds"] == 2
+    assert "| saturated | mppi |" in proc.stdout

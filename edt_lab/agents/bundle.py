@@ -764,6 +764,34 @@ class TrainedAgent:
         self.observe_base = bool(config.get("observe_base", False))
         self.recurrent = config.get("algo") in RECURRENT_ALGOS
         self._state: tuple[np.ndarray, np.ndarray] | None = None  # the last returned LSTM state (recurrent only)
+        if hasattr(model, "set_training_mode"):
+            model.set_training_mode(False)  # once here: SB3's predict() sets it again on every call
+
+    def _network_actions(self, model_obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        """The network's actions for (obs_dim,) or (n, obs_dim) float32 observations: SB3's ``predict`` without its
+        per-call overhead (re-setting eval mode, the input checks), the same forward pass and post-processing.
+
+        The same actions as ``self.model.predict(model_obs, deterministic)``, bit for bit (a test compares them);
+        a decision costs about a third of SB3's (``benchmarks/decision_cost.py``).
+        """
+        import torch as th
+        from gymnasium import spaces
+
+        policy = self.model
+        if not isinstance(policy.action_space, spaces.Box):  # not a shipped kind: SB3's own path
+            return policy.predict(model_obs, deterministic=deterministic)[0]
+        shape = policy.observation_space.shape
+        if model_obs.shape[-len(shape) :] != shape or model_obs.ndim > len(shape) + 1:
+            raise ValueError(f"observation must have shape {shape} or (n, *{shape}), got {model_obs.shape}")
+        with th.no_grad():
+            obs = th.as_tensor(model_obs.reshape(-1, *shape), device=policy.device)
+            actions = policy._predict(obs, deterministic=deterministic)
+        actions = actions.cpu().numpy().reshape((-1, *policy.action_space.shape))
+        if policy.squash_output:
+            actions = policy.unscale_action(actions)
+        else:
+            actions = np.clip(actions, policy.action_space.low, policy.action_space.high)
+        return actions[0] if model_obs.ndim == 1 else actions
 
     def reset(self) -> None:
         """Forget the base controller's and the recurrent policy's state (call at the start of an episode)."""
@@ -797,7 +825,7 @@ class TrainedAgent:
             )
             self._state = next_state
         else:
-            action, _ = self.model.predict(model_obs, deterministic=deterministic)
+            action = self._network_actions(model_obs, deterministic)
         if base is not None:
             action, _ = combine_actions(base, action, self.scale)
         return np.asarray(action, dtype=np.float32), next_state

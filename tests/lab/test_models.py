@@ -90,10 +90,17 @@ def test_data_loader_acts_exactly_like_sb3_load(name, algo):
     batch = np.stack(obs).astype(np.float32)
     if agent.obs_normalizer is not None:
         batch = agent.obs_normalizer.normalize_obs(batch).astype(np.float32)
-    ours, _ = agent.model.predict(batch, deterministic=True)
     theirs, _ = reference.predict(batch, deterministic=True)
-    np.testing.assert_array_equal(ours, theirs)
+    # the agent's lean inference path (no per-call eval-mode switch or input checks) decides as SB3 does
+    np.testing.assert_array_equal(agent._network_actions(batch, deterministic=True), theirs)
+    for row in batch:  # one observation (a batch of one rounds differently from a batch of eight in BLAS)
+        np.testing.assert_array_equal(
+            agent._network_actions(row, deterministic=True), reference.predict(row, deterministic=True)[0]
+        )
+    np.testing.assert_array_equal(agent.model.predict(batch, deterministic=True)[0], theirs)
     assert agent.model.observation_space == reference.observation_space
+    with pytest.raises(ValueError, match="observation must have shape"):
+        agent._network_actions(np.concatenate([batch[0], batch[0]]), deterministic=True)
 
 
 @functools.cache
