@@ -131,13 +131,17 @@ def main(argv: list[str] | None = None) -> int:
         config = scenarios.get(name).config
         law_name = PAPER_LAW[config.task]
         observations = episode_observations(config, make_policy(law_name, config), args.seed)
+        kinds: dict[str, dict[str, Any]] = {law_name: {"algo": None}, "mppi": {"algo": None}}
         policies: dict[str, tuple[Any, int]] = {
             law_name: (make_policy(law_name, config), FAST_BLOCK),
             "mppi": (make_policy("mppi", config, seed=args.seed), MPPI_BLOCK),
         }
         for stem, (scenario, path) in agents.items():
             if scenario == name:
-                policies[stem] = (load_agent(path), FAST_BLOCK)
+                agent = load_agent(path)
+                policies[stem] = (agent, FAST_BLOCK)
+                kinds[stem] = {k: agent.config[k] for k in ("algo", "residual")}
+                kinds[stem]["net_arch"] = agent.config["policy"]["policy_kwargs"].get("net_arch")
         deciders = {p: _Decider(policy, observations, block) for p, (policy, block) in policies.items()}
         times = measure(deciders, args.rounds)
         mppi_median = statistics.median(times["mppi"])
@@ -150,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
                 "max_us": 1e6 * max(ts),
                 "fraction_of_mppi": med / mppi_median,
                 "decisions": deciders[p].k,
+                **kinds[p],  # what the time belongs to: algorithm, residual base, network (agents)
             }
         results[name] = {"policies": rows, "observations": len(observations)}
     print("| scenario | policy | decision median [µs] | range over rounds [µs] | fraction of MPPI's |")

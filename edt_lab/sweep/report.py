@@ -40,6 +40,8 @@ METRIC_TITLES = {
 #: The summary's settings that must agree with an existing OUT/summary.json (else --overwrite).
 SUMMARY_SETTINGS = ("algo", "scenarios", "residuals", "seeds", "timesteps", "hyperparams", "episodes", "test_seeds")
 SUMMARY_SETTINGS += ("bootstrap", "mppi")
+#: The metrics also aggregated on MPPI's episodes (``on_mppi_episodes``) when the planner ran on fewer.
+SAME_EPISODE_METRICS = ("return", "final_error", "success")
 
 
 def summary_settings(settings: SweepSettings) -> dict[str, Any]:
@@ -108,12 +110,11 @@ def summarise(table: dict[str, dict[str, Any]], settings: SweepSettings) -> dict
         if fewer and fewer[0] < settings.episodes:  # the costly planner ran on the first n episodes only
             n = fewer[0]
             for label, p in sc["policies"].items():
+                first = {m: [v[:n] for v in p["per_seed"][m]] for m in SAME_EPISODE_METRICS}
                 policies[label]["on_mppi_episodes"] = {
                     "episodes": n,
-                    **{
-                        m: float(np.mean([v[:n] for v in p["per_seed"][m]]))
-                        for m in ("return", "final_error", "success")
-                    },
+                    **{m: float(np.mean(first[m])) for m in SAME_EPISODE_METRICS},  # means (the keys' old meaning)
+                    "metrics": {m: aggregate(first[m], **boot) for m in SAME_EPISODE_METRICS},
                 }
         out[name] = {"task": sc["task"], "policies": policies}
     return {
@@ -171,11 +172,19 @@ def summary_markdown(summary: dict[str, Any]) -> str:
         same = {label: p["on_mppi_episodes"] for label, p in sc["policies"].items() if "on_mppi_episodes" in p}
         if same:
             n = next(iter(same.values()))["episodes"]
-            lines += ["", f"On MPPI's episodes (the first {n} of each seed's), means: return / final error / success:"]
             lines += [
-                f"- {label}: {v['return']:.4g} / {v['final_error']:.3g} rad / {100 * v['success']:.0f} %"
-                for label, v in same.items()
+                "",
+                f"On MPPI's episodes (the first {n} of each seed's), like for like:",
+                "",
+                "| policy | return IQM [95 % CI] | final error IQM [rad] | success rate |",
+                "|---|---:|---:|---:|",
             ]
+            for label, v in same.items():
+                m = v["metrics"]
+                lines.append(
+                    f"| {label} | {_ci_text(m['return'], 'iqm')} | {_ci_text(m['final_error'], 'iqm', 3)} "
+                    f"| {_ci_text(m['success'], 'mean', 3, percent=True)} |"
+                )
         picks = summary.get("selection", {}).get(name, {})
         if picks:
             lines += [

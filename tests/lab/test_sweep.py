@@ -324,7 +324,13 @@ def test_smoke_mppi_is_evaluated_on_the_first_mppi_episodes(smoke, tmp_path):
     assert policies["decoupling"]["on_mppi_episodes"]["return"] == pytest.approx(np.mean(first), rel=1e-12)
     mppi_mean = policies["mppi"]["metrics"]["return"]["mean"]
     assert policies["mppi"]["on_mppi_episodes"]["return"] == pytest.approx(mppi_mean)
-    assert "On MPPI's episodes (the first 2 of each seed's)" in (out / "summary.md").read_text()
+    assert policies["mppi"]["on_mppi_episodes"]["metrics"]["return"] == policies["mppi"]["metrics"]["return"]
+    same = policies["decoupling"]["on_mppi_episodes"]["metrics"]
+    assert same["return"]["n"] == 2 and same["return"]["mean"] == pytest.approx(np.mean(first), rel=1e-12)
+    assert same["return"]["iqm_ci"][0] <= same["return"]["iqm"] <= same["return"]["iqm_ci"][1]
+    md = (out / "summary.md").read_text()
+    assert "On MPPI's episodes (the first 2 of each seed's), like for like" in md
+    assert md.count("| decoupling |") == 2  # the 3-episode table and the like-for-like one
 
 
 def test_recipe_is_the_yaml_default_then_the_scenario_section_then_the_overrides(tmp_path, monkeypatch):

@@ -1,0 +1,136 @@
+"""benchmarks/planner_gap.py: rows from sweep summaries, the reference, shares of the way and decision costs."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edt_lab.sweep.stats import aggregate
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+import planner_gap  # noqa: E402
+
+BOOT = {"n_resamples": 200, "seed": 0}
+N, SAME = 6, 3  # held-out episodes per seed, MPPI's episodes (the first 3)
+
+
+def _policy(kind: str, per_seed: list[list[float]], runs: int) -> dict:
+    metrics = {m: aggregate(per_seed if m == "return" else [[0.01] * len(s) for s in per_seed], **BOOT)
+               for m in ("return", "final_error", "success", "current_sq_integral")}  # fmt: skip
+    first = [s[:SAME] for s in per_seed]
+    return {
+        "kind": kind,
+        "runs": [f"r{k}" for k in range(runs)],
+        "seeds": len(per_seed),
+        "episodes": len(per_seed[0]),
+        "train_wall_time_s": 10.0 if runs else None,
+        "metrics": metrics,
+        "on_mppi_episodes": {
+            "episodes": SAME,
+            "metrics": {
+                "return": aggregate(first, **BOOT),
+                "final_error": aggregate([[0.01] * SAME for _ in first], **BOOT),
+                "success": aggregate([[1.0] * SAME for _ in first], **BOOT),
+            },
+        },
+    }
+
+
+LAW = [-100.0, -200.0, -300.0, -400.0, -500.0, -600.0]
+MPPI = [-50.0, -100.0, -150.0]
+SAC = [[-60.0, -110.0, -140.0, -1.0, -1.0, -1.0], [-40.0, -90.0, -160.0, -2.0, -2.0, -2.0]]
+REF = [-20.0, -40.0, -60.0]
+
+
+def _files(tmp_path: Path, law_on_ref=LAW[:SAME], ref_seeds=(90000, 90002)) -> dict[str, Path]:
+    summary = {
+        "config": {"algo": "sac", "test_seeds": [90000, 90000 + N - 1], "timesteps": None, "hyperparams": []},
+        "scenarios": {
+            "saturated": {
+                "task": "stabilize",
+                "policies": {
+                    "decoupling": _policy("base", [LAW], 0),
+                    "mppi": _policy("mppi", [MPPI], 0),
+                    "sac": _policy("rl", SAC, 2),
+                },
+            }
+        },
+    }
+    trajopt = {
+        "meta": {"seeds": list(ref_seeds)},
+        "results": {
+            "saturated": {
+                "policies": {"decoupling": {"returns": list(law_on_ref)}, "reference": {"returns": REF}},
+                "reference_wall_time_s": 5.0,
+                "reference_env_steps": 1e6,
+            }
+        },
+    }
+    cost = {
+        "results": {
+            "saturated": {
+                "policies": {
+                    "decoupling": {"median_us": 40.0, "fraction_of_mppi": 0.004, "algo": None},
+                    "mppi": {"median_us": 1e4, "fraction_of_mppi": 1.0, "algo": None},
+                    "sac-saturated": {"median_us": 90.0, "fraction_of_mppi": 0.009, "algo": "sac"},
+                }
+            }
+        }
+    }
+    cost["results"]["saturated"]["policies"]["sac-saturated"] |= {"residual": "none", "net_arch": [256, 256]}
+    paths = {"sweep": tmp_path / "summary.json", "trajopt": tmp_path / "t.json", "cost": tmp_path / "c.json"}
+    for key, data in (("sweep", summary), ("trajopt", trajopt), ("cost", cost)):
+        paths[key].write_text(json.dumps(data))
+    return paths
+
+
+def _argv(p: dict[str, Path], out: Path) -> list[str]:
+    return ["--scenario", "saturated", "--sweep", str(p["sweep"]), "--trajopt", str(p["trajopt"]),
+            "--decision-cost", str(p["cost"]), "--out", str(out)]  # fmt: skip
+
+
+def test_rows_shares_and_decision_costs(tmp_path):
+    p = _files(tmp_path)
+    assert planner_gap.main(_argv(p, tmp_path / "gap.json")) == 0
+    rows = json.loads((tmp_path / "gap.json").read_text())["results"]["saturated"]["rows"]
+    assert list(rows) == ["decoupling", "mppi", "sac", "reference"]
+    law, ref = np.mean(LAW[:SAME]), np.mean(REF)
+    assert rows["decoupling"]["share_of_way"] == pytest.approx(0.0)
+    assert rows["reference"]["share_of_way"] == pytest.approx(1.0)
+    assert rows["mppi"]["share_of_way"] == pytest.approx((np.mean(MPPI) - law) / (ref - law))
+    sac_same = np.mean([s[:SAME] for s in SAC])  # the SAC seeds on MPPI's episodes only, not on all six
+    assert rows["sac"]["share_of_way"] == pytest.approx((sac_same - law) / (ref - law))
+    assert rows["sac"]["decision"]["median_us"] == 90.0 and rows["mppi"]["decision"]["fraction_of_mppi"] == 1.0
+    assert rows["sac"]["env_steps"] == 100000  # the SAC recipe's n_timesteps (the summary's timesteps: None)
+    md = (tmp_path / "gap.md").read_text()
+    assert "| sac | 2 |" in md and "90 (0.009)" in md and "| reference | — |" in md
+
+
+def test_refuses_a_reference_of_other_episodes_or_another_law(tmp_path, capsys):
+    p = _files(tmp_path, ref_seeds=(90000, 90019))
+    with pytest.raises(SystemExit) as e:
+        planner_gap.main(_argv(p, tmp_path / "a.json"))
+    assert e.value.code == 2 and "not MPPI's 90000..90002" in capsys.readouterr().err
+    p = _files(tmp_path, law_on_ref=[-1.0, -2.0, -3.0])
+    with pytest.raises(SystemExit) as e:
+        planner_gap.main(_argv(p, tmp_path / "b.json"))
+    assert e.value.code == 2 and "other episodes or another environment" in capsys.readouterr().err
+    assert not (tmp_path / "a.json").exists() and not (tmp_path / "b.json").exists()
+
+
+def test_existing_output_is_not_replaced_and_the_error_is_one_line(tmp_path):
+    p = _files(tmp_path)
+    (tmp_path / "gap.json").write_text("someone's results")
+    proc = subprocess.run(
+        [sys.executable, "benchmarks/planner_gap.py", *_argv(p, tmp_path / "gap.json")],
+        cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "--overwrite" in proc.stderr
+    assert (tmp_path / "gap.json").read_text() == "someone's results"
