@@ -4,12 +4,15 @@ Every command (``edt-eval``, ``edt-train`` / ``train.py``, ``edt-sweep`` / ``swe
 one line ``PROG: error: MESSAGE`` on stderr with exit status :data:`EXIT_USAGE` (no traceback), and Ctrl-C
 with :data:`EXIT_INTERRUPTED`: :func:`run_command` is that frame.  Their parsers are :class:`ArgumentParser`
 (an argparse error is a :class:`UserError` too), and their ``KEY=VALUE`` options are read by
-:func:`parse_key_values` (values are YAML, never evaluated: :func:`yaml_value`).
+:func:`parse_key_values` (values are YAML, never evaluated: :func:`yaml_value`).  Their numeric arguments use
+the argparse types :func:`positive_int`, :func:`nonnegative_int`, :func:`finite_float` and :func:`positive_float`
+(the benchmarks' too, through ``benchmarks/_cli.py``).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import sys
 from collections.abc import Callable, Sequence
@@ -20,7 +23,11 @@ __all__ = [
     "EXIT_USAGE",
     "ArgumentParser",
     "UserError",
+    "finite_float",
+    "nonnegative_int",
     "parse_key_values",
+    "positive_float",
+    "positive_int",
     "print_error",
     "run_command",
     "yaml_value",
@@ -30,6 +37,52 @@ EXIT_USAGE = 2  # a user error (bad argument, unusable path), as argparse exits
 EXIT_INTERRUPTED = 130  # the shell's code for SIGINT: a script can tell an interrupted run from a finished one
 #: A string YAML 1.1 leaves unparsed although it is a number (``1e-4``: no dot before the exponent).
 _NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+
+
+def _float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    value = _int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0 (an episode seed, a count that may be zero)."""
+    value = _int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
+    return value
+
+
+def finite_float(text: str) -> float:
+    """argparse type: a finite number."""
+    return _float(text)
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    value = _float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {value:g}")
+    return value
 
 
 class UserError(Exception):

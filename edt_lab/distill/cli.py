@@ -18,21 +18,11 @@ import shlex
 import sys
 from pathlib import Path
 
-from edt_lab._cli import ArgumentParser, UserError, parse_key_values, run_command
+from edt_lab._cli import ArgumentParser, UserError, parse_key_values, positive_int, run_command
 
 __all__ = ["build_parser", "main"]
 
 PROG = "distill.py"
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise UserError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise UserError(f"expected a positive integer, got {text!r}")
-    return value
 
 
 def build_parser() -> ArgumentParser:
@@ -41,14 +31,14 @@ def build_parser() -> ArgumentParser:
     d = DaggerSettings("saturated")
     p = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--scenario", required=True, help="a deterministic scenario of edt_gym.scenarios")
-    p.add_argument("--rounds", type=_positive, default=d.rounds, help="DAgger rounds")
-    p.add_argument("--episodes", type=_positive, default=d.episodes, help="episodes per round")
+    p.add_argument("--rounds", type=positive_int, default=d.rounds, help="DAgger rounds")
+    p.add_argument("--episodes", type=positive_int, default=d.episodes, help="episodes per round")
     p.add_argument("--beta-decay", type=float, default=d.beta_decay, help="planner share of round r: decay**r")
-    p.add_argument("--epochs", type=_positive, default=d.epochs, help="fitting passes over the data per round")
-    p.add_argument("--batch-size", type=_positive, default=d.batch_size)
+    p.add_argument("--epochs", type=positive_int, default=d.epochs, help="fitting passes over the data per round")
+    p.add_argument("--batch-size", type=positive_int, default=d.batch_size)
     p.add_argument("--learning-rate", type=float, default=d.learning_rate)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--validation-episodes", type=_positive, default=d.validation_episodes)
+    p.add_argument("--validation-episodes", type=positive_int, default=d.validation_episodes)
     p.add_argument("--work", type=Path, default=None, help="folder of the rounds (default runs/distill/NAME-sSEED)")
     p.add_argument("--critic-warmup", type=int, default=245_760, help="PPO steps with the actor frozen (0: none)")
     p.add_argument("--mppi-option", nargs="*", default=[], metavar="KEY=VALUE", help="MPPI options (registry)")

@@ -75,7 +75,7 @@ from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
 
-from edt_lab._cli import ArgumentParser, parse_key_values, run_command
+from edt_lab._cli import ArgumentParser, parse_key_values, positive_int, run_command
 from edt_lab.agents.bundle import RESIDUAL_BASES
 from edt_lab.seeds import EVAL_SEED_OFFSET, HELD_OUT_SEED, VALIDATION_SEED, is_held_out
 from edt_lab.sweep.evaluate import evaluate_sweep, make_baseline, select_models, write_json
@@ -102,16 +102,6 @@ RESIDUALS = RESIDUAL_BASES
 DEFAULT_SCENARIOS = ("saturated", "mismatch", "noisy", "coarse", "track-saturated")
 
 
-def _positive_int(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {value!r}") from None
-    if n <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {n}")
-    return n
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(
         description="Sweep train.py over scenarios x residual bases x seeds on Ray Tune; evaluate and aggregate.",
@@ -120,12 +110,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--algo", choices=ALGOS, default="ppo")
     p.add_argument("--scenario", nargs="+", default=list(DEFAULT_SCENARIOS), help="scenarios of edt_gym.scenarios")
     p.add_argument("--residual", nargs="+", choices=RESIDUALS, default=list(RESIDUALS), help="residual bases")
-    p.add_argument("--seeds", type=_positive_int, default=3, help="training seeds per pair: 0 .. N-1")
-    p.add_argument("--timesteps", type=_positive_int, help="steps per run (default: the YAML's n_timesteps)")
-    p.add_argument("--n-envs", type=_positive_int, help="train.py --n-envs (default: train.py's)")
+    p.add_argument("--seeds", type=positive_int, default=3, help="training seeds per pair: 0 .. N-1")
+    p.add_argument("--timesteps", type=positive_int, help="steps per run (default: the YAML's n_timesteps)")
+    p.add_argument("--n-envs", type=positive_int, help="train.py --n-envs (default: train.py's)")
     p.add_argument("--vec", choices=VEC_KINDS, help="train.py --vec (default: train.py's)")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="passed to train.py")
-    p.add_argument("--episodes", type=_positive_int, default=100, help="held-out evaluation episodes (>= 2)")
+    p.add_argument("--episodes", type=positive_int, default=100, help="held-out evaluation episodes (>= 2)")
     p.add_argument("--test-seed", type=int, default=HELD_OUT_SEED, help="first held-out episode seed")
     p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="sweep folder")
     p.add_argument(
@@ -133,11 +123,11 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"an existing Ray cluster ('auto', HOST:PORT or ray://HOST:10001; it must answer within "
         f"{ADDRESS_TIMEOUT_S:g} s); default: local",
     )
-    p.add_argument("--cpus", type=_positive_int, default=os.cpu_count() or 1, help="CPUs of the local Ray instance")
-    p.add_argument("--cpus-per-trial", type=_positive_int, default=1, help="CPUs (and numba/torch threads) per trial")
-    p.add_argument("--max-concurrent", type=_positive_int, help="at most this many trials at once (default: by CPUs)")
+    p.add_argument("--cpus", type=positive_int, default=os.cpu_count() or 1, help="CPUs of the local Ray instance")
+    p.add_argument("--cpus-per-trial", type=positive_int, default=1, help="CPUs (and numba/torch threads) per trial")
+    p.add_argument("--max-concurrent", type=positive_int, help="at most this many trials at once (default: by CPUs)")
     p.add_argument(
-        "--bootstrap", type=_positive_int, default=2000, help=f"bootstrap resamples per CI (>= {MIN_BOOTSTRAP})"
+        "--bootstrap", type=positive_int, default=2000, help=f"bootstrap resamples per CI (>= {MIN_BOOTSTRAP})"
     )
     p.add_argument(
         "--overwrite", action="store_true", help="replace OUT/summary.* written by a sweep with other settings"
@@ -146,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-mppi", action="store_true", help="do not evaluate the MPPI planner (if registered)")
     p.add_argument(
         "--mppi-episodes",
-        type=_positive_int,
+        type=positive_int,
         help="held-out episodes for MPPI: the first N of --episodes' seeds (default: all; MPPI costs ~1e4 "
         "env-steps per decision)",
     )

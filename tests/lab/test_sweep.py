@@ -133,7 +133,7 @@ def test_grid_skips_invalid_pairs_with_a_note():
     [
         (["--scenario", "bogus"], "unknown scenario 'bogus'"),
         (["--scenario", "nominal", "--residual", "model-following"], "no valid (scenario, residual) pair"),
-        (["--seeds", "0"], "--seeds: must be positive"),
+        (["--seeds", "0"], "--seeds: must be a positive integer, got 0"),
         (["--episodes", "1"], "--episodes must be at least 2"),
         (["--episodes", "4", "--mppi-episodes", "5"], "--mppi-episodes must be in [2, --episodes = 4]"),
         (["--test-seed", "100"], "--test-seed 100"),
