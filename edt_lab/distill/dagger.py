@@ -31,9 +31,7 @@ distilled actor away from the planner.
 
 from __future__ import annotations
 
-import contextlib
 import copy
-import io
 import json
 import math
 import platform
@@ -199,8 +197,7 @@ def _training_plan(settings: DaggerSettings, out: Path | None, command: str, tim
         prog="distill",
         command=command,
     )
-    with contextlib.redirect_stdout(io.StringIO()):  # its notes (steps rounded to whole rollouts) are train.py's
-        return plan_run(request)
+    return plan_run(request)  # its notes (steps rounded to whole rollouts) are train.py's, not shown here
 
 
 def run_dagger(settings: DaggerSettings, work: Path, *, log=print) -> dict[str, Any]:

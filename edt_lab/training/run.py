@@ -105,7 +105,8 @@ class RunPlan:
     model's plus its overrides when resuming); ``overrides``: the parsed ``--hyperparams``; ``timesteps``: the
     steps asked, ``steps`` the steps SB3 trains (:func:`planned_steps`); ``env_json``: the resolved environment
     arguments (:func:`edt_lab.agents.bundle.env_config_of`); ``continuing``: a resume in its own run folder;
-    ``resumed_cfg``: the checkpoint's config (None: a fresh run).
+    ``resumed_cfg``: the checkpoint's config (None: a fresh run); ``notes``: what the plan changed or ignored of
+    the request, one sentence each (:func:`train` prints them).
     """
 
     request: TrainRequest
@@ -124,6 +125,7 @@ class RunPlan:
     out: Path
     continuing: bool
     resumed_cfg: dict[str, Any] | None
+    notes: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -226,12 +228,13 @@ def run_frequencies(hp: dict[str, Any], explicit: set[str], steps: int) -> tuple
 def plan_run(request: TrainRequest) -> RunPlan:
     """Resolve ``request`` into a :class:`RunPlan`: every check of the settings, nothing written.
 
-    Prints the notes of the plan (an unused ``residual_cost``, the steps rounded up to whole vector steps).
+    The plan's notes (an unused ``residual_cost``, the steps rounded up to whole vector steps) are in
+    ``RunPlan.notes``, for the caller to show (:func:`train` prints them).
     """
 
     from edt_gym import scenarios
 
-    prog = request.prog
+    notes: list[str] = []
     resumed = resume_settings(request) if request.resume is not None else None
     algo = resumed.algo if resumed else request.algo
     scenario_name = resumed.scenario if resumed else request.scenario
@@ -246,7 +249,7 @@ def plan_run(request: TrainRequest) -> RunPlan:
     overrides = parse_overrides(request.hyperparams)
     hp = resumed.hp if resumed else load_hyperparams(algo, scenario_name, request.hyperparams)
     if residual == "none" and overrides.get("residual_cost", 0) != 0:
-        print(f"{prog}: note: residual_cost penalises a residual; --residual none has none, so it is not applied")
+        notes.append("residual_cost penalises a residual; --residual none has none, so it is not applied")
     timesteps = int(request.timesteps if request.timesteps is not None else hp["n_timesteps"])
     # the recipe's vector env (hyperparams n_envs / vec) unless given on the command line (resume: the run's)
     if resumed:
@@ -269,7 +272,7 @@ def plan_run(request: TrainRequest) -> RunPlan:
     steps = planned_steps(algo, hp, n_envs, timesteps)
     if steps != timesteps:
         unit = "vector steps of n_envs * train_freq" if ALGORITHMS[algo].off_policy else "rollouts of n_steps * n_envs"
-        print(f"{prog}: note: {algo} trains whole {unit}: {steps} steps (asked {timesteps})")
+        notes.append(f"{algo} trains whole {unit}: {steps} steps (asked {timesteps})")
     home = None  # the resumed run's own folder, when the run continues there
     out_given = request.out
     if resumed and (out_given is None or out_given.resolve() == checkpoint_folder(request.resume).resolve()):
@@ -299,6 +302,7 @@ def plan_run(request: TrainRequest) -> RunPlan:
         out=out,
         continuing=continuing,
         resumed_cfg=resumed.cfg if resumed else None,
+        notes=tuple(notes),
     )
 
 
@@ -306,6 +310,8 @@ def train(request: TrainRequest) -> tuple[Path, bool]:
     """Run one training; returns the output folder and whether it was interrupted (Ctrl-C)."""
     plan = plan_run(request)
     prog, out, hp = request.prog, plan.out, plan.hp
+    for note in plan.notes:
+        print(f"{prog}: note: {note}")
     created = make_out(out)
     try:
         model, venv, eval_venv, reward_scale, residual_cost = build(plan)

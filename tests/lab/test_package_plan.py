@@ -113,3 +113,17 @@ def test_the_scripts_are_thin(script):
     defs = [n for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef, ast.Assign))]
     assert len(imports) == 2 and not defs
     assert json.dumps([getattr(n, "module", None) for n in imports]).count("edt_lab.") == 1
+
+
+def test_the_plan_returns_its_notes_and_prints_nothing(tmp_path, capsys):
+    """plan_run's notes (steps rounded to whole rollouts, an unused residual_cost) are data; train() prints them."""
+    from edt_lab.training import cli
+    from edt_lab.training.run import plan_run
+
+    argv = ["--algo", "ppo", "--scenario", "noisy", "--residual", "none", "--timesteps", "1000"]
+    args = cli.build_parser().parse_args([*argv, "--hyperparams", "residual_cost=2", "--out", str(tmp_path / "r")])
+    cli.check_args(args)
+    plan = plan_run(cli.request_from_args(args, "train.py", "train.py"))
+    assert capsys.readouterr().out == ""
+    assert len(plan.notes) == 2 and "not applied" in plan.notes[0]
+    assert f"{plan.steps} steps (asked 1000)" in plan.notes[1] and plan.steps > 1000
