@@ -287,14 +287,6 @@ class Allocation3DController(ControllerPolicy):
         t = self.decoded_time(decoded)
         return self.currents(decoded.state, t, decoded.reference, self.decoded_bounds(decoded, t))
 
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: object = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, None]:
-        """Normalised action(s) in [-1, 1] for out-of-plane observation(s) (n,) or (N, n) (SB3's ``predict``)."""
-        decoded = decode_observation(np.asarray(observation), out_of_plane=True)
-        action = np.clip(self.currents_from_decoded(decoded) / self.action_scale, -1.0, 1.0)
-        return action.astype(np.float32), None
+    def decode(self, observation: np.ndarray) -> DecodedObservation:
+        """All of out-of-plane observation(s) (n,) or (N, n): pitch and roll entries (``predict`` is the base's)."""
+        return decode_observation(np.asarray(observation), out_of_plane=True)

@@ -369,6 +369,17 @@ class ControllerPolicy(ABC):
     def reset(self) -> None:  # noqa: B027 (a no-op hook, not abstract)
         """Start of an episode (the paper's controllers are static: nothing to reset)."""
 
+    def decode(self, observation: np.ndarray) -> DecodedObservation:
+        """The named entries of observation(s) (n,) or (N, n) that this law reads.
+
+        An ``out_of_plane=True`` observation (``observes_rolls``): its pitch entries only, the paper's laws being
+        blind to the rolls; a law of the 3-D plant overrides this to read the rolls too.
+        """
+        obs = np.asarray(observation)
+        if self.observes_rolls:
+            obs = obs[..., : obs.shape[-1] - ROLL_OBSERVATION_SIZE]
+        return decode_observation(obs)
+
     def predict(
         self,
         observation: np.ndarray,
@@ -380,10 +391,7 @@ class ControllerPolicy(ABC):
 
         Follows SB3's ``predict``; the controllers are deterministic and memoryless.
         """
-        obs = np.asarray(observation)
-        if self.observes_rolls:  # an out_of_plane=True observation: the planar law reads its pitch entries only
-            obs = obs[..., : obs.shape[-1] - ROLL_OBSERVATION_SIZE]
-        decoded = decode_observation(obs)
+        decoded = self.decode(observation)
         if self.needs_reference and decoded.reference is None:
             raise ValueError(f"{type(self).__name__} needs observations of task='track' (21 entries)")
         action = np.clip(self.currents_from_decoded(decoded) / self.action_scale, -1.0, 1.0)
