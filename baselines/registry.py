@@ -219,6 +219,13 @@ def paper_based_names(task: str, realistic: bool = False) -> tuple[str, ...]:
     return names + (realistic_law_names(task) if realistic else ())
 
 
+def paper_law_name(task: str) -> str:
+    """The paper's law for ``task``: decoupling (Eqs. 6-10) to stabilise, model-following (Eqs. 11-26) to track."""
+    if task not in ("stabilize", "track"):
+        raise ValueError(f"task must be 'stabilize' or 'track', got {task!r}")
+    return "model-following" if task == "track" else "decoupling"
+
+
 def residual_base_names() -> tuple[str, ...]:
     """Names usable as a residual base (``train.py --residual``), without "none"."""
     return tuple(n for n, s in POLICIES.items() if s.residual_base)

@@ -31,6 +31,7 @@ from edt_lab.seeds import EVAL_SEED_OFFSET, HELD_OUT_SEED, is_held_out
 __all__ = [
     "Parser",
     "add_held_out_arguments",
+    "agent_bundles",
     "check_held_out_arguments",
     "check_output",
     "fail",
@@ -69,6 +70,26 @@ def check_output(
         return check_destination(path, overwrite, what=flag)
     except ValueError as e:
         parser.error(str(e))
+
+
+def agent_bundles(parser: argparse.ArgumentParser, paths: list[Path], scenarios: list[str]) -> dict[str, Any]:
+    """``--agent`` bundles by file stem: ``{stem: (scenario, path)}``, each read from its ``.json`` config (data).
+
+    ``parser.error`` (one line) naming the file if a config is missing or unreadable, or if its scenario is not
+    one of ``scenarios`` (the benchmark's ``--scenario``).
+    """
+    from edt_lab.agents.bundle import config_path, read_config
+
+    agents: dict[str, tuple[str, Path]] = {}
+    for path in paths:
+        try:
+            scenario = read_config(config_path(path))["scenario"]
+        except (OSError, ValueError) as exc:
+            parser.error(f"--agent {str(path)!r}: {exc}")
+        if scenario not in scenarios:
+            parser.error(f"--agent {str(path)!r} was trained on {scenario!r}, not on one of --scenario")
+        agents[path.stem] = (scenario, path)
+    return agents
 
 
 def fail(prog: str, message: str) -> NoReturn:

@@ -26,9 +26,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from baselines.registry import make_policy
+from baselines.registry import make_policy, paper_law_name
 from edt_gym import scenarios
-from edt_lab.agents.bundle import config_path, load_agent, read_config
+from edt_lab.agents.bundle import load_agent
 from edt_lab.seeds import HELD_OUT_SEED, is_held_out
 
 try:  # python -m benchmarks.decision_cost
@@ -36,7 +36,6 @@ try:  # python -m benchmarks.decision_cost
 except ImportError:  # python benchmarks/decision_cost.py
     import _cli
 
-PAPER_LAW = {"stabilize": "decoupling", "track": "model-following"}
 MPPI_BLOCK = 5  # decisions per timed block (MPPI: ~10 ms each)
 FAST_BLOCK = 200  # decisions per timed block (laws and networks: ~10-100 µs each)
 
@@ -112,15 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         _cli.check_output(parser, args.out, args.overwrite, suffix=".json")
     if not is_held_out(args.seed, 1):
         parser.error(f"--seed {args.seed} is not a held-out seed")
-    agents: dict[str, tuple[str, Path]] = {}
-    for path in args.agent:
-        try:
-            scenario = read_config(config_path(path))["scenario"]
-        except (OSError, ValueError) as exc:
-            parser.error(f"--agent {str(path)!r}: {exc}")
-        if scenario not in args.scenario:
-            parser.error(f"--agent {str(path)!r} was trained on {scenario!r}, not on one of --scenario")
-        agents[path.stem] = (scenario, path)
+    agents = _cli.agent_bundles(parser, args.agent, args.scenario)
 
     import torch
 
@@ -129,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, Any] = {}
     for name in args.scenario:
         config = scenarios.get(name).config
-        law_name = PAPER_LAW[config.task]
+        law_name = paper_law_name(config.task)
         observations = episode_observations(config, make_policy(law_name, config), args.seed)
         kinds: dict[str, dict[str, Any]] = {law_name: {"algo": None}, "mppi": {"algo": None}}
         policies: dict[str, tuple[Any, int]] = {

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.registry import paper_law_name
 from edt_gym import scenarios
 from edt_lab.sweep.evaluate import METRICS, eval_key, evaluate_cached, run_inputs
 from edt_lab.sweep.stats import aggregate
@@ -49,7 +50,6 @@ try:  # python -m benchmarks.planner_gap
 except ImportError:  # python benchmarks/planner_gap.py
     import _cli
 
-PAPER_LAW = {"stabilize": "decoupling", "track": "model-following"}
 SAME = ("return", "final_error", "success")
 BOOT = {"confidence": 0.95, "n_resamples": 2000, "seed": 0}
 
@@ -182,7 +182,7 @@ def build(args) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for scenario in args.scenario:
         task = scenarios.get(scenario).task
-        law = PAPER_LAW[task]
+        law = paper_law_name(task)
         rows: dict[str, dict[str, Any]] = {}
         for s in summaries:
             for label, p in (s["scenarios"].get(scenario) or {}).get("policies", {}).items():

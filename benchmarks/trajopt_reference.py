@@ -27,9 +27,9 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from baselines.registry import make_policy
+from baselines.registry import make_policy, paper_law_name
 from edt_gym import scenarios
-from edt_lab.agents.bundle import config_path, load_agent, read_config
+from edt_lab.agents.bundle import load_agent
 from edt_lab.evaluation.trajopt import check_deterministic, optimise_episode
 from edt_lab.seeds import HELD_OUT_SEED, is_held_out
 
@@ -37,8 +37,6 @@ try:  # python -m benchmarks.trajopt_reference
     from benchmarks import _cli
 except ImportError:  # python benchmarks/trajopt_reference.py
     import _cli
-
-PAPER_LAW = {"stabilize": "decoupling", "track": "model-following"}
 
 
 def closed_loop(env, policy, seed: int) -> tuple[float, np.ndarray]:
@@ -66,7 +64,7 @@ def reference_episode(scenario: str, seed: int, mppi, iterations: int, work: Pat
                 return {k: float(f[k]) for k in ("law", "mppi", "reference", "wall_time", "env_steps")}
     config = scenarios.get(scenario).config
     env = gym.make("EDTDoublePendulum-v0", config=config)
-    law, _ = closed_loop(env, make_policy(PAPER_LAW[config.task], config), seed)
+    law, _ = closed_loop(env, make_policy(paper_law_name(config.task), config), seed)
     mppi_ret, mppi_actions = closed_loop(env, mppi, seed)
     env.close()
     res = optimise_episode(config, seed, mppi_actions, iterations=iterations)
@@ -104,15 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--first-seed {args.first_seed} with --episodes {args.episodes} leaves the held-out seeds")
     if args.work.exists() and not args.work.is_dir():
         parser.error(f"--work {str(args.work)!r} is not a folder")
-    agents: dict[str, tuple[str, Path]] = {}
-    for path in args.agent:
-        try:
-            scenario = read_config(config_path(path))["scenario"]
-        except (OSError, ValueError) as exc:
-            parser.error(f"--agent {str(path)!r}: {exc}")
-        if scenario not in args.scenario:
-            parser.error(f"--agent {str(path)!r} was trained on {scenario!r}, not on one of --scenario")
-        agents[path.stem] = (scenario, path)
+    agents = _cli.agent_bundles(parser, args.agent, args.scenario)
     for name in args.scenario:
         try:
             check_deterministic(scenarios.get(name).config)
@@ -134,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         law = [r["law"] for r in recs]
         ref = [r["reference"] for r in recs]
-        policies = {PAPER_LAW[config.task]: law, "mppi": [r["mppi"] for r in recs], "reference": ref}
+        policies = {paper_law_name(config.task): law, "mppi": [r["mppi"] for r in recs], "reference": ref}
         env = gym.make("EDTDoublePendulum-v0", config=config)
         for stem, (scenario, path) in agents.items():
             if scenario == name:

@@ -284,7 +284,9 @@ def _reference_base(run: Run, task: str) -> str:
     """The paper law a run is measured against: its own residual base, or the task's law for pure RL."""
     if run.residual != "none":
         return run.residual
-    return "model-following" if task == "track" else "decoupling"
+    from baselines.registry import paper_law_name
+
+    return paper_law_name(task)
 
 
 def _validation_means(folder: Path, env_kwargs: dict[str, Any], base: str) -> dict[str, float]:

@@ -120,3 +120,12 @@ def test_numpy_scalars_are_accepted_and_a_non_number_current_is_a_type_error():
             DecouplingController(max_current=bad)
     with pytest.raises(TypeError, match="action_scale"):
         DecouplingController(max_current=3.0, action_scale="3")
+
+
+def test_the_paper_law_of_each_task():
+    from baselines.registry import POLICIES, paper_law_name
+
+    assert paper_law_name("stabilize") == "decoupling" and paper_law_name("track") == "model-following"
+    assert POLICIES[paper_law_name("track")].needs_reference and not POLICIES["decoupling"].needs_reference
+    with pytest.raises(ValueError, match="task must be"):
+        paper_law_name("hover")
