@@ -148,32 +148,10 @@ def test_the_roll_bound_terminates_as_tumbling():
 @pytest.mark.parametrize("parallel_threshold", [10**9, 1])  # the serial and the multi-threaded row loops
 @pytest.mark.parametrize("kwargs", [{"field": INCLINED}, {"task": "track", **REALISTIC, "observation_noise": 0.01}])
 def test_vector_env_equals_single_env_bit_for_bit(kwargs, parallel_threshold, n):
+    from test_vector_env import _compare_with_single
+
     kwargs = {"out_of_plane": True, "episode_orbits": 0.05, **kwargs}
-    seed = 11
-    v = EDTDoublePendulumVectorEnv(n, parallel_threshold=parallel_threshold, **kwargs)
-    singles = [gym.make(ENV_ID, **kwargs) for _ in range(n)]
-    obs, _ = v.reset(seed=seed)
-    for i, s in enumerate(singles):
-        o, _ = s.reset(seed=seed + i)
-        np.testing.assert_array_equal(o, obs[i])
-    rng = np.random.default_rng(seed)
-    pending = [False] * n
-    resets = 0
-    for _ in range(30):
-        a = rng.uniform(-1.2, 1.2, (n, 2)).astype(np.float32)
-        obs, rew, term, trunc, info = v.step(a)
-        for i, s in enumerate(singles):
-            if pending[i]:
-                o, _ = s.reset()
-                r, te, tr = 0.0, False, False
-                pending[i] = False
-                resets += 1
-            else:
-                o, r, te, tr, sinfo = s.step(a[i])
-                pending[i] = te or tr
-                np.testing.assert_array_equal(sinfo["state"], info["state"][i])
-            np.testing.assert_array_equal(o, obs[i])
-            assert r == rew[i] and te == term[i] and tr == trunc[i]
+    resets, info = _compare_with_single(n, kwargs, 30, seed=11, parallel_threshold=parallel_threshold)
     assert resets >= n and info["state"].shape == (n, 12)
 
 

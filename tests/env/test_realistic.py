@@ -200,7 +200,7 @@ def test_vector_env_equals_single_env_bit_for_bit(scenario, parallel_threshold):
     from test_vector_env import _compare_with_single
 
     kwargs = scenarios.get(scenario).env_kwargs(episode_orbits=0.1)
-    resets = _compare_with_single(9, kwargs, 60, seed=23, parallel_threshold=parallel_threshold)
+    resets, _ = _compare_with_single(9, kwargs, 60, seed=23, parallel_threshold=parallel_threshold)
     assert resets >= 9
     v = EDTDoublePendulumVectorEnv(9, parallel_threshold=parallel_threshold, **kwargs)
     singles = [gym.make(ENV_ID, **kwargs) for _ in range(9)]

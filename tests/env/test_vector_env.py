@@ -27,7 +27,10 @@ def test_make_vec_returns_the_native_vector_env():
 
 
 def _compare_with_single(n, kwargs, n_steps, seed, parallel_threshold):
-    """Step a vector env and n single envs with the same random actions; compare bit for bit."""
+    """Step a vector env and n single envs with the same random actions; compare bit for bit.
+
+    Returns the number of autoresets and the vector env's last ``info`` (shared by test_realistic and
+    test_out_of_plane_env: one copy of the comparison)."""
     v = EDTDoublePendulumVectorEnv(n, parallel_threshold=parallel_threshold, **kwargs)
     singles = [gym.make(ENV_ID, **kwargs) for _ in range(n)]
     obs, _ = v.reset(seed=seed)
@@ -52,7 +55,7 @@ def _compare_with_single(n, kwargs, n_steps, seed, parallel_threshold):
                 np.testing.assert_array_equal(sinfo["state"], info["state"][i])
             np.testing.assert_array_equal(o, obs[i])
             assert r == rew[i] and te == term[i] and tr == trunc[i]
-    return resets
+    return resets, info
 
 
 @pytest.mark.parametrize("parallel_threshold", [10**9, 1])  # serial and multi-threaded kernels
@@ -61,7 +64,7 @@ def test_bit_for_bit_equivalence_with_the_single_env_including_autoreset(scenari
     # 11 environments: one full SIMD block of kernel.LANES and three rows integrated one at a time
     assert edt_gym.physics.kernel.LANES == 8
     kwargs = scenarios.get(scenario).env_kwargs(episode_orbits=0.2)
-    resets = _compare_with_single(11, kwargs, 200, seed=17, parallel_threshold=parallel_threshold)
+    resets, _ = _compare_with_single(11, kwargs, 200, seed=17, parallel_threshold=parallel_threshold)
     assert resets >= 11  # every environment went through at least one autoreset
 
 
