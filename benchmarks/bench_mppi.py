@@ -33,10 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from baselines.decoupling import DecouplingController
-from baselines.model_following import ModelFollowingController
 from baselines.mppi import MPPIPolicy
+from baselines.registry import make_policy, paper_law_name
 from edt_gym import scenarios
+from edt_gym.config import EnvConfig
 from edt_lab.evaluation import evaluate_batched
 from edt_lab.seeds import HELD_OUT_SEED
 
@@ -67,12 +67,6 @@ class _Timed:
         return out
 
 
-def _law(task: str, max_current: float):
-    if task == "track":
-        return "model-following", ModelFollowingController(max_current=max_current)
-    return "decoupling", DecouplingController(max_current=max_current)
-
-
 def _row(summary: dict[str, Any]) -> dict[str, Any]:
     return {k: summary[k] for k in ("mean_return", "std_return", "mean_final_error", "success_rate")} | {
         "mean_current_sq_integral": summary["mean_current_sq_integral"]
@@ -85,8 +79,9 @@ def run_scenario(name: str, args: argparse.Namespace) -> dict[str, Any]:
     env_kwargs = spec.env_kwargs()
     if args.episode_orbits is not None:
         env_kwargs["episode_orbits"] = args.episode_orbits
-    task, max_current = spec.task, spec.max_current
-    law_name, law = _law(task, max_current)
+    task = spec.task
+    law_name = paper_law_name(task)
+    law = make_policy(law_name, EnvConfig(**env_kwargs))  # reads a 3-D observation's pitch entries (observes_rolls)
     base = {"auto": law_name, "none": None}.get(args.base, args.base)
     mppi = MPPIPolicy(
         env_kwargs,
