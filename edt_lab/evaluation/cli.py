@@ -53,6 +53,7 @@ __all__ = ["CLIError", "build_parser", "command_env", "command_paper", "main", "
 MAX_SEED = 2**62
 #: The table's column of the energy the supplies delivered (only with a circuit, docs/model.md E2).
 SUPPLY_ENERGY_COLUMN = "supply energy [J]"
+ROLL_COLUMN = "final roll [rad]"  # the out-of-plane plant's rolls at the last step (part of the final error)
 #: Environment arguments shown on the "environment:" line.
 KEY_KWARGS = ("task", "max_current", "dt", "episode_orbits", "initial_state", "observation_noise", "param_spread")
 
@@ -525,6 +526,8 @@ def command_env(args, console) -> dict[str, Any]:
     circuit = resolved.get("circuit") is not None  # the supplies' energy is a figure of the realistic plant
     columns = ["policy", "return (mean ± std)", "final error [rad]", "settling [s]", "peak |I| [A]", "∫I² dt [A²s]"]
     columns += [SUPPLY_ENERGY_COLUMN] if circuit else []
+    rolls = bool(resolved.get("out_of_plane"))  # docs/model.md E4: the rolls the paper's laws cannot see
+    columns += [ROLL_COLUMN] if rolls else []
     for col in (*columns, "success"):
         table.add_column(escape(col), justify="right" if col != "policy" else "left")
     for name, s in report["policies"].items():
@@ -537,6 +540,7 @@ def command_env(args, console) -> dict[str, Any]:
             _fmt(s["mean_current_sq_integral"]),
         ]
         cells += [_fmt(s.get("mean_supply_energy"))] if circuit else []
+        cells += [_fmt(s.get("mean_final_roll_error"))] if rolls else []
         table.add_row(*cells, f"{100 * s['success_rate']:.0f} %")
     console.print(table)
     if report_file is not None:

@@ -12,7 +12,9 @@ Per episode (then averaged over episodes):
   of the episode, s (averaged over the episodes that settle; null if none does);
 - ``peak_current``: largest |I_k| applied, A;
 - ``current_sq_integral``: integral of I1^2 + I2^2 over the episode, A^2 s (proportional to the ohmic energy);
-- ``success``: the episode was not terminated and settled.
+- ``success``: the episode was not terminated and settled;
+- ``final_roll_error``: on the out-of-plane plant, the norm of the two wrapped rolls (phi1, phi2) at the last
+  step, rad (part of ``final_error``, shown apart because the paper's laws cannot see it); nan on the planar plant.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ __all__ = [
     "SummaryAccumulator",
     "angle_errors",
     "episode_metrics",
+    "roll_error",
     "settling_time",
     "summarise",
 ]
@@ -49,6 +52,7 @@ SUMMARY_KEYS: dict[str, str] = {
     "mean_peak_current": "A",
     "mean_current_sq_integral": "A^2 s",
     "mean_supply_energy": "J",
+    "mean_final_roll_error": "rad",
     "success_rate": "-",
 }
 
@@ -63,6 +67,13 @@ def angle_errors(task: str, x: np.ndarray, xm: np.ndarray | None) -> np.ndarray:
     if x.shape[-1] == N_STATE3D:
         return np.concatenate([pitch, wrap_angle(x[:, PHI1 : PHI2 + 1])], axis=-1)
     return pitch
+
+
+def roll_error(x: np.ndarray) -> np.ndarray | None:
+    """The norm (N,) of the wrapped rolls phi1, phi2 of out-of-plane states (N, 12), rad; None for planar states."""
+    if x.shape[-1] != N_STATE3D:
+        return None
+    return np.linalg.norm(wrap_angle(x[:, PHI1 : PHI2 + 1]), axis=-1)
 
 
 def settling_time(t: np.ndarray, err: np.ndarray, tol: float = SETTLE_TOL) -> float:
@@ -92,6 +103,8 @@ class EpisodeMetrics:
     #: energy the tethers' supplies delivered, J: sum over steps and tethers of max(P_k, 0) dt (nan without a
     #: circuit, i.e. on the paper's model, whose actuator has no supply to charge)
     supply_energy: float = math.nan
+    #: the rolls' norm at the last step, rad (nan on the planar plant, which has no roll)
+    final_roll_error: float = math.nan
 
     @property
     def success(self) -> bool:
@@ -103,6 +116,7 @@ def episode_metrics(
 ) -> EpisodeMetrics:
     """The metrics of one recorded episode (arrays as in :class:`EpisodeMetrics`; ``dt`` in s)."""
     err = np.linalg.norm(angle_errors(task, x, xm), axis=-1)
+    roll = roll_error(x)
     return EpisodeMetrics(
         ret=float(ret),
         final_error=float(err[-1]),
@@ -111,6 +125,7 @@ def episode_metrics(
         current_sq_integral=float(np.sum(u[1:] ** 2) * dt),  # currents held over each step
         terminated=bool(terminated),
         trace={"t": t, "x": x, "xm": xm, "u": u},
+        final_roll_error=math.nan if roll is None else float(roll[-1]),
     )
 
 
@@ -123,8 +138,9 @@ class SummaryAccumulator:
         self.n_success = 0
         self.ret_mean = 0.0
         self.ret_m2 = 0.0  # sum of squared deviations from the mean
-        self.sums = dict.fromkeys(("final_error", "settling_time", "peak", "isq", "energy"), 0.0)
+        self.sums = dict.fromkeys(("final_error", "settling_time", "peak", "isq", "energy", "roll"), 0.0)
         self.n_energy = 0
+        self.n_roll = 0
 
     def add(
         self,
@@ -135,16 +151,19 @@ class SummaryAccumulator:
         isq: np.ndarray,
         terminated: np.ndarray,
         energy: np.ndarray | None = None,
+        roll: np.ndarray | None = None,
     ) -> None:
-        """Add a batch of episodes (arrays of shape (n,); ``settling`` nan where the episode did not settle).
+        """Add a batch of episodes (arrays of shape (n,); ``settling`` nan where the episode did not settle;
+        ``energy`` and ``roll`` None or nan where the plant has no supply or no roll).
 
         The sums run episode by episode in order, so the summary does not depend on how the episodes were
         batched (Welford's update for the return's mean and variance).
         """
-        if energy is None:
-            energy = np.full(len(np.asarray(ret)), math.nan)
-        columns = (ret, final_error, settling, peak, isq, terminated, energy)
-        for r, fe, st, pk, iq, term, en in zip(*(np.asarray(c).tolist() for c in columns), strict=True):
+        n = len(np.asarray(ret))
+        energy = np.full(n, math.nan) if energy is None else energy
+        roll = np.full(n, math.nan) if roll is None else roll
+        columns = (ret, final_error, settling, peak, isq, terminated, energy, roll)
+        for r, fe, st, pk, iq, term, en, ro in zip(*(np.asarray(c).tolist() for c in columns), strict=True):
             self.n += 1
             delta = r - self.ret_mean
             self.ret_mean += delta / self.n
@@ -155,6 +174,9 @@ class SummaryAccumulator:
             if math.isfinite(en):
                 self.n_energy += 1
                 self.sums["energy"] += en
+            if math.isfinite(ro):
+                self.n_roll += 1
+                self.sums["roll"] += ro
             if math.isfinite(st):
                 self.n_settled += 1
                 self.sums["settling_time"] += st
@@ -170,6 +192,7 @@ class SummaryAccumulator:
             np.array([r.current_sq_integral for r in results]),
             np.array([r.terminated for r in results], dtype=bool),
             np.array([r.supply_energy for r in results], dtype=np.float64),
+            np.array([r.final_roll_error for r in results], dtype=np.float64),
         )
 
     def summary(self) -> dict[str, Any]:
@@ -186,6 +209,8 @@ class SummaryAccumulator:
             "mean_current_sq_integral": self.sums["isq"] / n,
             # only with a circuit (docs/model.md E2): the energy the supplies delivered
             "mean_supply_energy": self.sums["energy"] / self.n_energy if self.n_energy == n else None,
+            # only on the out-of-plane plant (docs/model.md E4): the rolls at the last step
+            "mean_final_roll_error": self.sums["roll"] / self.n_roll if self.n_roll == n else None,
             "success_rate": self.n_success / n,
         }
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from edt_lab.evaluation.metrics import SETTLE_TOL, EpisodeMetrics, SummaryAccumulator, angle_errors
+from edt_lab.evaluation.metrics import SETTLE_TOL, EpisodeMetrics, SummaryAccumulator, angle_errors, roll_error
 
 __all__ = ["DEFAULT_CHUNK", "MAX_EPISODES", "StepMetrics", "evaluate_batched", "evaluate_policy_metrics", "run_episode"]
 
@@ -44,6 +44,8 @@ class StepMetrics:
         self.terminated = np.zeros(n, dtype=bool)
         self.done = np.zeros(n, dtype=bool)
         self.err = self._error(x0, xm0)
+        roll = roll_error(np.asarray(x0))
+        self.roll = None if roll is None else roll  # the rolls' norm at the latest step (out-of-plane plant)
         self.settle = np.where(self.err > SETTLE_TOL, np.nan, np.asarray(t0, dtype=np.float64))
 
     def _error(self, x: np.ndarray, xm: np.ndarray | None) -> np.ndarray:
@@ -61,6 +63,8 @@ class StepMetrics:
             self.has_power = True
             self.energy[live] += np.maximum(np.asarray(power, dtype=np.float64)[live], 0.0).sum(axis=-1)
         self.err[live] = err[live]
+        if self.roll is not None:
+            self.roll[live] = roll_error(np.asarray(x))[live]
         above = live & (err > SETTLE_TOL)
         self.settle[above] = np.nan
         enter = live & ~above & np.isnan(self.settle)
@@ -79,11 +83,12 @@ class StepMetrics:
             terminated=bool(self.terminated[k]),
             trace=trace or {},
             supply_energy=float(self.energy[k] * dt) if self.has_power else math.nan,
+            final_roll_error=math.nan if self.roll is None else float(self.roll[k]),
         )
 
     def add_to(self, acc: SummaryAccumulator, dt: float) -> None:
         energy = self.energy * dt if self.has_power else None
-        acc.add(self.ret, self.err, self.settle, self.peak, self.isq * dt, self.terminated, energy)
+        acc.add(self.ret, self.err, self.settle, self.peak, self.isq * dt, self.terminated, energy, self.roll)
 
 
 def run_episode(env, policy, seed: int) -> EpisodeMetrics:

@@ -65,12 +65,14 @@ def test_env_subcommand_json_schema_and_same_seeds(tmp_path):
         "mean_peak_current",
         "mean_current_sq_integral",
         "mean_supply_energy",
+        "mean_final_roll_error",
         "success_rate",
     }
     assert set(report["policies"]) == {"zero", "model-following"}
     for summary in report["policies"].values():
         assert set(summary) == keys
         assert summary["mean_supply_energy"] is None  # the paper's model has no supply to charge
+        assert summary["mean_final_roll_error"] is None  # nor a roll
         assert 0.0 <= summary["success_rate"] <= 1.0
     assert report["policies"]["zero"]["mean_peak_current"] == 0.0
     assert report["policies"]["model-following"]["mean_return"] > report["policies"]["zero"]["mean_return"]
@@ -317,8 +319,37 @@ def test_out_of_plane_angle_errors_include_the_rolls_and_a_rolling_episode_does_
     t = np.arange(n) * 30.0
     m = episode_metrics("stabilize", 30.0, -1.0, False, t, x, xm, np.zeros((n, 2)))
     assert m.final_error == pytest.approx(0.05) and not m.success  # pitch settled, roll 0.05 rad is not
+    assert m.final_roll_error == pytest.approx(0.05)  # here the rolls are all of the error
     planar = x[:, :8].copy()
-    assert episode_metrics("stabilize", 30.0, -1.0, False, t, planar, xm, np.zeros((n, 2))).success
+    flat = episode_metrics("stabilize", 30.0, -1.0, False, t, planar, xm, np.zeros((n, 2)))
+    assert flat.success and np.isnan(flat.final_roll_error)
+
+
+def test_final_roll_error_is_the_rolls_at_the_last_step_batched_and_sequential_alike():
+    import gymnasium as gym
+
+    from baselines.registry import make_policy
+    from edt_gym import scenarios
+    from edt_gym.physics.layout import PHI1, PHI2
+    from edt_lab.evaluation import evaluate_batched, evaluate_policy_metrics
+
+    config = scenarios.get("inclined-3d").config
+    kw = scenarios.get("inclined-3d").env_kwargs(episode_orbits=0.3)
+    policy = make_policy("decoupling", config)  # blind to the rolls: they grow
+    env = gym.make("EDTDoublePendulum-v0", **kw)
+    obs, info = env.reset(seed=90000)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.predict(obs)[0])
+        done = terminated or truncated
+    last = float(np.hypot(*((info["state"][[PHI1, PHI2]] + np.pi) % (2 * np.pi) - np.pi)))
+    summary, results = evaluate_policy_metrics(lambda: gym.make("EDTDoublePendulum-v0", **kw), policy, 2, 90000)
+    assert results[0].final_roll_error == pytest.approx(last, rel=1e-12) and last > 0.0
+    assert results[0].final_roll_error <= results[0].final_error
+    batched, _ = evaluate_batched(kw, policy, 2, 90000)
+    assert batched["mean_final_roll_error"] == pytest.approx(summary["mean_final_roll_error"], rel=1e-12)
+    planar, _ = evaluate_batched({"episode_orbits": 0.1}, make_policy("decoupling", 10.0), 2, 5)
+    assert planar["mean_final_roll_error"] is None
 
 
 def test_out_of_plane_episode_figure_draws_the_rolls(tmp_path):
