@@ -73,7 +73,10 @@ def check_output(
 
 
 def agent_bundles(parser: argparse.ArgumentParser, paths: list[Path], scenarios: list[str]) -> dict[str, Any]:
-    """``--agent`` bundles by file stem: ``{stem: (scenario, path)}``, each read from its ``.json`` config (data).
+    """``--agent`` bundles by name: ``{name: (scenario, path)}``, each read from its ``.json`` config (data).
+
+    The name is the file's stem (``models/sac-saturated.zip``: "sac-saturated"), for a run's ``model.zip`` its
+    folder's name and the stem ("saturated-none-sac-s0/model").
 
     ``parser.error`` (one line) naming the file if a config is missing or unreadable, or if its scenario is not
     one of ``scenarios`` (the benchmark's ``--scenario``).
@@ -88,7 +91,10 @@ def agent_bundles(parser: argparse.ArgumentParser, paths: list[Path], scenarios:
             parser.error(f"--agent {str(path)!r}: {exc}")
         if scenario not in scenarios:
             parser.error(f"--agent {str(path)!r} was trained on {scenario!r}, not on one of --scenario")
-        agents[path.stem] = (scenario, path)
+        name = path.stem if path.stem != "model" else f"{path.parent.name}/{path.stem}"  # a train.py run folder
+        if name in agents:
+            parser.error(f"--agent {str(path)!r}: a second bundle named {name!r}")
+        agents[name] = (scenario, path)
     return agents
 
 
