@@ -14,6 +14,9 @@ Rows, per scenario:
   scenario's name), one training seed each, e.g. the distilled policies of ``distill.py`` and their fine-tuned
   continuations.  Each run's final ``model.zip`` (loaded as data) flies the sweeps' held-out episodes; the
   per-episode values are cached in ``--work`` (keyed by the digests of the model, config and statistics files).
+  With ``--select-checkpoint`` each run flies instead the one of its saved models (final, EvalCallback's best,
+  ``checkpoints/``) with the best mean return on the validation episodes (seeds 50000-50049), as the shipped
+  agents are chosen (``edt_lab.sweep.evaluate.select_checkpoint``).
 - the trajectory-optimisation reference (``benchmarks/trajopt_reference.py``'s JSON): return only, on its
   episodes, which must be MPPI's.
 
@@ -41,7 +44,7 @@ import numpy as np
 
 from baselines.registry import paper_law_name
 from edt_gym import scenarios
-from edt_lab.sweep.evaluate import METRICS, eval_key, evaluate_cached, run_inputs
+from edt_lab.sweep.evaluate import METRICS, eval_key, evaluate_cached, model_inputs, select_checkpoint
 from edt_lab.sweep.stats import aggregate
 from edt_lab.training.recipe import merge_recipe, parse_overrides
 
@@ -113,7 +116,14 @@ def _distilled(config: dict[str, Any]) -> dict[str, Any] | None:
 
 
 def _row_from_runs(
-    label: str, pattern: str, scenario: str, episodes: int, seed: int, n_same: int | None, work: Path
+    label: str,
+    pattern: str,
+    scenario: str,
+    episodes: int,
+    seed: int,
+    n_same: int | None,
+    work: Path,
+    select: bool = False,
 ) -> dict[str, Any]:
     from edt_lab.agents.bundle import load_agent
 
@@ -123,15 +133,22 @@ def _row_from_runs(
         raise GapError(f"--runs {label}={pattern}: no run folder with a model.zip for {scenario!r}")
     env_kwargs = scenarios.get(scenario).env_kwargs()
     per_seed: dict[str, list[list[float]]] = {m: [] for m in METRICS}
-    walls, steps, labels, configs = [], [], [], []
+    walls, steps, labels, configs, chosen = [], [], [], [], {}
     for folder in folders:
         config = _run_config(folder)
         if config.get("scenario") != scenario:
             raise GapError(f"run {str(folder)!r} was trained on {config.get('scenario')!r}, not {scenario!r}")
         configs.append(config)
-        key = {**eval_key(env_kwargs, episodes, test_seed=seed), **run_inputs(folder)}
-        cache = work / scenario / label.replace("/", "_") / f"{folder.parent.name}-{folder.name}.json"
-        values = evaluate_cached(cache, key, lambda f=folder: load_agent(f / "model.zip"), env_kwargs, episodes, seed)
+        where = work / scenario / label.replace("/", "_")
+        model = folder / "model.zip"
+        if select:  # the saved model of the best validation return (seeds 50000-, not the held-out ones)
+            model, means = select_checkpoint(
+                folder, env_kwargs, where / f"{folder.parent.name}-{folder.name}-validation"
+            )
+            chosen[str(folder)] = {"model": str(model), "validation_mean_returns": means}
+        key = {**eval_key(env_kwargs, episodes, test_seed=seed), **model_inputs(model)}
+        cache = where / f"{folder.parent.name}-{folder.name}-{model.stem}.json"
+        values = evaluate_cached(cache, key, lambda m=model: load_agent(m), env_kwargs, episodes, seed)
         for m in METRICS:
             per_seed[m].append(values[m])
         walls.append(float(config.get("wall_time_s") or 0.0))
@@ -143,6 +160,7 @@ def _row_from_runs(
         "label": label,
         "kind": "runs",
         "source": [str(f) for f in folders],
+        "chosen_on_validation": chosen or None,
         "seeds": len(folders),
         "episodes": episodes,
         "all": {m: aggregate(per_seed[m], **BOOT) for m in SAME},
@@ -193,7 +211,9 @@ def build(args) -> dict[str, Any]:
         n_same = rows["mppi"]["episodes"]
         for spec in args.runs:
             label, pattern = spec
-            rows[label] = _row_from_runs(label, pattern, scenario, last - first + 1, first, n_same, args.work)
+            rows[label] = _row_from_runs(
+                label, pattern, scenario, last - first + 1, first, n_same, args.work, args.select_checkpoint
+            )
         share_ref = None
         if trajopt is not None:
             ref = trajopt["results"].get(scenario)
@@ -307,6 +327,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--sweep", nargs="+", type=Path, required=True, help="sweep summaries (or their folders)")
     parser.add_argument("--runs", nargs="*", type=_runs_spec, default=[], help="LABEL=GLOB of train.py run folders")
+    parser.add_argument(
+        "--select-checkpoint",
+        action="store_true",
+        help="--runs: each run's saved model (final, best, checkpoints) of the best validation return",
+    )
     parser.add_argument("--trajopt", type=Path, default=None, help="benchmarks/trajopt_reference.py's JSON")
     parser.add_argument("--decision-cost", type=Path, default=None, help="benchmarks/decision_cost.py's JSON")
     parser.add_argument("--work", type=Path, default=Path("runs/planner-gap"), help="evaluation cache of --runs")

@@ -30,6 +30,7 @@ __all__ = [
     "METRICS",
     "baseline_names",
     "best_base",
+    "checkpoint_candidates",
     "choose_run",
     "eval_key",
     "evaluate_cached",
@@ -38,7 +39,9 @@ __all__ = [
     "file_digest",
     "json_default",
     "make_baseline",
+    "model_inputs",
     "run_inputs",
+    "select_checkpoint",
     "select_models",
     "settings_digest",
     "write_json",
@@ -102,24 +105,74 @@ def eval_key(env_kwargs: dict[str, Any], episodes: int, **settings: Any) -> dict
     return {"episodes": episodes, **settings, "env_sha256": settings_digest(env_config_of(env_kwargs))}
 
 
-def run_inputs(folder: Path) -> dict[str, str | None]:
-    """SHA-256 of everything a run's evaluation reads: ``model.zip``, ``model.json`` and the statistics file it
-    names (``vecnormalize``; None without one), so an edited config or file is evaluated again."""
-    from edt_lab.agents.bundle import resolve_inside
+def model_inputs(model: Path) -> dict[str, str | None]:
+    """SHA-256 of everything an evaluation of ``model`` (``NAME.zip``) reads: the zip, its ``NAME.json`` and the
+    statistics file it names (``vecnormalize``; None without one), so an edited config or file is evaluated again."""
+    from edt_lab.agents.bundle import config_path, resolve_inside
 
-    config = folder / "model.json"
+    config = config_path(model)
     stats = None
     try:
         name = json.loads(config.read_text()).get("vecnormalize")
         if name is not None:
-            stats = resolve_inside(folder, name, "vecnormalize", config)
+            stats = resolve_inside(model.parent, name, "vecnormalize", config)
     except (OSError, ValueError, AttributeError):  # load_agent reports a bad config (the key has its digest)
         pass
     return {
-        "model_sha256": file_digest(folder / "model.zip"),
+        "model_sha256": file_digest(model),
         "config_sha256": file_digest(config),
         "vecnormalize_sha256": file_digest(stats) if stats is not None else None,
     }
+
+
+def run_inputs(folder: Path) -> dict[str, str | None]:
+    """:func:`model_inputs` of a run's final model (``folder/model.zip``)."""
+    return model_inputs(folder / "model.zip")
+
+
+def checkpoint_candidates(folder: Path) -> list[Path]:
+    """A run's saved models: ``model.zip`` (final), ``best_model.zip`` (the EvalCallback's, on the training side's
+    evaluation seeds) and ``checkpoints/*.zip`` in order of their steps; those with a config beside them."""
+    from edt_lab.agents.bundle import config_path
+
+    def steps(p: Path) -> int:
+        digits = "".join(ch if ch.isdigit() else " " for ch in p.stem).split()
+        return int(digits[-1]) if digits else 0
+
+    found = [folder / "model.zip", folder / "best_model.zip"]
+    found += sorted((folder / "checkpoints").glob("*.zip"), key=steps)
+    return [p for p in found if p.is_file() and config_path(p).is_file()]
+
+
+def select_checkpoint(
+    folder: Path, env_kwargs: dict[str, Any], cache: Path, episodes: int = VALIDATION_EPISODES
+) -> tuple[Path, dict[str, float]]:
+    """The run's saved model (:func:`checkpoint_candidates`) of the best mean return on the validation episodes
+    (seeds :data:`~edt_lab.seeds.VALIDATION_SEED` on, never the held-out ones), and each candidate's mean return.
+
+    Each candidate's validation is cached in ``cache/<name>.json`` (keyed by its files' digests); a tie goes
+    to the earlier candidate (the final model first).  ``SweepError`` if the run has no saved model.
+    """
+    from edt_lab.agents.bundle import load_agent
+
+    candidates = checkpoint_candidates(folder)
+    if not candidates:
+        raise SweepError(f"run {folder} has no saved model with its config")
+    key = eval_key(env_kwargs, episodes, validation_seed=VALIDATION_SEED)
+    means: dict[str, float] = {}
+    for model in candidates:
+        name = str(model.relative_to(folder).with_suffix("")).replace("/", "_")
+        values = evaluate_cached(
+            cache / f"{name}.json",
+            {**key, **model_inputs(model)},
+            functools.partial(load_agent, model),
+            env_kwargs,
+            episodes,
+            VALIDATION_SEED,
+        )
+        means[str(model.relative_to(folder))] = float(np.mean(values["return"]))
+    best = max(means, key=lambda k: means[k])  # max keeps the first of equals
+    return folder / best, means
 
 
 def evaluate_cached(

@@ -413,3 +413,34 @@ def test_best_base_is_the_highest_validation_return_first_on_ties():
     assert set(calls) == set(means)
     means["constrained-decoupling"] = -3.0
     assert sweep_eval.best_base(list(means), validate) == "constrained-decoupling"
+
+
+def test_select_checkpoint_picks_the_best_validation_return_and_caches_it(tmp_path, monkeypatch):
+    """Among a run's saved models the one of the best mean return on the validation episodes; cached by digest."""
+    from edt_gym import scenarios
+    from edt_lab.agents import bundle
+    from edt_lab.agents.ship import ship_model
+    from edt_lab.evaluation import evaluate_batched
+    from edt_lab.seeds import VALIDATION_SEED
+    from edt_lab.sweep.evaluate import checkpoint_candidates, select_checkpoint
+
+    models = Path(__file__).parents[2] / "models"
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    ship_model(models / "residual-decoupling-saturated.zip", run / "model.zip")
+    ship_model(models / "sac-saturated.zip", run / "checkpoints" / "model_50000_steps.zip")
+    ship_model(models / "residual-decoupling-saturated.zip", run / "checkpoints" / "model_100000_steps.zip")
+    (run / "checkpoints" / "model_7_steps.zip").write_bytes(b"no config beside it: not a candidate")
+    assert [p.relative_to(run).as_posix() for p in checkpoint_candidates(run)] == [
+        "model.zip", "checkpoints/model_50000_steps.zip", "checkpoints/model_100000_steps.zip"
+    ]  # fmt: skip
+    kw = scenarios.get("saturated").env_kwargs()
+    chosen, means = select_checkpoint(run, kw, tmp_path / "cache", episodes=3)
+    want = {k: evaluate_batched(kw, bundle.load_agent(run / k), 3, VALIDATION_SEED)[0]["mean_return"] for k in means}
+    assert means == pytest.approx(want, rel=1e-12)
+    assert chosen == run / max(want, key=want.get)
+    assert means["model.zip"] == means["checkpoints/model_100000_steps.zip"]  # a tie: the final model is kept
+    if chosen.name == "model_100000_steps.zip":
+        pytest.fail("a tie must go to the earlier candidate")
+    monkeypatch.setattr(bundle, "load_agent", lambda *a: pytest.fail("validation evaluated again"))
+    assert select_checkpoint(run, kw, tmp_path / "cache", episodes=3) == (chosen, means)
