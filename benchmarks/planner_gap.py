@@ -10,13 +10,13 @@ Rows, per scenario:
 - every policy of each ``--sweep`` summary (``summary.json`` of ``sweep.py``, or its folder): the paper's laws,
   MPPI and the trained policies (over the sweep's training seeds).  A label found in several summaries (the laws,
   MPPI) is taken from the first one that has it.
-- each ``--runs LABEL=GLOB``: the ``train.py`` run folders matching GLOB (``{scenario}`` is replaced by the
-  scenario's name), one training seed each, e.g. the distilled policies of ``distill.py`` and their fine-tuned
-  continuations.  Each run's final ``model.zip`` (loaded as data) flies the sweeps' held-out episodes; the
-  per-episode values are cached in ``--work`` (keyed by the digests of the model, config and statistics files).
-  With ``--select-checkpoint`` each run flies instead the one of its saved models (final, EvalCallback's best,
-  ``checkpoints/``) with the best mean return on the validation episodes (seeds 50000-50049), as the shipped
-  agents are chosen (``edt_lab.sweep.evaluate.select_checkpoint``).
+- each ``--runs LABEL=GLOB``: the ``train.py`` run folders (or shipped bundles, ``models/NAME.zip``) matching GLOB
+  (``{scenario}`` is replaced by the scenario's name), one training seed each, e.g. the distilled policies of
+  ``distill.py`` and their fine-tuned continuations. Each run's final ``model.zip`` (loaded as data) flies the
+  sweeps' held-out episodes; the per-episode values are cached in ``--work`` (keyed by the digests of the model,
+  config and statistics files). With ``--select-checkpoint`` each run flies instead the one of its saved models
+  (final, EvalCallback's best, ``checkpoints/``) with the best mean return on the validation episodes (seeds
+  50000-50049), as the shipped agents are chosen (``edt_lab.sweep.evaluate.select_checkpoint``).
 - the trajectory-optimisation reference (``benchmarks/trajopt_reference.py``'s JSON): return only, on its
   episodes, which must be MPPI's.
 
@@ -125,29 +125,31 @@ def _row_from_runs(
     work: Path,
     select: bool = False,
 ) -> dict[str, Any]:
-    from edt_lab.agents.bundle import load_agent
+    from edt_lab.agents.bundle import config_path, load_agent
 
-    folders = sorted(Path(f) for f in glob.glob(pattern.replace("{scenario}", scenario)))
-    folders = [f for f in folders if (f / "model.zip").is_file()]
+    matches = sorted(Path(f) for f in glob.glob(pattern.replace("{scenario}", scenario)))
+    # a run folder (its final model.zip, or with select its best saved model) or a bundle file (models/NAME.zip)
+    folders = [f for f in matches if (f / "model.zip").is_file() or (f.suffix == ".zip" and f.is_file())]
     if not folders:
-        raise GapError(f"--runs {label}={pattern}: no run folder with a model.zip for {scenario!r}")
+        raise GapError(f"--runs {label}={pattern}: no run folder with a model.zip or bundle .zip for {scenario!r}")
     env_kwargs = scenarios.get(scenario).env_kwargs()
     per_seed: dict[str, list[list[float]]] = {m: [] for m in METRICS}
     walls, steps, labels, configs, chosen = [], [], [], [], {}
     for folder in folders:
-        config = _run_config(folder)
+        bundle = folder.suffix == ".zip"
+        model = folder if bundle else folder / "model.zip"
+        config = _run_config(folder) if not bundle else json.loads(config_path(model).read_text())
         if config.get("scenario") != scenario:
             raise GapError(f"run {str(folder)!r} was trained on {config.get('scenario')!r}, not {scenario!r}")
         configs.append(config)
         where = work / scenario / label.replace("/", "_")
-        model = folder / "model.zip"
-        if select:  # the saved model of the best validation return (seeds 50000-, not the held-out ones)
+        if select and not bundle:  # the saved model of the best validation return (seeds 50000-, not held out)
             model, means = select_checkpoint(
                 folder, env_kwargs, where / f"{folder.parent.name}-{folder.name}-validation"
             )
             chosen[str(folder)] = {"model": str(model), "validation_mean_returns": means}
         key = {**eval_key(env_kwargs, episodes, test_seed=seed), **model_inputs(model)}
-        cache = where / f"{folder.parent.name}-{folder.name}-{model.stem}.json"
+        cache = where / f"{folder.parent.name}-{folder.stem}-{model.stem}.json"
         values = evaluate_cached(cache, key, lambda m=model: load_agent(m), env_kwargs, episodes, seed)
         for m in METRICS:
             per_seed[m].append(values[m])

@@ -134,3 +134,24 @@ def test_existing_output_is_not_replaced_and_the_error_is_one_line(tmp_path):
     )  # fmt: skip
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "--overwrite" in proc.stderr
     assert (tmp_path / "gap.json").read_text() == "someone's results"
+
+
+def test_runs_rows_fly_the_held_out_episodes_of_the_sweeps(tmp_path):
+    """--runs: a bundle (or run folder) per training seed, flown on the summaries' held-out episodes, cached."""
+    from edt_gym import scenarios
+    from edt_lab.agents.bundle import load_agent
+    from edt_lab.evaluation import evaluate_batched
+
+    p = _files(tmp_path)
+    argv = [*_argv(p, tmp_path / "gap.json"), "--runs", "shipped SAC=models/sac-saturated.zip"]
+    argv += ["--work", str(tmp_path / "work")]
+    assert planner_gap.main(argv) == 0
+    row = json.loads((tmp_path / "gap.json").read_text())["results"]["saturated"]["rows"]["shipped SAC"]
+    _, results = evaluate_batched(
+        scenarios.get("saturated").env_kwargs(), load_agent(ROOT / "models/sac-saturated.zip"), N, 90000
+    )
+    returns = [r.ret for r in results]
+    assert row["seeds"] == 1 and row["all"]["return"]["mean"] == pytest.approx(np.mean(returns), rel=1e-12)
+    assert row["same"]["return"]["mean"] == pytest.approx(np.mean(returns[:SAME]), rel=1e-12)
+    assert row["algo"] == "sac" and row["decision"]["median_us"] == 90.0  # matched by algorithm, base, network
+    assert len(list((tmp_path / "work").rglob("*.json"))) == 1  # its held-out evaluation, cached
