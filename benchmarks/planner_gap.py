@@ -124,23 +124,28 @@ def _row_from_runs(
     n_same: int | None,
     work: Path,
     select: bool = False,
-) -> dict[str, Any]:
+) -> dict[str, Any] | None:
+    """The row of the runs or bundles of ``scenario`` that ``pattern`` matches (None if it matches none)."""
     from edt_lab.agents.bundle import config_path, load_agent
 
     matches = sorted(Path(f) for f in glob.glob(pattern.replace("{scenario}", scenario)))
-    # a run folder (its final model.zip, or with select its best saved model) or a bundle file (models/NAME.zip)
-    folders = [f for f in matches if (f / "model.zip").is_file() or (f.suffix == ".zip" and f.is_file())]
-    if not folders:
-        raise GapError(f"--runs {label}={pattern}: no run folder with a model.zip or bundle .zip for {scenario!r}")
+    # a run folder (its final model.zip, or with select its best saved model) or a bundle file (models/NAME.zip),
+    # of this scenario (a pattern may match other scenarios' runs too: they are not this row's)
+    found: list[tuple[Path, Path, dict[str, Any]]] = []
+    for f in matches:
+        if (f / "model.zip").is_file():
+            found.append((f, f / "model.zip", _run_config(f)))
+        elif f.suffix == ".zip" and f.is_file() and config_path(f).is_file():
+            found.append((f, f, json.loads(config_path(f).read_text())))
+    found = [(f, m, c) for f, m, c in found if c.get("scenario") == scenario]
+    if not found:
+        return None
     env_kwargs = scenarios.get(scenario).env_kwargs()
     per_seed: dict[str, list[list[float]]] = {m: [] for m in METRICS}
     walls, steps, labels, configs, chosen = [], [], [], [], {}
-    for folder in folders:
+    folders = [f for f, _, _ in found]
+    for folder, model, config in found:
         bundle = folder.suffix == ".zip"
-        model = folder if bundle else folder / "model.zip"
-        config = _run_config(folder) if not bundle else json.loads(config_path(model).read_text())
-        if config.get("scenario") != scenario:
-            raise GapError(f"run {str(folder)!r} was trained on {config.get('scenario')!r}, not {scenario!r}")
         configs.append(config)
         where = work / scenario / label.replace("/", "_")
         if select and not bundle:  # the saved model of the best validation return (seeds 50000-, not held out)
@@ -200,6 +205,7 @@ def build(args) -> dict[str, Any]:
     trajopt = json.loads(args.trajopt.read_text()) if args.trajopt else None
     cost_data = json.loads(args.decision_cost.read_text()) if args.decision_cost else None
     out: dict[str, Any] = {}
+    matched: set[str] = set()
     for scenario in args.scenario:
         task = scenarios.get(scenario).task
         law = paper_law_name(task)
@@ -213,9 +219,12 @@ def build(args) -> dict[str, Any]:
         n_same = rows["mppi"]["episodes"]
         for spec in args.runs:
             label, pattern = spec
-            rows[label] = _row_from_runs(
+            row = _row_from_runs(
                 label, pattern, scenario, last - first + 1, first, n_same, args.work, args.select_checkpoint
             )
+            if row is not None:
+                rows[label] = row
+                matched.add(label)
         share_ref = None
         if trajopt is not None:
             ref = trajopt["results"].get(scenario)
@@ -253,6 +262,9 @@ def build(args) -> dict[str, Any]:
             )
             row["decision"] = _cost(row, costs)
         out[scenario] = {"task": task, "mppi_episodes": n_same, "held_out": [first, last], "rows": rows}
+    for label, pattern in args.runs:
+        if label not in matched:
+            raise GapError(f"--runs {label}={pattern}: no run folder or bundle of any --scenario matches")
     return out
 
 

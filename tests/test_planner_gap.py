@@ -155,3 +155,12 @@ def test_runs_rows_fly_the_held_out_episodes_of_the_sweeps(tmp_path):
     assert row["same"]["return"]["mean"] == pytest.approx(np.mean(returns[:SAME]), rel=1e-12)
     assert row["algo"] == "sac" and row["decision"]["median_us"] == 90.0  # matched by algorithm, base, network
     assert len(list((tmp_path / "work").rglob("*.json"))) == 1  # its held-out evaluation, cached
+
+
+def test_runs_of_other_scenarios_are_not_a_row_and_a_pattern_matching_none_is_refused(tmp_path, capsys):
+    p = _files(tmp_path)
+    argv = [*_argv(p, tmp_path / "gap.json"), "--runs", "elsewhere=models/ppo-realistic.zip"]
+    with pytest.raises(SystemExit) as e:
+        planner_gap.main([*argv, "--work", str(tmp_path / "work")])
+    assert e.value.code == 2 and "elsewhere=models/ppo-realistic.zip: no run folder" in capsys.readouterr().err
+    assert not (tmp_path / "gap.json").exists()
