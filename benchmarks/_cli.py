@@ -19,6 +19,7 @@ import datetime as dt
 import json
 import os
 import platform
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -152,7 +153,7 @@ def write_timed_json(
     """
     meta = {
         **settings,
-        "command": " ".join(["python", script, *(argv if argv is not None else sys.argv[1:])]),
+        "command": shlex.join(["python", script, *(argv if argv is not None else sys.argv[1:])]),  # rerunnable
         "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
         "wall_clock_s": time.perf_counter() - start,

@@ -23,7 +23,8 @@ Rows, per scenario:
 Columns: on MPPI's episodes (the first n of the held-out ones, like for like for every row) IQM [95 % CI] of the
 return and final error, success rate, and the share of the way from the paper law to the reference
 ((R - R_law) / (R_ref - R_law) of the means); on all held-out episodes the same three; then the training cost
-(wall time and env-steps per run, planner labels for distilled policies) and the cost of one decision (µs, and
+(wall time and env-steps per run, planner labels for distilled policies; their env-steps count the planner's
+rollouts, their wall time is not recorded in the run and shows as "—") and the cost of one decision (µs, and
 as a fraction of MPPI's, from ``benchmarks/decision_cost.py``'s JSON of one run, matched by algorithm, residual
 base and network).  IQM: the 25 % trimmed mean over episodes x seeds; CIs: percentile bootstrap stratified by
 training seed (``edt_lab.sweep.stats``).  The paper law's returns on the reference's episodes must equal the
@@ -158,8 +159,9 @@ def _row_from_runs(
         values = evaluate_cached(cache, key, lambda m=model: load_agent(m), env_kwargs, episodes, seed)
         for m in METRICS:
             per_seed[m].append(values[m])
-        walls.append(float(config.get("wall_time_s") or 0.0))
         distilled = _distilled(config)
+        # a distilled run's model.json times its export (the critic warm-up) only, not the labelling rounds
+        walls.append(None if distilled else float(config.get("wall_time_s") or 0.0))
         planner_steps = distilled["planner_env_steps"] if distilled else 0
         steps.append(int(config.get("timesteps_done") or config.get("timesteps") or 0) + planner_steps)
         labels.append(distilled["labels"] if distilled else 0)
@@ -172,7 +174,7 @@ def _row_from_runs(
         "episodes": episodes,
         "all": {m: aggregate(per_seed[m], **BOOT) for m in SAME},
         "same": {m: aggregate([v[:n_same] for v in per_seed[m]], **BOOT) for m in SAME} if n_same else None,
-        "train_wall_time_s": statistics.fmean(walls),
+        "train_wall_time_s": None if None in walls else statistics.fmean(walls),
         "env_steps": statistics.fmean(steps),
         "planner_labels": statistics.fmean(labels) if any(labels) else None,
         "algo": configs[0]["algo"],
