@@ -75,7 +75,13 @@ def test_shipped_pure_rl_agent_loads_and_acts():
 
 @pytest.mark.parametrize(
     ("name", "algo"),
-    [("residual-decoupling-saturated", "PPO"), ("residual-decoupling-noisy", "PPO"), ("sac-saturated", "SAC")],
+    [
+        ("residual-decoupling-saturated", "PPO"),
+        ("residual-decoupling-noisy", "PPO"),
+        ("sac-saturated", "SAC"),
+        ("dagger-track-saturated", "PPO"),
+        ("dagger-ppo-saturated", "PPO"),
+    ],
 )
 def test_data_loader_acts_exactly_like_sb3_load(name, algo):
     # SB3's full load (it unpickles) is used here only on the trusted shipped file, as the reference
@@ -169,3 +175,65 @@ def test_out_of_plane_agent_beats_every_law_on_return_and_final_error(model):
     ours, _ = evaluate_batched({"config": spec.config}, agent, EPISODES, HELD_OUT_SEED)
     assert ours["mean_return"] > max(s["mean_return"] for s in laws.values())
     assert ours["mean_final_error"] < min(s["mean_final_error"] for s in laws.values())
+
+
+#: Issue 18: MPPI (registry defaults) on its held-out episodes -- the first 20 -- as the sweeps recorded it (it
+#: costs ~15 ms per decision, minutes per scenario: too slow to rerun here; the sweeps' laws are rerun below).
+PLANNER_SUMMARIES = {
+    "saturated": "sweep-sac-saturated-summary.json",
+    "track-saturated": "sweep-track-baselines-summary.json",
+}
+
+
+def _on_the_planners_episodes(scenario: str, policy) -> dict[str, float]:
+    from edt_lab.sweep.stats import iqm
+
+    summary = json.loads((MODELS.parent / "docs" / "results" / PLANNER_SUMMARIES[scenario]).read_text())
+    mppi = summary["scenarios"][scenario]["policies"]["mppi"]
+    assert summary["config"]["mppi"] == {"episodes": 20, "options": {}} and mppi["episodes"] == 20
+    assert summary["config"]["test_seeds"][0] == HELD_OUT_SEED
+    _, results = evaluate_batched(scenarios.get(scenario).env_kwargs(), policy, 20, HELD_OUT_SEED)
+    ours = {
+        "return": iqm([r.ret for r in results]),
+        "final_error": iqm([r.final_error for r in results]),
+        "success": float(np.mean([r.success for r in results])),
+    }
+    bar = {m: mppi["metrics"][m]["iqm" if m != "success" else "mean"] for m in ours}
+    return ours, bar
+
+
+@pytest.mark.parametrize("scenario", list(PLANNER_SUMMARIES))
+def test_the_recorded_planner_episodes_are_these_episodes(scenario):
+    """The recorded summary's paper law on MPPI's episodes equals the law flown here: the same episodes."""
+    from baselines.registry import paper_law_name
+
+    spec = scenarios.get(scenario)
+    ours, _ = _on_the_planners_episodes(scenario, make_policy(paper_law_name(spec.task), spec.config))
+    summary = json.loads((MODELS.parent / "docs" / "results" / PLANNER_SUMMARIES[scenario]).read_text())
+    law = summary["scenarios"][scenario]["policies"][paper_law_name(spec.task)]["on_mppi_episodes"]["metrics"]
+    assert ours["return"] == pytest.approx(law["return"]["iqm"], rel=1e-9)
+
+
+#: Where each shipped DAgger student is at least MPPI on MPPI's 20 episodes (return IQM at least, final-error IQM
+#: at most, success rate at least); the criteria not listed it misses (docs/results.md: by 0.2 % of the final
+#: error and one episode in 20 on saturated, by 6 % of the return on track-saturated).
+REACHED = {"saturated": ("return",), "track-saturated": ("final_error", "success")}
+RESIDUAL_PPO = {
+    "saturated": "residual-decoupling-saturated.zip",
+    "track-saturated": "residual-model-following-track-saturated.zip",
+}
+
+
+@pytest.mark.parametrize("scenario", list(PLANNER_SUMMARIES))
+def test_distilled_agents_against_the_planner_on_its_episodes(scenario):
+    """The shipped DAgger students of MPPI on MPPI's 20 held-out episodes (issue 18): better than the shipped
+    residual PPO on return, and at least MPPI on the criteria of :data:`REACHED` -- not on all three, the issue's
+    bar; this test asserts what holds."""
+    agent = load_agent(MODELS / f"dagger-{scenario}.zip")
+    assert agent.config["scenario"] == scenario and agent.config["distilled"]["planner"] == "mppi"
+    assert agent.config["seed"] in (0, 1, 2) and "50000-50049" in agent.config["selection"]
+    ours, mppi = _on_the_planners_episodes(scenario, agent)
+    residual, _ = _on_the_planners_episodes(scenario, load_agent(MODELS / RESIDUAL_PPO[scenario]))
+    assert ours["return"] > residual["return"]
+    for m in REACHED[scenario]:
+        assert (ours[m] <= mppi[m]) if m == "final_error" else (ours[m] >= mppi[m]), (m, ours[m], mppi[m])
