@@ -772,7 +772,8 @@ class TrainedAgent:
         per-call overhead (re-setting eval mode, the input checks), the same forward pass and post-processing.
 
         The same actions as ``self.model.predict(model_obs, deterministic)``, bit for bit (a test compares them);
-        a decision costs about a third of SB3's (``benchmarks/decision_cost.py``).
+        a decision costs 0.6-0.7 of SB3's ``predict`` (96 vs 141 µs for a 64 x 64 PPO network, 125 vs 210 µs for
+        SAC's 256 x 256, one thread; docs/speed.md).
         """
         import torch as th
         from gymnasium import spaces
