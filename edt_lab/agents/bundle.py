@@ -779,8 +779,8 @@ class TrainedAgent:
         from gymnasium import spaces
 
         policy = self.model
-        if not isinstance(policy.action_space, spaces.Box):  # not a shipped kind: SB3's own path
-            return policy.predict(model_obs, deterministic=deterministic)[0]
+        if not hasattr(policy, "_predict") or not isinstance(getattr(policy, "action_space", None), spaces.Box):
+            return policy.predict(model_obs, deterministic=deterministic)[0]  # not an SB3 Box policy: its own path
         shape = policy.observation_space.shape
         if model_obs.shape[-len(shape) :] != shape or model_obs.ndim > len(shape) + 1:
             raise ValueError(f"observation must have shape {shape} or (n, *{shape}), got {model_obs.shape}")
