@@ -36,7 +36,7 @@ __all__ = [
     "SummaryAccumulator",
     "angle_errors",
     "episode_metrics",
-    "roll_error",
+    "error_norms",
     "settling_time",
     "summarise",
 ]
@@ -69,11 +69,12 @@ def angle_errors(task: str, x: np.ndarray, xm: np.ndarray | None) -> np.ndarray:
     return pitch
 
 
-def roll_error(x: np.ndarray) -> np.ndarray | None:
-    """The norm (N,) of the wrapped rolls phi1, phi2 of out-of-plane states (N, 12), rad; None for planar states."""
-    if x.shape[-1] != N_STATE3D:
-        return None
-    return np.linalg.norm(wrap_angle(x[:, PHI1 : PHI2 + 1]), axis=-1)
+def error_norms(task: str, x: np.ndarray, xm: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """The angle error (N,) of :func:`angle_errors` (rad) and, for out-of-plane states (N, 12), its rolls' part:
+    the norm (N,) of the wrapped phi1, phi2 (None for planar states), from one evaluation of the errors."""
+    errors = angle_errors(task, x, xm)
+    roll = np.linalg.norm(errors[:, 2:], axis=-1) if errors.shape[-1] > 2 else None
+    return np.linalg.norm(errors, axis=-1), roll
 
 
 def settling_time(t: np.ndarray, err: np.ndarray, tol: float = SETTLE_TOL) -> float:
@@ -115,8 +116,7 @@ def episode_metrics(
     task: str, dt: float, ret: float, terminated: bool, t: np.ndarray, x: np.ndarray, xm: np.ndarray, u: np.ndarray
 ) -> EpisodeMetrics:
     """The metrics of one recorded episode (arrays as in :class:`EpisodeMetrics`; ``dt`` in s)."""
-    err = np.linalg.norm(angle_errors(task, x, xm), axis=-1)
-    roll = roll_error(x)
+    err, roll = error_norms(task, x, xm)
     return EpisodeMetrics(
         ret=float(ret),
         final_error=float(err[-1]),

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from edt_lab.evaluation.metrics import SETTLE_TOL, EpisodeMetrics, SummaryAccumulator, angle_errors, roll_error
+from edt_lab.evaluation.metrics import SETTLE_TOL, EpisodeMetrics, SummaryAccumulator, error_norms
 
 __all__ = ["DEFAULT_CHUNK", "MAX_EPISODES", "StepMetrics", "evaluate_batched", "evaluate_policy_metrics", "run_episode"]
 
@@ -43,18 +43,17 @@ class StepMetrics:
         self.has_power = False  # the env reports supply powers (a circuit, docs/model.md E2)
         self.terminated = np.zeros(n, dtype=bool)
         self.done = np.zeros(n, dtype=bool)
-        self.err = self._error(x0, xm0)
-        roll = roll_error(np.asarray(x0))
-        self.roll = None if roll is None else roll  # the rolls' norm at the latest step (out-of-plane plant)
+        # the angle error and (out-of-plane plant; else None) its rolls' part at the latest step, rad
+        self.err, self.roll = self._errors(x0, xm0)
         self.settle = np.where(self.err > SETTLE_TOL, np.nan, np.asarray(t0, dtype=np.float64))
 
-    def _error(self, x: np.ndarray, xm: np.ndarray | None) -> np.ndarray:
-        return np.linalg.norm(angle_errors(self.task, np.asarray(x), None if xm is None else np.asarray(xm)), axis=-1)
+    def _errors(self, x: np.ndarray, xm: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        return error_norms(self.task, np.asarray(x), None if xm is None else np.asarray(xm))
 
     def update(self, reward, terminated, truncated, t, x, xm, u, power=None) -> None:
         """Record one step of every episode not yet done (arrays with n rows; ``power`` (n, 2) W or None)."""
         live = ~self.done
-        err = self._error(x, xm)
+        err, roll = self._errors(x, xm)
         self.ret[live] += np.asarray(reward, dtype=np.float64)[live]
         u = np.asarray(u, dtype=np.float64)
         self.peak[live] = np.maximum(self.peak[live], np.abs(u[live]).max(axis=-1))
@@ -64,7 +63,7 @@ class StepMetrics:
             self.energy[live] += np.maximum(np.asarray(power, dtype=np.float64)[live], 0.0).sum(axis=-1)
         self.err[live] = err[live]
         if self.roll is not None:
-            self.roll[live] = roll_error(np.asarray(x))[live]
+            self.roll[live] = roll[live]
         above = live & (err > SETTLE_TOL)
         self.settle[above] = np.nan
         enter = live & ~above & np.isnan(self.settle)
