@@ -95,24 +95,27 @@ def _row_from_sweep(label: str, p: dict[str, Any], summary: dict[str, Any], scen
     return row
 
 
-def _run_config(folder: Path) -> dict[str, Any]:
+def _model_config(model: Path) -> dict[str, Any]:
+    """The config beside ``model`` (``NAME.zip`` -> ``NAME.json``): a run's final model, a checkpoint, a bundle."""
+    from edt_lab.agents.bundle import config_path
+
     try:
-        return json.loads((folder / "model.json").read_text())
+        return json.loads(config_path(model).read_text())
     except (OSError, ValueError) as e:
-        raise GapError(f"run {str(folder)!r} has no readable model.json ({e})") from None
+        raise GapError(f"model {str(model)!r} has no readable config ({e})") from None
 
 
 def _distilled(config: dict[str, Any]) -> dict[str, Any] | None:
-    """The ``distilled`` entry of a run, or of the run it was resumed from (a fine-tuned distilled policy)."""
-    seen = 0
-    while config is not None and seen < 8:
+    """The ``distilled`` entry of a run, or of the model it was resumed from (a fine-tuned distilled policy)."""
+    from edt_lab.agents.bundle import config_path
+
+    for _ in range(8):  # a chain of resumed runs, bounded
         if config.get("distilled"):
             return config["distilled"]
         origin = config.get("resumed_from")
-        if not origin:
+        if not origin or not config_path(Path(origin)).is_file():
             return None
-        config = _run_config(Path(origin).parent) if (Path(origin).parent / "model.json").is_file() else None
-        seen += 1
+        config = _model_config(Path(origin))
     return None
 
 
@@ -134,10 +137,10 @@ def _row_from_runs(
     # of this scenario (a pattern may match other scenarios' runs too: they are not this row's)
     found: list[tuple[Path, Path, dict[str, Any]]] = []
     for f in matches:
-        if (f / "model.zip").is_file():
-            found.append((f, f / "model.zip", _run_config(f)))
+        if (f / "model.zip").is_file():  # a run folder: its config must be there
+            found.append((f, f / "model.zip", _model_config(f / "model.zip")))
         elif f.suffix == ".zip" and f.is_file() and config_path(f).is_file():
-            found.append((f, f, json.loads(config_path(f).read_text())))
+            found.append((f, f, _model_config(f)))
     found = [(f, m, c) for f, m, c in found if c.get("scenario") == scenario]
     if not found:
         return None
@@ -145,10 +148,10 @@ def _row_from_runs(
     per_seed: dict[str, list[list[float]]] = {m: [] for m in METRICS}
     walls, steps, labels, configs, chosen = [], [], [], [], {}
     folders = [f for f, _, _ in found]
+    where = work / scenario / label.replace("/", "_")
     for folder, model, config in found:
         bundle = folder.suffix == ".zip"
         configs.append(config)
-        where = work / scenario / label.replace("/", "_")
         if select and not bundle:  # the saved model of the best validation return (seeds 50000-, not held out)
             model, means = select_checkpoint(
                 folder, env_kwargs, where / f"{folder.parent.name}-{folder.name}-validation"
