@@ -9,20 +9,24 @@ is imported, removes the package's cached machine code whenever the sources
 (or numba's version) change.  A read-only install is left alone: numba then
 caches elsewhere, and an install rewrites every source file anyway.
 
-The first use compiles the kernels (a minute or two; numba then caches the machine code), which
-would look like a hang.  :class:`CompileNotice`, installed when the package is imported, says so on
-stderr when numba is about to compile one of the package's functions -- a cache miss: numba emits
-its ``"numba:compile"`` event only then, never for code loaded from the cache:
+The first use compiles the kernels (about a minute on 2 cores for the planar plant, several more for
+the out-of-plane one; numba then caches the machine code), which would look like a hang.
+:class:`CompileNotice`, installed when the package is imported, says so on stderr when numba compiles
+one of the package's functions -- a cache miss: numba emits its ``"numba:compile"`` event only then,
+never for code loaded from the cache:
 
-    edt-gym: compiling the numba kernels (first run only, ~1 min on 2 cores; cached afterwards) ...
+    edt-gym: compiling the numba kernels once (about 1 min on 2 cores; 3-6 min more for the out-of-plane plant) ...
     edt-gym:   kernel.affine_batch: 3.2 s
     edt-gym:   transition._rows_transition.transition_rows and 9 functions it calls: 20.8 s
     ...
     edt-gym: compiled 20 functions in 49.1 s; later runs load them from numba's cache
 
-On a terminal a transient spinner shows the function being compiled.  It speaks when
-``EDT_GYM_COMPILE_NOTICE`` is ``1`` (always, e.g. in CI logs), not when it is ``0``, and when it is unset
-only if stderr is a terminal, so that library use with captured or piped stderr stays silent.
+Each function is listed once (a second signature of it adds to the totals, not a line).  On a
+terminal it speaks at once, with a transient spinner showing the function being compiled; on any other
+stream (a log file, a pipe, a CI log) it speaks once a single compile has run for
+:data:`NOTICE_DELAY_S` seconds, and from then on for the rest of the process, so that short compiles
+in library use stay silent and a long one never looks like a hang.  ``EDT_GYM_COMPILE_NOTICE=1`` makes it
+speak at once on any stream, ``0`` silences it.
 """
 
 from __future__ import annotations
@@ -90,23 +94,39 @@ def drop_stale_caches(package_dir: Path, names: Iterable[str] = COMPILED_MODULES
 
 
 # ------------------------------------------------------------------ first-use notice
-#: Environment variable of the notice: "1" always, "0" never, unset (or "auto"): when stderr is a terminal.
+#: Environment variable of the notice: "1" at once on any stream, "0" never, unset (or "auto"): at once on a
+#: terminal, else once a compile has run for :data:`NOTICE_DELAY_S` seconds.
 NOTICE_ENV = "EDT_GYM_COMPILE_NOTICE"
-NOTICE_HEADER = "edt-gym: compiling the numba kernels (first run only, ~1 min on 2 cores; cached afterwards) ..."
+#: The one estimate of the first use's compile, from ``benchmarks/cold_start.py`` on the 2-core machines
+#: (docs/speed.md, "Cold start"): the planar kernels 30-75 s, the out-of-plane ones 3-6 min more.
+NOTICE_HEADER = (
+    "edt-gym: compiling the numba kernels once (about 1 min on 2 cores; 3-6 min more for the out-of-plane plant) ..."
+)
+#: Seconds one compile runs before the notice speaks on a stream that is not a terminal (default setting).
+NOTICE_DELAY_S = 3.0
+
+
+def notice_mode(stream: TextIO | None = None) -> str:
+    """When the compile notice speaks: ``"now"``, ``"late"`` (after :data:`NOTICE_DELAY_S`) or ``"never"``.
+
+    ``EDT_GYM_COMPILE_NOTICE`` 1 (``"now"``) or 0 (``"never"``); unset or ``auto``: ``"now"`` if ``stream``
+    (default ``sys.stderr``) is a terminal, else ``"late"``.
+    """
+    value = os.environ.get(NOTICE_ENV, "").strip().lower()
+    if value in ("1", "true", "yes", "always"):
+        return "now"
+    if value in ("0", "false", "no", "never"):
+        return "never"
+    stream = sys.stderr if stream is None else stream
+    try:
+        return "now" if stream.isatty() else "late"
+    except (AttributeError, ValueError):  # no isatty, or a closed stream
+        return "late"
 
 
 def notice_enabled(stream: TextIO | None = None) -> bool:
-    """Whether the compile notice speaks: ``EDT_GYM_COMPILE_NOTICE`` 1/0, else if ``stream`` (stderr) is a terminal."""
-    value = os.environ.get(NOTICE_ENV, "").strip().lower()
-    if value in ("1", "true", "yes", "always"):
-        return True
-    if value in ("0", "false", "no", "never"):
-        return False
-    stream = sys.stderr if stream is None else stream
-    try:
-        return bool(stream.isatty())
-    except (AttributeError, ValueError):  # no isatty, or a closed stream
-        return False
+    """Whether the compile notice speaks at once (a terminal, or ``EDT_GYM_COMPILE_NOTICE=1``)."""
+    return notice_mode(stream) == "now"
 
 
 def _short_name(py_func: Any) -> str:
@@ -115,22 +135,37 @@ def _short_name(py_func: Any) -> str:
     return f"{module}.{py_func.__qualname__.replace('.<locals>', '')}"
 
 
+class _Compile:
+    """One outermost compile in progress: its function's name, start time, count of functions, and whether it speaks."""
+
+    __slots__ = ("count", "name", "speaks", "t0", "timer")
+
+    def __init__(self, name: str, speaks: bool) -> None:
+        self.name, self.speaks, self.count, self.t0 = name, speaks, 0, time.perf_counter()
+        self.timer: threading.Timer | None = None
+
+
 class CompileNotice(_event.Listener):
     """Listener of numba's ``"numba:compile"`` events that reports compiles of the package's functions on stderr.
 
     numba broadcasts the event only when it compiles (a cache miss), nested for the callees an outer
-    compile needs.  For each outermost compile of a function of ``package`` the notice prints, if
-    :func:`notice_enabled`: the header (once per process), a transient spinner on a terminal, and a line
-    with the function, the number of the package's functions compiled with it and the wall time (s);
-    at exit a done line with the totals.  ``stream``: where to write (default: ``sys.stderr`` at the time).
+    compile needs.  For each outermost compile of a function of ``package`` the notice prints, when it
+    speaks (:func:`notice_mode`): the header (once per process), a transient spinner on a terminal, and a
+    line with the function, the number of the package's functions compiled with it and the wall time (s),
+    once per function; at exit a done line with the totals.  On a stream that is not a terminal it starts
+    speaking when one compile has run ``delay`` seconds (default :data:`NOTICE_DELAY_S`), and then keeps
+    speaking.  ``stream``: where to write (default: ``sys.stderr`` at the time).
     """
 
-    def __init__(self, package: str = "edt_gym", stream: TextIO | None = None) -> None:
+    def __init__(self, package: str = "edt_gym", stream: TextIO | None = None, delay: float | None = None) -> None:
         self.package = package
         self.stream = stream
+        self.delay = NOTICE_DELAY_S if delay is None else float(delay)
         self.announced = False
         self.compiled = 0  # functions of the package compiled while the notice spoke
         self.seconds = 0.0  # wall time of the outermost compiles while the notice spoke
+        self.listed: set[str] = set()  # the functions with a line already
+        self._lock = threading.Lock()
         self._local = threading.local()
 
     def _ours(self, event: _event.Event) -> bool:
@@ -138,12 +173,28 @@ class CompileNotice(_event.Listener):
         module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
         return module == self.package or module.startswith(self.package + ".")
 
+    def _stream(self) -> TextIO:
+        return sys.stderr if self.stream is None else self.stream
+
     def _write(self, line: str) -> None:
-        stream = sys.stderr if self.stream is None else self.stream
         try:
-            print(line, file=stream, flush=True)
+            print(line, file=self._stream(), flush=True)
         except (OSError, ValueError):  # a closed or broken stream: stay silent
             pass
+
+    def _announce(self) -> None:
+        """The header, once per process (and the done line registered for the exit)."""
+        with self._lock:
+            if self.announced:
+                return
+            self.announced = True
+        self._write(NOTICE_HEADER)
+        atexit.register(self._done)
+
+    def _speak_late(self, compile_: _Compile) -> None:
+        """The timer of a long compile on a non-terminal stream: the header now, the compile's line when it ends."""
+        self._announce()
+        compile_.speaks = True
 
     def on_start(self, event: _event.Event) -> None:
         if not self._ours(event):
@@ -155,16 +206,18 @@ class CompileNotice(_event.Listener):
             if getattr(local, "progress", None) is not None:
                 local.progress.update(local.task, description=f"edt-gym: compiling {name}")
             return
-        stream = sys.stderr if self.stream is None else self.stream
-        local.active = notice_enabled(stream)
-        if not local.active:
-            return
-        if not self.announced:
-            self.announced = True
-            self._write(NOTICE_HEADER)
-            atexit.register(self._done)
-        local.entry, local.count, local.t0 = name, 0, time.perf_counter()
+        stream = self._stream()
+        mode = notice_mode(stream)
+        local.compile = current = _Compile(name, speaks=mode != "never" and (mode == "now" or self.announced))
         local.progress = None
+        if mode == "never":
+            return
+        if not current.speaks:  # a non-terminal stream, nothing said yet: speak only if this compile is long
+            current.timer = threading.Timer(self.delay, self._speak_late, args=(current,))
+            current.timer.daemon = True
+            current.timer.start()
+            return
+        self._announce()
         if getattr(stream, "isatty", lambda: False)():
             try:
                 from rich.console import Console
@@ -184,23 +237,32 @@ class CompileNotice(_event.Listener):
             return
         local = self._local
         local.depth = max(0, getattr(local, "depth", 1) - 1)
-        if not getattr(local, "active", False):
+        current: _Compile | None = getattr(local, "compile", None)
+        if current is None:
             return
         # (numba 0.68's Event.is_failed is inverted: read the exception details it carries)
         if getattr(event, "_exc_details", None) is None:  # a compile that succeeded
-            local.count += 1
+            current.count += 1
         if local.depth:
             return
-        dt = time.perf_counter() - local.t0
+        local.compile = None
+        if current.timer is not None:
+            current.timer.cancel()
+            current.timer.join()  # (a timer that fired has set current.speaks before this returns)
         if local.progress is not None:
             local.progress.stop()
             local.progress = None
-        self.compiled += local.count
+        if not current.speaks:
+            return
+        dt = time.perf_counter() - current.t0
+        self.compiled += current.count
         self.seconds += dt
-        n = local.count - 1
+        if current.name in self.listed:  # another signature of a function listed already: the totals only
+            return
+        self.listed.add(current.name)
+        n = current.count - 1
         others = f" and {n} function{'s' if n > 1 else ''} it calls" if n else ""
-        self._write(f"edt-gym:   {local.entry}{others}: {dt:.1f} s")
-        local.active = False
+        self._write(f"edt-gym:   {current.name}{others}: {dt:.1f} s")
 
     def _done(self) -> None:
         if self.compiled:

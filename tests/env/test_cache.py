@@ -96,27 +96,59 @@ def test_the_notice_speaks_when_a_kernel_compiles_and_not_when_it_is_compiled(mo
         first = out.getvalue()
         f(3.0, 4.0)  # compiled already: silent
         assert out.getvalue() == first
-        f(1, 2)  # another signature: one more line, no second header
+        f(1, 2)  # another signature: counted in the totals, no second line (each function listed once)
+        assert out.getvalue() == first
     lines = out.getvalue().splitlines()
     assert lines[0] == _cache.NOTICE_HEADER
-    assert len(lines) == 3 and lines.count(_cache.NOTICE_HEADER) == 1
-    assert all(re.fullmatch(r"edt-gym:   fake_kernels\.edt_fake_add: \d+\.\d s", line) for line in lines[1:])
+    assert len(lines) == 2 and lines.count(_cache.NOTICE_HEADER) == 1
+    assert re.fullmatch(r"edt-gym:   fake_kernels\.edt_fake_add: \d+\.\d s", lines[1])
     notice._done()
     assert re.fullmatch(r"edt-gym: compiled 2 functions in \d+\.\d s; .*", out.getvalue().splitlines()[-1])
 
 
 @pytest.mark.parametrize("setting", ["0", None])
-def test_the_notice_is_silent_when_switched_off_or_stderr_is_not_a_terminal(monkeypatch, setting):
+def test_the_notice_is_silent_when_switched_off_or_a_short_compile_goes_to_a_file(monkeypatch, setting):
     if setting is None:
-        monkeypatch.delenv(_cache.NOTICE_ENV, raising=False)  # default: only on a terminal; StringIO is not one
+        monkeypatch.delenv(_cache.NOTICE_ENV, raising=False)  # default: at once on a terminal only; StringIO is not one
     else:
         monkeypatch.setenv(_cache.NOTICE_ENV, setting)
     out = io.StringIO()
-    notice = _cache.CompileNotice(stream=out)
+    notice = _cache.CompileNotice(stream=out, delay=60.0)  # a compile far shorter than the delay
     with event.install_listener("numba:compile", notice):
         _fake_kernel()(1.0, 2.0)
     notice._done()
     assert out.getvalue() == ""
+
+
+@pytest.mark.parametrize("setting", ["auto", None])
+def test_a_long_compile_speaks_on_a_stream_that_is_not_a_terminal(monkeypatch, setting):
+    """stderr redirected to a file or a pipe: a compile longer than the delay speaks (once), then every later one."""
+    if setting is None:
+        monkeypatch.delenv(_cache.NOTICE_ENV, raising=False)
+    else:
+        monkeypatch.setenv(_cache.NOTICE_ENV, setting)
+    assert _cache.notice_mode(io.StringIO()) == "late"
+    out = io.StringIO()
+    notice = _cache.CompileNotice(stream=out, delay=0.0)  # every compile is "long"
+    f, g = _fake_kernel(), _fake_kernel()
+    with event.install_listener("numba:compile", notice):
+        f(1.0, 2.0)
+        notice.delay = 60.0  # spoken once: later compiles speak at once, whatever their length
+        g(1.0, 2.0)
+    notice._done()
+    lines = out.getvalue().splitlines()
+    assert lines[0] == _cache.NOTICE_HEADER and lines.count(_cache.NOTICE_HEADER) == 1
+    assert len(lines) == 3  # header, f's line, the totals: g has f's name, so it is counted, not listed again
+    assert re.fullmatch(r"edt-gym:   fake_kernels\.edt_fake_add: \d+\.\d s", lines[1])
+    assert re.fullmatch(r"edt-gym: compiled 2 functions in \d+\.\d s; .*", lines[2])
+
+
+def test_the_header_gives_one_estimate_that_the_docs_repeat():
+    """The estimate is stated once, in the header; README and getting-started quote that header, not another figure."""
+    root = Path(__file__).resolve().parents[2]
+    assert _cache.NOTICE_HEADER in (root / "docs" / "getting-started.md").read_text()
+    readme = (root / "README.md").read_text()
+    assert "about 1 min on 2 cores" in readme and "about 30 s" not in readme
 
 
 def test_the_notice_ignores_other_packages_functions(monkeypatch):
