@@ -222,3 +222,42 @@ def test_sphinx_builds_the_site_with_warnings_as_errors(tmp_path):
     assert proc.returncode == 0, proc.stderr[-4000:]
     html = (tmp_path / "html" / "environment.html").read_text(encoding="utf-8")
     assert html.count("<table") >= 2 and 'id="version-history"' in html, "the env card's tables and version history"
+
+
+# ------------------------------------------------------------------ pages and results a reader can rerun as written
+#: An absolute path of a development machine (``grep -rE '/(work|tmp|root|home)/' docs/ README.md``).
+_MACHINE_PATH = re.compile(r"/(work|tmp|root|home)/")
+#: Words of the project's tracker, which a reader of the docs does not have.
+_TRACKER_WORDS = re.compile(r"\bissues? #?\d+|\(#\d+\)|\bthe issue's\b|\bsession \d+\b", re.I)
+
+
+def _published_texts() -> list[Path]:
+    """README.md and every text file under docs/ (pages, committed results), the build folder aside."""
+    files = [ROOT / "README.md"]
+    for path in sorted(DOCS.rglob("*")):
+        if path.is_file() and "_build" not in path.parts and path.suffix in {".md", ".json", ".csv", ".txt", ".py"}:
+            files.append(path)
+    return files
+
+
+def test_no_page_or_result_names_a_path_of_the_machine_it_was_made_on():
+    hits = [
+        f"{path.relative_to(ROOT)}:{n}: {line.strip()[:120]}"
+        for path in _published_texts()
+        for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1)
+        if _MACHINE_PATH.search(line)
+    ]
+    assert not hits, "machine paths (use a path relative to the repository or a placeholder such as RUNS/):\n" + (
+        "\n".join(hits[:20])
+    )
+
+
+def test_no_page_speaks_in_the_trackers_words():
+    hits = [
+        f"{path.relative_to(ROOT)}:{n}: {line.strip()[:120]}"
+        for path in _published_texts()
+        if path.suffix == ".md"
+        for n, line in enumerate(path.read_text().splitlines(), 1)
+        if _TRACKER_WORDS.search(line)
+    ]
+    assert not hits, "tracker words in the docs:\n" + "\n".join(hits)
