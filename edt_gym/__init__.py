@@ -35,32 +35,6 @@ __all__ = [
 ]
 __version__ = "0.1.0"
 
-#: Module paths before the physics moved under edt_gym/physics/ (and task.py became transition.py): they keep
-#: importing, as the same module objects (``import edt_gym.params`` is ``edt_gym.physics.params``).
-MOVED_MODULES = {
-    "edt_gym.circuit": "edt_gym.physics.circuit",
-    "edt_gym.dynamics": "edt_gym.physics.model",
-    "edt_gym.kernel": "edt_gym.physics.kernel",
-    "edt_gym.layout": "edt_gym.physics.layout",
-    "edt_gym.params": "edt_gym.physics.params",
-    "edt_gym.simulate": "edt_gym.physics.simulate",
-    "edt_gym.task": "edt_gym.transition",
-    "edt_gym.validation": "edt_gym.physics.validation",
-}
-
-
-def _alias_moved_modules() -> None:
-    import importlib
-    import sys
-
-    for old, new in MOVED_MODULES.items():
-        module = importlib.import_module(new)
-        sys.modules.setdefault(old, module)
-        globals().setdefault(old.rsplit(".", 1)[1], module)
-
-
-_alias_moved_modules()
-
 ENV_ID = "EDTDoublePendulum-v0"
 
 register(

@@ -102,14 +102,13 @@ def test_public_names_import_from_the_top_level():
         assert hasattr(baselines, name), name
 
 
-def test_the_module_paths_before_the_move_still_import_as_the_same_modules():
+def test_the_module_paths_before_the_move_are_gone():
+    """The aliases of the old module paths (``edt_gym.MOVED_MODULES``) were used by nothing outside the tests."""
     import importlib
 
     import edt_gym
 
-    for old, new in edt_gym.MOVED_MODULES.items():
-        assert importlib.import_module(old) is importlib.import_module(new), old
-    from edt_gym.layout import RC
-    from edt_gym.params import Field
-
-    assert RC == 0 and Field is edt_gym.Field
+    assert not hasattr(edt_gym, "MOVED_MODULES")
+    for old in ("edt_gym.params", "edt_gym.task", "edt_gym.kernel", "edt_gym.dynamics"):
+        with pytest.raises(ModuleNotFoundError):
+            importlib.import_module(old)
