@@ -1,6 +1,7 @@
 """edt-gym: libration control of a double-pendulum electrodynamic tether, as a Gymnasium environment.
 
-Importing the package registers ``EDTDoublePendulum-v0``.
+Importing the package registers ``EDTDoublePendulum-v0`` and one id per named scenario
+(``edt_gym/Saturated-v0``, ``edt_gym/Inclined3D-v0``, ...; :data:`edt_gym.scenarios.ENV_IDS`).
 """
 
 from pathlib import Path
@@ -43,3 +44,7 @@ register(
     vector_entry_point="edt_gym.vector_env:EDTDoublePendulumVectorEnv",
     # no max_episode_steps: the environment truncates after `episode_orbits` orbital periods itself
 )
+
+from edt_gym import scenarios as _scenarios  # noqa: E402
+
+_scenarios.register_ids()  # edt_gym/Saturated-v0, edt_gym/Inclined3D-v0, ... (one id per scenario)

@@ -1,6 +1,10 @@
 """Named presets of environment arguments: a ladder from the paper's setting to harder ones.
 
-Used by ``train.py --scenario NAME`` and ``edt-eval env --scenario NAME``.
+Used by ``train.py --scenario NAME`` and ``edt-eval env --scenario NAME``; each is also registered as
+its own Gymnasium id in the ``edt_gym`` namespace (:attr:`Scenario.env_id`, :data:`ENV_IDS`):
+``gym.make("edt_gym/Saturated-v0")`` is ``scenarios.make("saturated")``, ``"edt_gym/TrackRealistic3D-v0"``
+is ``track-realistic-3d``; keyword arguments of ``gym.make`` override the scenario's, as with
+:func:`make`.  The version (``-v0``) changes whenever a scenario's arguments do.
 Every scenario is a set of keyword arguments of ``EDTDoublePendulum-v0``, resolved once
 into an :class:`edt_gym.config.EnvConfig` (:attr:`Scenario.config`; :meth:`Scenario.env_config`
 with changes); :func:`make` builds it through ``gymnasium.make``.  The paper's laws always keep
@@ -51,17 +55,32 @@ from edt_gym.physics.params import REFERENCE_MAX_POWER, REFERENCE_TILT, Circuit,
 from edt_gym.transition import RandomRanges
 
 __all__ = [
+    "ENV_IDS",
     "EPISODE_ORBITS_3D",
     "INCLINED_FIELD",
+    "NAMESPACE",
     "REALISTIC_CIRCUIT",
     "REALISTIC_FIELD",
     "SCENARIOS",
+    "SCENARIO_VERSION",
     "Scenario",
+    "env_id",
     "get",
     "make",
+    "register_ids",
 ]
 
 ENV_ID = "EDTDoublePendulum-v0"
+#: Gymnasium namespace of the scenario ids (``edt_gym/<Name>-v<version>``).
+NAMESPACE = "edt_gym"
+#: Version of every scenario id; bump it when a scenario's arguments change (Gymnasium's rule for ids).
+SCENARIO_VERSION = 0
+
+
+def env_id(name: str) -> str:
+    """The Gymnasium id of scenario ``name``: ``track-realistic-3d`` -> ``edt_gym/TrackRealistic3D-v0``."""
+    words = name.split("-")
+    return f"{NAMESPACE}/{''.join(w.upper() if w == '3d' else w.capitalize() for w in words)}-v{SCENARIO_VERSION}"
 
 
 @dataclass(frozen=True)
@@ -86,6 +105,11 @@ class Scenario:
     def max_current(self) -> float:
         """The environment's current limit (A), ``config.max_current``."""
         return self.config.max_current
+
+    @property
+    def env_id(self) -> str:
+        """The scenario's own Gymnasium id (``gym.make(scenario.env_id)``), e.g. ``edt_gym/Saturated-v0``."""
+        return env_id(self.name)
 
     def env_config(self, **overrides: Any) -> EnvConfig:
         """The scenario's :attr:`config`, with ``overrides`` (environment arguments) applied and validated."""
@@ -157,6 +181,26 @@ def _build() -> dict[str, Scenario]:
 
 #: All scenarios by name.
 SCENARIOS: dict[str, Scenario] = _build()
+#: The scenarios' Gymnasium ids, by scenario name.
+ENV_IDS: dict[str, str] = {name: scenario.env_id for name, scenario in SCENARIOS.items()}
+
+
+def register_ids() -> None:
+    """Register every scenario as its own Gymnasium id (done when ``edt_gym`` is imported; idempotent).
+
+    Each id has the single environment's entry point and the native vector environment's
+    (``gym.make_vec(id, n, vectorization_mode="vector_entry_point")``), with the scenario's arguments as
+    its ``kwargs``; no ``max_episode_steps`` (the environment truncates itself after ``episode_orbits``).
+    """
+    for scenario in SCENARIOS.values():
+        if scenario.env_id in gym.registry:
+            continue
+        gym.register(
+            id=scenario.env_id,
+            entry_point="edt_gym.env:EDTDoublePendulumEnv",
+            vector_entry_point="edt_gym.vector_env:EDTDoublePendulumVectorEnv",
+            kwargs=dict(scenario.kwargs),
+        )
 
 
 def get(name: str) -> Scenario:

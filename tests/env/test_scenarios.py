@@ -69,3 +69,60 @@ def test_docs_list_every_scenario_with_its_purpose():
     rows = {line.split("|")[1].strip() for line in page.splitlines() if line.startswith("| `")}
     for name in scenarios.SCENARIOS:
         assert f"`{name}`" in rows, name
+
+
+# ------------------------------------------------------------------ one Gymnasium id per scenario
+def test_every_scenario_has_its_own_versioned_id_in_gymnasiums_form():
+    import gymnasium as gym
+
+    assert len(set(scenarios.ENV_IDS.values())) == len(scenarios.SCENARIOS)
+    for name, env_id in scenarios.ENV_IDS.items():
+        namespace, rest = env_id.split("/")
+        assert namespace == "edt_gym" and rest.endswith(f"-v{scenarios.SCENARIO_VERSION}"), env_id
+        spec = gym.spec(env_id)  # registered by importing edt_gym
+        assert spec.namespace == "edt_gym" and spec.version == scenarios.SCENARIO_VERSION
+        assert spec.vector_entry_point is not None
+        assert scenarios.get(name).env_id == env_id
+    assert scenarios.ENV_IDS["track-realistic-3d"] == "edt_gym/TrackRealistic3D-v0"
+    assert scenarios.ENV_IDS["saturated"] == "edt_gym/Saturated-v0"
+
+
+@pytest.mark.parametrize("name", list(scenarios.SCENARIOS))
+def test_the_id_makes_the_scenario_and_check_env_is_clean(name):
+    """``gym.make(id)`` is ``scenarios.make(name)`` bit for bit (same config, same steps); Gymnasium's checker is
+    silent on it (every warning an error)."""
+    import warnings
+
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    env_id = scenarios.ENV_IDS[name]
+    env = gym.make(env_id)
+    assert env.spec.id == env_id
+    assert env.unwrapped.config == scenarios.get(name).config
+    ref = scenarios.make(name)
+    (o1, i1), (o2, i2) = env.reset(seed=7), ref.reset(seed=7)
+    np.testing.assert_array_equal(o1, o2)
+    np.testing.assert_array_equal(i1["state"], i2["state"])
+    a = np.array([0.3, -0.2], np.float32)
+    for _ in range(3):
+        s1, s2 = env.step(a), ref.step(a)
+        np.testing.assert_array_equal(s1[0], s2[0])
+        assert s1[1:4] == s2[1:4]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make(env_id).unwrapped, skip_render_check=True)
+
+
+def test_an_id_takes_overrides_and_vectorises_natively():
+    import gymnasium as gym
+
+    from edt_gym.vector_env import EDTDoublePendulumVectorEnv
+
+    env = gym.make("edt_gym/Saturated-v0", dt=60.0)
+    assert env.unwrapped.dt == 60.0 and env.unwrapped.max_current == 3.0
+    assert env.unwrapped.config == scenarios.get("saturated").env_config(dt=60.0)
+    venv = gym.make_vec("edt_gym/Inclined3D-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    assert isinstance(venv, EDTDoublePendulumVectorEnv)
+    assert venv.config == scenarios.get("inclined-3d").config
+    venv.close()
