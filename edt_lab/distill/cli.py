@@ -6,8 +6,10 @@
 
 Runs (or resumes, same arguments) the DAgger rounds of :mod:`edt_lab.distill.dagger` in ``--work`` (the round
 files, ``settings.json``, ``progress.json``), then saves the best round's student as a ``train.py`` run in
-``--work/run`` (``model.zip``, ``model.json``, ``model_vecnormalize.npz``; refused if it exists).  Evaluate it
-with ``edt-eval env --scenario NAME --policy WORK/run/model.zip``; fine-tune it with PPO with
+``--work/run`` (``model.zip``, ``model.json``, ``model_vecnormalize.npz``; refused if it exists).  Every
+argument, ``settings.json`` and every round file already in ``--work`` are checked before any labelling (a
+defect is one line, exit status 2), and the work folder is locked: a second distillation into it fails at
+once.  Evaluate the run with ``edt-eval env --scenario NAME --policy WORK/run/model.zip``; fine-tune it with PPO:
 ``python train.py --resume WORK/run/model.zip --trust-checkpoint --timesteps N --out OUT`` (the bundle is this
 command's own output, hence trusted for SB3's full load).
 """
@@ -19,6 +21,7 @@ import sys
 from pathlib import Path
 
 from edt_lab._cli import ArgumentParser, UserError, parse_key_values, positive_int, run_command
+from edt_lab._io import check_output_folder, holds_files, lock_folder
 
 __all__ = ["build_parser", "main"]
 
@@ -39,10 +42,14 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--learning-rate", type=float, default=d.learning_rate)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--validation-episodes", type=positive_int, default=d.validation_episodes)
-    p.add_argument("--work", type=Path, default=None, help="folder of the rounds (default runs/distill/NAME-sSEED)")
+    p.add_argument("--work", default=None, help="folder of the rounds (default runs/distill/NAME-sSEED)")
     p.add_argument("--critic-warmup", type=int, default=245_760, help="PPO steps with the actor frozen (0: none)")
     p.add_argument("--mppi-option", nargs="*", default=[], metavar="KEY=VALUE", help="MPPI options (registry)")
     return p
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())
 
 
 def _work(args) -> int:
@@ -65,25 +72,34 @@ def _work(args) -> int:
             raise ValueError(f"--critic-warmup must be >= 0, got {args.critic_warmup}")
         from baselines.registry import make_policy
         from edt_gym import scenarios
-        from edt_lab.evaluation.trajopt import check_deterministic
 
         config = scenarios.get(settings.scenario).config
-        check_deterministic(config)
-        make_policy("mppi", config, seed=settings.seed, **settings.mppi_options)  # bad options fail now
+        try:
+            make_policy("mppi", config, seed=settings.seed, **settings.mppi_options)  # bad options fail now
+        except TypeError as e:
+            raise ValueError(f"--mppi-option: {e}") from None
+        work = check_output_folder(
+            Path("runs") / "distill" / f"{settings.scenario}-s{settings.seed}" if args.work is None else args.work,
+            "--work",
+        )
+        out = work / "run"
+        check_output_folder(out, "--work's run folder")
+        if holds_files(out):
+            raise ValueError(f"{str(out)!r} already holds a run; remove it or give another --work")
+        try:
+            work.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ValueError(f"cannot create --work {str(work)!r}: {e.strerror}") from None
+        lock = lock_folder(work, "--work")
     except ValueError as e:
-        raise UserError(str(e)) from None
-    work = args.work or Path("runs") / "distill" / f"{settings.scenario}-s{settings.seed}"
-    out = work / "run"
-    if out.exists() and any(out.iterdir()):
-        raise UserError(f"{str(out)!r} already holds a run; remove it or give another --work")
-    if work.exists() and not work.is_dir():
-        raise UserError(f"--work {str(work)!r} is not a folder")
+        raise UserError(_one_line(e)) from None
     command = shlex.join([PROG, *sys.argv[1:]])
-    try:
-        record = run_dagger(settings, work)
-    except ValueError as e:
-        raise UserError(str(e)) from None
-    path = export_run(settings, record, out, command, args.critic_warmup)
+    with lock:  # held through the rounds and the export (run_dagger's own lock of the folder is this one)
+        try:
+            record = run_dagger(settings, work)
+        except ValueError as e:
+            raise UserError(_one_line(e)) from None
+        path = export_run(settings, record, out, command, args.critic_warmup)
     print(f"{PROG}: best round {record['best_round']}; saved {path}")
     return 0
 

@@ -42,11 +42,36 @@ from typing import Any
 
 import numpy as np
 
-from edt_lab.distill.dataset import Round, load_rounds, save_round
+from edt_lab._io import lock_folder, read_json_file, write_json_atomic
+from edt_lab.distill.dataset import Round, RoundSpec, load_rounds, save_round
 from edt_lab.seeds import DISTILL_SEED, VALIDATION_EPISODES, VALIDATION_SEED
 from edt_lab.seeds import DISTILL_SEED_BLOCK as _SEED_BLOCK
 
-__all__ = ["DISTILL_SEED", "DaggerSettings", "StudentPolicy", "episode_seeds", "export_run", "run_dagger"]
+__all__ = [
+    "DISTILL_SEED",
+    "DaggerSettings",
+    "StudentPolicy",
+    "check_deterministic",
+    "episode_seeds",
+    "export_run",
+    "round_spec",
+    "run_dagger",
+]
+
+
+def check_deterministic(scenario: str, config: Any) -> None:
+    """``ValueError`` if the scenario's episodes hold randomness beyond their start: the planner labels each
+    state by planning on the environment's own model, which a noisy or spread plant does not follow."""
+    if config.observation_noise > 0.0:
+        raise ValueError(
+            f"the distillation needs a deterministic scenario: {scenario!r} has observation_noise > 0 "
+            "(the planner's labels assume it sees the true state)"
+        )
+    if config.param_spread:
+        raise ValueError(
+            f"the distillation needs a deterministic scenario: {scenario!r} has param_spread set "
+            "(the planner plans on one fixed plant)"
+        )
 
 
 @dataclass(frozen=True)
@@ -66,9 +91,18 @@ class DaggerSettings:
 
     def check(self) -> DaggerSettings:
         """``ValueError`` naming the setting for a bad value; returns ``self``."""
+        from baselines.registry import policy_options
         from edt_gym import scenarios
 
-        scenarios.get(self.scenario)
+        check_deterministic(self.scenario, scenarios.get(self.scenario).config)
+        if not isinstance(self.mppi_options, dict) or not all(isinstance(k, str) for k in self.mppi_options):
+            raise ValueError(f"mppi_options must be a mapping of option names, got {self.mppi_options!r}")
+        known = policy_options("mppi")
+        unknown = sorted(set(self.mppi_options) - set(known))
+        if unknown:
+            raise ValueError(
+                f"--mppi-option {unknown[0]}: MPPI has no such option; its options are {', '.join(sorted(known))}"
+            )
         for name in ("rounds", "episodes", "epochs", "batch_size", "validation_episodes"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -90,6 +124,30 @@ def episode_seeds(settings: DaggerSettings, index: int) -> np.ndarray:
     """The episode seeds of round ``index`` (E,): a block per training seed, below the validation seeds."""
     first = DISTILL_SEED + _SEED_BLOCK * settings.seed + settings.episodes * index
     return np.arange(first, first + settings.episodes, dtype=np.int64)
+
+
+def round_spec(settings: DaggerSettings, config: Any, index: int) -> RoundSpec:
+    """What round ``index`` of the distillation ``settings`` on ``config`` (its scenario's) holds: the check of a
+    round file it resumes from (:func:`edt_lab.distill.dataset.load_round`)."""
+    tc = config.transition_config()
+    return RoundSpec(
+        index=index,
+        beta=float(np.float64(settings.beta_decay**index)),
+        seeds=episode_seeds(settings, index),
+        obs_low=np.asarray(tc.low, np.float64),
+        obs_high=np.asarray(tc.high, np.float64),
+        max_steps=int(config.max_episode_steps),
+    )
+
+
+def _read_settings(path: Path, recorded: dict[str, Any], work: Path) -> None:
+    """Refuse a ``settings.json`` that is damaged or records other settings than ``recorded``."""
+    old = read_json_file(path, "settings file")
+    if not isinstance(old, dict):
+        raise ValueError(f"settings file {str(path)!r} must hold a JSON object, got {type(old).__name__}")
+    if old != recorded:
+        changed = sorted(k for k in set(recorded) | set(old) if old.get(k) != recorded.get(k))
+        raise ValueError(f"work folder {str(work)!r} holds a distillation with other settings ({', '.join(changed)})")
 
 
 class StudentPolicy:
@@ -206,7 +264,21 @@ def run_dagger(settings: DaggerSettings, work: Path, *, log=print) -> dict[str, 
     The record: per round the labels, the planner's share, the fit's MSE and the student's validation
     summary; ``best_round``; and, under the key ``"model"``, the best round's student (the live SB3 model
     and its normalisation) for :func:`export_run` (not written to the JSON).
+
+    ``ValueError`` for bad settings, a damaged or foreign ``settings.json`` or round file (all checked before
+    any labelling), or a work folder another distillation holds (its lock, :func:`edt_lab._io.lock_folder`).
     """
+    settings.check()
+    work = Path(work)
+    try:
+        work.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"cannot create the work folder {str(work)!r}: {e.strerror}") from None
+    with lock_folder(work, "--work"):  # a second distillation in this folder fails here, at once
+        return _run_dagger(settings, work, log)
+
+
+def _run_dagger(settings: DaggerSettings, work: Path, log) -> dict[str, Any]:
     import torch as th
 
     from baselines.registry import make_policy
@@ -214,21 +286,17 @@ def run_dagger(settings: DaggerSettings, work: Path, *, log=print) -> dict[str, 
     from edt_lab.evaluation import evaluate_batched
     from edt_lab.training.run import build
 
-    settings.check()
-    work = Path(work)
-    work.mkdir(parents=True, exist_ok=True)
-    settings_file = work / "settings.json"
-    recorded = asdict(settings)
-    if settings_file.is_file():
-        old = json.loads(settings_file.read_text())
-        if old != recorded:
-            changed = sorted(k for k in recorded if old.get(k) != recorded[k])
-            raise ValueError(
-                f"work folder {str(work)!r} holds a distillation with other settings ({', '.join(changed)})"
-            )
-    else:
-        settings_file.write_text(json.dumps(recorded, indent=2) + "\n")
+    settings_file, progress_file = work / "settings.json", work / "progress.json"
+    recorded = json.loads(json.dumps(asdict(settings)))  # as JSON reads it back (tuples as lists)
+    for path in (settings_file, progress_file):
+        if (path.exists() or path.is_symlink()) and not path.is_file():
+            raise ValueError(f"{str(path)!r} is not a file (a folder?); remove it or use another --work")
+    if settings_file.exists():
+        _read_settings(settings_file, recorded, work)
     config = scenarios.get(settings.scenario).config
+    done = load_rounds(work, settings.rounds, lambda k: round_spec(settings, config, k))  # all checked, now
+    if not settings_file.exists():
+        write_json_atomic(settings_file, recorded)
     th.set_num_threads(1)
     plan = _training_plan(settings, work / "student", "", 1)
     model, venv, eval_venv, _, _ = build(plan)  # the recipe's PPO model: its policy is the student
@@ -236,7 +304,6 @@ def run_dagger(settings: DaggerSettings, work: Path, *, log=print) -> dict[str, 
     eval_venv.close()
     policy = model.policy
     mppi = make_policy("mppi", config, seed=settings.seed, **settings.mppi_options)
-    done = load_rounds(work, settings.rounds)
     rounds: list[Round] = []
     student: StudentPolicy | None = None
     progress: list[dict[str, Any]] = []
@@ -256,6 +323,10 @@ def run_dagger(settings: DaggerSettings, work: Path, *, log=print) -> dict[str, 
             obs0 = r.obs.astype(np.float64)
             student = StudentPolicy(policy, obs0.mean(axis=0), np.maximum(obs0.var(axis=0), 1e-6))
         mse = fit_student(policy, student, rounds, settings)
+        if not math.isfinite(mse):
+            raise ValueError(
+                f"the fit of round {index} diverged (MSE {mse}); lower --learning-rate (now {settings.learning_rate:g})"
+            )
         summary, _ = evaluate_batched(
             {"config": config}, student, settings.validation_episodes, VALIDATION_SEED, keep_results=False
         )
@@ -279,7 +350,7 @@ def run_dagger(settings: DaggerSettings, work: Path, *, log=print) -> dict[str, 
         if summary["mean_return"] > best[0]:
             best = (summary["mean_return"], index, copy.deepcopy(policy.state_dict()))
     record = {"settings": recorded, "rounds": progress, "best_round": best[1]}
-    (work / "progress.json").write_text(json.dumps(record, indent=2, default=float) + "\n")
+    write_json_atomic(progress_file, record, default=float)
     policy.load_state_dict(best[2])
     record["model"] = {"state_dict": best[2], "mean": student.mean, "var": student.var}
     return record

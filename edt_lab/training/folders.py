@@ -4,15 +4,22 @@ A run folder holds ``model.zip`` / ``best_model.zip`` with their configs, ``chec
 (:data:`RUN_FILES`, :data:`RUN_DIRS`).  Nothing is written before the model is built: :func:`make_out` creates the
 folder and :func:`remove_created` removes what it created after a failed setup; ``--overwrite`` clears the old
 run (:func:`clear_run`) only once the new one is ready to train.
+
+:func:`make_out` also takes the folder's lock (:func:`edt_lab._io.lock_folder`): a second run into the same
+folder fails at once (one line) instead of mixing its checkpoints and configs with the first run's.  The lock
+is held until :func:`release_out`, :func:`remove_created`, the next :func:`make_out` of the process (a process
+trains one run at a time) or the end of the process.
 """
 
 from __future__ import annotations
 
+import atexit
 import re
 import shutil
 from pathlib import Path
 from typing import Any
 
+from edt_lab._io import FolderLock, holds_files, lock_folder
 from edt_lab.agents.bundle import config_path, read_config
 from edt_lab.training.recipe import TrainError
 
@@ -24,6 +31,7 @@ __all__ = [
     "clear_run",
     "make_out",
     "nearest_created",
+    "release_out",
     "remove_created",
     "resume_home",
 ]
@@ -31,6 +39,7 @@ __all__ = [
 RUN_FILES = ("model.zip", "model.json", "model_vecnormalize.npz", "best_model.zip", "best_model.json")
 RUN_FILES += ("best_model_vecnormalize.npz",)
 RUN_DIRS = ("checkpoints", "eval")
+_LOCKS: dict[Path, FolderLock] = {}  # the run folders this process holds (make_out), by resolved path
 
 
 def nearest_created(out: Path) -> Path | None:
@@ -51,7 +60,7 @@ def check_out(out: Path, continuing: bool, resuming: bool, overwrite: bool) -> N
     if continuing:
         return
     try:
-        holds = out.is_dir() and any(out.iterdir())
+        holds = holds_files(out)  # the lock file a killed run left is not a run
     except OSError as e:
         raise TrainError(f"cannot read --out {str(out)!r}: {e.strerror}") from None
     if holds and not overwrite:
@@ -66,7 +75,9 @@ def check_out(out: Path, continuing: bool, resuming: bool, overwrite: bool) -> N
 
 
 def make_out(out: Path) -> Path | None:
-    """Create ``out`` and check it is writable; returns the topmost folder created (None: it existed)."""
+    """Create ``out``, check it is writable and take its lock (module docstring); returns the topmost folder
+    created (None: it existed).  :class:`TrainError` if another run holds ``out``."""
+    release_out()  # the previous run of this process (if any) is over
     created = nearest_created(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -76,12 +87,31 @@ def make_out(out: Path) -> Path | None:
     except OSError as e:
         remove_created(created)
         raise TrainError(f"cannot write --out {str(out)!r}: {e.strerror}") from None
+    try:
+        _LOCKS[out.resolve()] = lock_folder(out, "--out")
+    except ValueError as e:
+        remove_created(created)
+        raise TrainError(str(e)) from None
     return created
 
 
+def release_out(out: Path | None = None) -> None:
+    """Release the lock :func:`make_out` took on ``out`` (None: on every folder this process holds)."""
+    for folder in [out.resolve()] if out is not None else list(_LOCKS):
+        lock = _LOCKS.pop(folder, None)
+        if lock is not None:
+            lock.release()
+
+
+atexit.register(release_out)
+
+
 def remove_created(created: Path | None) -> None:
-    """Remove a folder this run created (a failed setup leaves nothing behind)."""
+    """Remove a folder this run created (a failed setup leaves nothing behind), releasing its lock first."""
     if created is not None and created.is_dir():
+        for folder in list(_LOCKS):
+            if folder.is_relative_to(created.resolve()):
+                release_out(folder)
         shutil.rmtree(created, ignore_errors=True)
 
 
