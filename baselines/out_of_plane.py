@@ -53,12 +53,16 @@ from baselines.decoupling import PAPER_KP as DEC_KP
 from baselines.model_following import PAPER_KD as MF_KD
 from baselines.model_following import PAPER_KP as MF_KP
 from baselines.policy import ControllerPolicy, check_gains
+from edt_gym.config import ObservationLayout, observation_layout
 from edt_gym.observation import DecodedObservation, decode_observation
 from edt_gym.physics import layout
 from edt_gym.physics.circuit import DensityProfile
 from edt_gym.physics.model import REFERENCE_RADIUS, EDTModel, wrap_angle
 from edt_gym.physics.params import Circuit, EDTParams, Field
 from edt_gym.physics.validation import real
+
+#: Largest ``roll_weight``: the weighted residuals, squared, stay finite (1e308 made them inf and the action NaN).
+MAX_ROLL_WEIGHT = 1.0e6
 
 __all__ = [
     "ALLOCATION_ROLL_CANCEL",
@@ -183,7 +187,8 @@ class Allocation3DController(ControllerPolicy):
             roll_cancel = ALLOCATION_ROLL_CANCEL if ideal else ALLOCATION_ROLL_CANCEL_CIRCUIT
         self.roll_kp = check_gains("roll_kp", roll_kp)
         self.roll_kd = check_gains("roll_kd", roll_kd)
-        self.roll_weight = real("roll_weight", roll_weight, ge=0.0, unit="-")
+        self.roll_weight = real("roll_weight", roll_weight, ge=0.0, le=MAX_ROLL_WEIGHT, unit="-",
+                                why="the rolls' weight beside the pitch rows' 1")  # fmt: skip
         self.roll_cancel = real("roll_cancel", roll_cancel, ge=0.0, le=1.0, unit="-")
         self.weights = np.array([1.0, 1.0, self.roll_weight, self.roll_weight])
 
@@ -287,6 +292,28 @@ class Allocation3DController(ControllerPolicy):
         t = self.decoded_time(decoded)
         return self.currents(decoded.state, t, decoded.reference, self.decoded_bounds(decoded, t))
 
+    def own_layouts(self) -> tuple[ObservationLayout, ObservationLayout]:
+        """The layouts of the out-of-plane observations of this law's own model ("stabilize", "track"): its
+        circuit's current bounds, its field's phase when the pole moves (as
+        :attr:`edt_gym.config.EnvConfig.observes_field_phase`), the rolls."""
+        field = self.field
+        phase = field.kappa_varies or 0.0 < field.tilt < math.pi
+        return tuple(observation_layout(t, self.circuit is not None, phase, True) for t in (False, True))
+
     def decode(self, observation: np.ndarray) -> DecodedObservation:
-        """All of out-of-plane observation(s) (n,) or (N, n): pitch and roll entries (``predict`` is the base's)."""
-        return decode_observation(np.asarray(observation), out_of_plane=True)
+        """All of out-of-plane observation(s) (n,) or (N, n): pitch and roll entries (``predict`` is the base's).
+
+        Without an :attr:`observation_layout` (a law built directly, not by ``make_policy`` for an environment),
+        the width must be one of :meth:`own_layouts`' (``ValueError`` otherwise): the length alone does not tell
+        a planar realistic observation from an out-of-plane one, so build the law for its environment with
+        :func:`baselines.registry.make_policy` to have the exact layout checked.
+        """
+        obs = np.asarray(observation)
+        if self.observation_layout is None:
+            layouts = self.own_layouts()
+            if obs.ndim not in (1, 2) or obs.shape[-1] not in {lay.size for lay in layouts}:
+                raise ValueError(
+                    f"{type(self).__name__} observes {layouts[0]} or {layouts[1]} (its own field and circuit); "
+                    f"got observation(s) of shape {obs.shape}"
+                )
+        return decode_observation(obs, out_of_plane=True)

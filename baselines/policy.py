@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING, Any
 
 import numba as nb
 import numpy as np
@@ -27,13 +28,18 @@ from numba.extending import intrinsic
 from edt_gym.observation import ROLL_OBSERVATION_SIZE, DecodedObservation, decode_observation
 from edt_gym.physics.model import REFERENCE_RADIUS, EDTModel
 from edt_gym.physics.params import EDTParams
-from edt_gym.physics.validation import real
+from edt_gym.physics.validation import real, short_repr
+
+if TYPE_CHECKING:
+    from edt_gym.config import EnvConfig, ObservationLayout
 
 __all__ = [
     "ControllerPolicy",
     "RandomPolicy",
     "ZeroPolicy",
     "check_gains",
+    "check_observation_layout",
+    "check_observation_width",
     "cond_2x2",
     "lu_solve_2x2",
     "pinv_solve_2x2",
@@ -289,16 +295,59 @@ def solve_decoupling(b: np.ndarray, rhs: np.ndarray, cond_limit: float) -> tuple
     return u, int(np.count_nonzero(status == _FALLBACK))
 
 
+#: Largest gain of a law (kp in 1/s^2, kd in 1/s; the paper's are 2.5e-6 and 1e-3): with the observation's
+#: bounded errors the targets stay far inside float64, so the (box) least squares never overflow to a NaN current
+#: (kp = 1e200 made ``|b u - rhs|^2`` infinite and the action NaN).
+MAX_GAIN = 1.0e3
+#: Largest ``cond_limit`` (a decoupling matrix's condition number): a larger one lets the LU solve of a
+#: near-singular matrix return infinite currents.
+MAX_COND_LIMIT = 1.0e12
+
+
 def check_gains(name: str, value: float | tuple[float, float]) -> np.ndarray:
-    """A gain pair (one value for both outputs, or one each), finite and >= 0."""
-    arr = np.asarray(value, dtype=np.float64)
+    """A gain pair (one value for both outputs, or one each), each in [0, MAX_GAIN]."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be a number or a pair of numbers, got {short_repr(value)}") from None
     if arr.ndim == 0:
         arr = np.full(2, float(arr))
     elif arr.shape != (2,):
-        raise ValueError(f"{name} must be a number or a pair, got {value!r}")
-    if not (np.isfinite(arr).all() and (arr >= 0).all()):
-        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        raise ValueError(f"{name} must be a number or a pair, got {short_repr(value)}")
+    if not (np.isfinite(arr).all() and (arr >= 0).all() and (arr <= MAX_GAIN).all()):
+        raise ValueError(f"{name} must be in [0, {MAX_GAIN:g}] (finite), got {short_repr(value)}")
     return arr
+
+
+def check_observation_layout(policy: Any, config: EnvConfig, name: str) -> None:
+    """The one check that ``policy`` can act on the observations of the environment ``config``.
+
+    A policy that knows the layout of the observations it reads (``policy.observation_layout``: a law built by
+    :func:`baselines.registry.make_policy` for an environment, a trained agent from its bundle's environment)
+    must see exactly that layout (:attr:`edt_gym.config.EnvConfig.observation_layout`): the same length is not
+    enough (a planar realistic plant and an out-of-plane one both give 17 entries).  A policy without one
+    (``zero``, ``random``, a duck-typed one) reads no entry by meaning and passes.
+
+    Raises:
+        ValueError: the layouts differ, naming ``name`` and both layouts.
+    """
+    mine = getattr(policy, "observation_layout", None)
+    theirs = config.observation_layout
+    if mine is not None and tuple(mine) != tuple(theirs):
+        raise ValueError(f"{name} observes {mine}; the environment gives {theirs}: it cannot act there")
+
+
+def check_observation_width(layout: ObservationLayout | None, observation: np.ndarray, who: str) -> None:
+    """``ValueError`` naming ``who`` and ``layout`` unless ``observation`` is (n,) or (N, n) with n entries of
+    ``layout`` (None: no check)."""
+    if layout is None:
+        return
+    shape = np.shape(observation)
+    if len(shape) not in (1, 2) or shape[-1] != layout.size:
+        raise ValueError(
+            f"{who} observes {layout}: observation(s) must have shape ({layout.size},) or (N, {layout.size}), "
+            f"got {shape}"
+        )
 
 
 class ControllerPolicy(ABC):
@@ -320,6 +369,10 @@ class ControllerPolicy(ABC):
     #: Set by :func:`baselines.registry.make_policy` for an ``out_of_plane=True`` environment: the law then reads
     #: the observation's pitch entries only (the paper's laws are blind to the rolls, docs/model.md E4).
     observes_rolls = False
+    #: The layout of the observations this law acts on (:class:`edt_gym.config.ObservationLayout`), set by
+    #: :func:`baselines.registry.make_policy` from the environment's config; ``predict`` then refuses any other
+    #: width and :func:`check_observation_layout` any other layout.  None: not known (a law built directly).
+    observation_layout: ObservationLayout | None = None
 
     def __init__(
         self,
@@ -334,9 +387,7 @@ class ControllerPolicy(ABC):
         self.model = EDTModel(params, reference_radius=reference_radius)
         self.kp = check_gains("kp", kp)
         self.kd = check_gains("kd", kd)
-        if not (math.isfinite(cond_limit) and cond_limit >= 1.0):
-            raise ValueError(f"cond_limit must be finite and >= 1, got {cond_limit!r}")
-        self.cond_limit = float(cond_limit)
+        self.cond_limit = real("cond_limit", cond_limit, ge=1.0, le=MAX_COND_LIMIT)
         self.fallbacks = 0
         self.max_current = real("max_current", max_current, gt=0.0, unit="A", why="math.inf: unsaturated", finite=False)
         if action_scale is None:
@@ -389,8 +440,10 @@ class ControllerPolicy(ABC):
     ) -> tuple[np.ndarray, None]:
         """Normalised action(s) in [-1, 1] for observation(s) (11,)/(21,) or (N, 11)/(N, 21).
 
-        Follows SB3's ``predict``; the controllers are deterministic and memoryless.
+        Follows SB3's ``predict``; the controllers are deterministic and memoryless.  ``ValueError`` for an
+        observation of another width than :attr:`observation_layout`'s (when known).
         """
+        check_observation_width(self.observation_layout, observation, type(self).__name__)
         decoded = self.decode(observation)
         if self.needs_reference and decoded.reference is None:
             raise ValueError(f"{type(self).__name__} needs observations of task='track' (21 entries)")

@@ -311,6 +311,8 @@ def make_policy(
         if not hasattr(policy, "observes_rolls"):
             raise ValueError(f"policy {name!r} does not take out-of-plane observations yet (out_of_plane=True)")
         policy.observes_rolls = True  # a planar law then reads the pitch entries only (blind to the rolls)
+    if config is not None and hasattr(policy, "observation_layout"):
+        policy.observation_layout = config.observation_layout  # predict and check_observation_layout hold it
     return policy
 
 

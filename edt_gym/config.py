@@ -23,23 +23,26 @@ import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields
 from functools import cached_property
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from edt_gym import transition as _task
 from edt_gym import transition3d as _task3d
-from edt_gym.observation import RATE_SCALE
+from edt_gym.observation import OBS_SIZE_STABILIZE, OBS_SIZE_TRACK, RATE_SCALE, ROLL_OBSERVATION_SIZE
 from edt_gym.physics import kernel
 from edt_gym.physics.circuit import DensityProfile, load_electron_density
 from edt_gym.physics.model import REFERENCE_RADIUS
 from edt_gym.physics.params import PARAM_BOUNDS, Circuit, EDTParams, Field, plant_arguments
-from edt_gym.physics.validation import is_real, real
+from edt_gym.physics.validation import is_real, real, short_repr
 
 __all__ = [
+    "COST_CAP_RANGE",
     "DEFAULT_MAX_CURRENT",
+    "ERROR_SCALE_RANGE",
     "INITIAL_STATES",
     "MAX_CURRENT",
+    "MAX_CURRENT_COST_WEIGHT",
     "MAX_DT",
     "MAX_EPISODE_STEPS",
     "MAX_SUBSTEP",
@@ -47,8 +50,10 @@ __all__ = [
     "NOMINAL_PERIOD",
     "TASKS",
     "EnvConfig",
+    "ObservationLayout",
     "ParamSpread",
     "episode_steps",
+    "observation_layout",
     "packed_plant",
 ]
 
@@ -64,6 +69,16 @@ MAX_DT = 600.0  # s
 MAX_CURRENT = 100.0  # A
 DEFAULT_MAX_CURRENT = 10.0  # A, the paper's current limit (the ``max_current`` default)
 MAX_SUBSTEP = 10.0  # s
+#: Range of the reward's error scales ``angle_error_scale``, ``roll_error_scale`` (rad) and ``rate_error_scale``,
+#: ``roll_rate_error_scale`` (units of n): the compiled cost divides a squared error by the squared scale, so the
+#: square must be a normal float64 (no division by zero below about 1e-154; no inf / inf = NaN above about 1e154).
+#: Within these bounds a term is finite or +inf (an overflowing error), and the cap makes the reward finite.
+ERROR_SCALE_RANGE = (1.0e-6, 1.0e6)
+#: Largest ``current_cost_weight``: with |I| <= MAX_CURRENT the ohmic term stays below 2e9 (finite).
+MAX_CURRENT_COST_WEIGHT = 1.0e6
+#: Range of ``cost_cap``: the worst reward of an episode, cost_cap * dt / DT_REF per step plus the same per step not
+#: lived at a termination, is at most 1e9 * 20 * 1e7 = 2e17 (finite in float32 too, as SB3 stores rewards).
+COST_CAP_RANGE = (1.0e-6, 1.0e9)
 
 
 def episode_steps(dt: float, episode_orbits: float) -> int:
@@ -132,7 +147,7 @@ def _check_param_spread(param_spread: Mapping[str, float] | None, params: EDTPar
     out = {}
     for key, value in param_spread.items():
         if key not in names:
-            raise ValueError(f"param_spread names unknown EDTParams field {key!r}; fields are {names}")
+            raise ValueError(f"param_spread names unknown EDTParams field {short_repr(key)}; fields are {names}")
         w = real(f"param_spread[{key!r}]", value, ge=0.0, lt=1.0, why="a relative half-width")
         low, high = PARAM_BOUNDS[key]
         nominal = getattr(params, key)
@@ -160,6 +175,50 @@ _OPTIONAL_RANGES_KEYS = ("roll", "roll_rate")
 #: The label a model's ``env_kwargs`` may carry beside the arguments (the scenario it was trained on).
 _LABEL_KEY = "scenario"
 _MAX_CURRENT_WHY = "the rigid-tether model's validity region; see the Arguments section"
+
+
+class ObservationLayout(NamedTuple):
+    """What each entry of an observation means: the plant and the blocks of entries, in order.
+
+    Two environments whose observations have one layout can be observed by one policy; two of the same length
+    but another layout (a planar realistic plant's current bounds and field phase against an out-of-plane
+    plant's rolls: 17 entries each) cannot.  Noise, parameters, the field's strength or the reward do not
+    change the layout.  :attr:`EnvConfig.observation_layout` gives it; ``str()`` is its one-line name.
+
+    Attributes:
+        plant: "planar" or "out-of-plane" (docs/model.md E4).
+        blocks: (name, entries) of each block: "plant state" (11), "reference and errors" (10, task "track"),
+            "current bounds" (4, a circuit: E2/E3), "field phase" (2: the field turns in the orbit frame),
+            "rolls" (6, out-of-plane).
+    """
+
+    plant: str
+    blocks: tuple[tuple[str, int], ...]
+
+    @property
+    def size(self) -> int:
+        """Entries of the observation."""
+        return sum(n for _, n in self.blocks)
+
+    def __str__(self) -> str:
+        parts = " + ".join(f"{name} {n}" for name, n in self.blocks)
+        return f"{self.plant} ({parts} = {self.size} entries)"
+
+
+def observation_layout(tracking: bool, circuit: bool, field_phase: bool, out_of_plane: bool) -> ObservationLayout:
+    """The :class:`ObservationLayout` of an environment: task "track" (``tracking``), with a circuit's current
+    bounds (``circuit``), observing the field phase (``field_phase``: :attr:`EnvConfig.observes_field_phase`),
+    out of the plane (``out_of_plane``)."""
+    blocks = [("plant state", OBS_SIZE_STABILIZE)]
+    if tracking:
+        blocks.append(("reference and errors", OBS_SIZE_TRACK - OBS_SIZE_STABILIZE))
+    if circuit:
+        blocks.append(("current bounds", 4))
+    if field_phase:
+        blocks.append(("field phase", 2))
+    if out_of_plane:
+        blocks.append(("rolls", ROLL_OBSERVATION_SIZE))
+    return ObservationLayout("out-of-plane" if out_of_plane else "planar", tuple(blocks))
 
 
 @dataclass(frozen=True)
@@ -200,9 +259,9 @@ class EnvConfig:
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         if self.task not in TASKS:
-            raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
+            raise ValueError(f"task must be one of {TASKS}, got {short_repr(self.task)}")
         if self.initial_state not in INITIAL_STATES:
-            raise ValueError(f"initial_state must be one of {INITIAL_STATES}, got {self.initial_state!r}")
+            raise ValueError(f"initial_state must be one of {INITIAL_STATES}, got {short_repr(self.initial_state)}")
         params, field, _ = plant_arguments(self.params, self.field, self.circuit)  # checks the circuit's type too
         set_(self, "params", params)
         set_(self, "field", field)
@@ -237,13 +296,15 @@ class EnvConfig:
             )
         set_(self, "max_substep", substep)
         set_(self, "param_spread", _check_param_spread(self.param_spread, params))
-        # the reward's weights (edt_gym.env, "Rewards")
-        set_(self, "angle_error_scale", real("angle_error_scale", self.angle_error_scale, gt=0.0, unit="rad"))
-        set_(self, "rate_error_scale", real("rate_error_scale", self.rate_error_scale, gt=0.0, unit="n"))
-        set_(self, "current_cost_weight", real("current_cost_weight", self.current_cost_weight, ge=0.0))
-        set_(self, "cost_cap", real("cost_cap", self.cost_cap, gt=0.0))
-        set_(self, "roll_error_scale", real("roll_error_scale", self.roll_error_scale, gt=0.0, unit="rad"))
-        set_(self, "roll_rate_error_scale", real("roll_rate_error_scale", self.roll_rate_error_scale, gt=0.0, unit="n"))
+        # the reward's weights (edt_gym.env, "Rewards"), bounded so that the reward is finite (ERROR_SCALE_RANGE)
+        lo, hi = ERROR_SCALE_RANGE
+        for name, unit in (("angle_error_scale", "rad"), ("rate_error_scale", "n"), ("roll_error_scale", "rad"),
+                           ("roll_rate_error_scale", "n")):  # fmt: skip
+            set_(self, name, real(name, getattr(self, name), ge=lo, le=hi, unit=unit, why="an error of unit cost"))
+        set_(self, "current_cost_weight", real("current_cost_weight", self.current_cost_weight, ge=0.0,
+                                               le=MAX_CURRENT_COST_WEIGHT))  # fmt: skip
+        set_(self, "cost_cap", real("cost_cap", self.cost_cap, ge=COST_CAP_RANGE[0], le=COST_CAP_RANGE[1],
+                                    why="the per-step cost cap"))  # fmt: skip
 
     # ------------------------------------------------------------ derived
     @property
@@ -272,6 +333,12 @@ class EnvConfig:
         kappa varies (E1), or out of the plane (E4) when the pole moves (0 < tilt < pi: the in-plane components of
         the field turn with the Earth)."""
         return self.field.kappa_varies or (self.out_of_plane and 0.0 < self.field.tilt < math.pi)
+
+    @property
+    def observation_layout(self) -> ObservationLayout:
+        """The layout of this config's observations (:func:`observation_layout`; the order of
+        :meth:`transition_config`'s entries)."""
+        return observation_layout(self.tracking, self.circuit is not None, self.observes_field_phase, self.out_of_plane)
 
     @property
     def n_state(self) -> int:
@@ -378,7 +445,7 @@ class EnvConfig:
         known = {f.name for f in fields(cls)}
         unknown = sorted(str(k) for k in data if k not in known and k != _LABEL_KEY)
         if unknown:
-            raise ValueError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(known))})")
+            raise ValueError(f"{where}: unknown key {short_repr(unknown[0])} (known: {', '.join(sorted(known))})")
         if _LABEL_KEY in data and not isinstance(data[_LABEL_KEY], str):
             raise ValueError(f"{where}: {_LABEL_KEY!r} must be a string, got {type(data[_LABEL_KEY]).__name__}")
         kwargs: dict[str, Any] = {}
@@ -399,7 +466,7 @@ def _json_type(value: Any) -> str:
 def _expect(ok: bool, where: str, key: str, what: str, value: Any) -> None:
     if not ok:
         got = "null" if value is None else _json_type(value)
-        raise ValueError(f"{where}: {key!r} must be {what}, got {got} {value!r}")
+        raise ValueError(f"{where}: {key!r} must be {what}, got {got} {short_repr(value)}")
 
 
 def _number(value: Any) -> bool:
@@ -414,7 +481,7 @@ def _from_json_object(cls: type, key: str, value: Any, where: str) -> Any:
     for name, item in value.items():
         sub = f"{key}.{name}"
         if name not in names:
-            raise ValueError(f"{where}: unknown key {sub!r} (known: {', '.join(names)})")
+            raise ValueError(f"{where}: unknown key {short_repr(sub)} (known: {', '.join(names)})")
         default = names[name].default
         if isinstance(default, bool):
             _expect(isinstance(item, bool), where, sub, "a boolean", item)

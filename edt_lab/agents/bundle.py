@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.policy import check_observation_width
 from baselines.registry import make_policy, residual_base_names
 from edt_gym.wrappers import combine_actions
 
@@ -291,11 +292,17 @@ def run_config(
     ``scenario``: the scenario's name, recorded as ``scenario`` and ``env_kwargs.scenario``; ``env_json``: its
     environment's :func:`env_config_of`, recorded as ``env_kwargs``;
     ``hyperparams``: the run's checked hyperparameters (``residual_scale`` and ``observe_base`` are also
-    recorded at the top level); ``policy``: :func:`policy_config` of the model.
+    recorded at the top level); ``policy``: :func:`policy_config` of the model.  ``observation_layout`` records
+    the environment's :class:`edt_gym.config.ObservationLayout` (its one-line name; a bundle without it has the
+    one of its ``env_kwargs``).
     """
+    from edt_gym.config import EnvConfig
+
+    layout = EnvConfig.from_json(env_json, where="env_kwargs").observation_layout
     return {
         "algo": algo,
         "scenario": scenario,
+        "observation_layout": str(layout),
         "residual": residual,
         "residual_scale": hyperparams["residual_scale"],
         "observe_base": hyperparams["observe_base"],
@@ -395,12 +402,6 @@ def read_config(cfg_file: str | Path) -> dict[str, Any]:
     if config["residual"] == "model-following" and env["task"] != "track":
         raise ValueError(f"config {str(cfg_file)!r}: 'residual' model-following needs env_kwargs.task 'track'")
     _check_episode_length(env, cfg_file)
-    hyper = config.get("hyperparams")
-    if isinstance(hyper, dict) and hyper.get("normalize") is True and config["vecnormalize"] is None:
-        raise ValueError(
-            f"config {str(cfg_file)!r}: 'hyperparams.normalize' says the model was trained on normalised "
-            "observations, but 'vecnormalize' is null (its statistics file is missing)"
-        )
     policy = config["policy"]
     for key in ("class", "policy_kwargs"):
         if key not in policy:
@@ -412,7 +413,98 @@ def read_config(cfg_file: str | Path) -> dict[str, Any]:
             f"choose from {', '.join(allowed)}"
         )
     check_policy_kwargs(policy["policy_kwargs"], f"config {str(cfg_file)!r}: 'policy.policy_kwargs'")
+    check_run_fields(config, cfg_file)
     return config
+
+
+def _is_count(v: Any) -> bool:
+    return _is_int_in(v, 0, 2**63 - 1)
+
+
+#: The run's record beside the model (what :func:`run_config` and :func:`save_bundle` write): key -> (what it must
+#: be, check); each is checked when present (a hand-written config may lack them).
+_RUN_FIELDS: dict[str, tuple[str, Any]] = {
+    "seed": ("an int >= 0", _is_count),
+    "timesteps_done": ("an int >= 0", _is_count),
+    "interrupted": ("a bool", lambda v: isinstance(v, bool)),
+    "wall_time_s": ("a finite number >= 0", lambda v: _is_real(v) and v >= 0),
+    "best_mean_reward": ("null or a finite number", lambda v: v is None or _is_real(v)),
+    "resumed_from": ("null or a string", lambda v: v is None or isinstance(v, str)),
+    "command": ("a string", lambda v: isinstance(v, str)),
+    "machine": ("a string", lambda v: isinstance(v, str)),
+    "shipped_from": ("a string", lambda v: isinstance(v, str)),
+    "selection": ("a string", lambda v: isinstance(v, str)),
+    "observation_layout": ("a string", lambda v: isinstance(v, str)),
+    "distilled": ("a mapping", lambda v: isinstance(v, dict)),
+}
+#: Top-level keys checked with train.py's own hyperparameter checks (:data:`edt_lab.training.recipe.HYPERPARAMS`).
+_RUN_HYPERPARAMS = {
+    "residual_scale": "residual_scale",
+    "residual_cost": "residual_cost",
+    "reward_scale": "reward_scale",
+    "n_envs": "n_envs",
+    "vec": "vec",
+    "timesteps": "n_timesteps",
+}
+
+
+def check_run_fields(config: dict[str, Any], cfg_file: str | Path) -> None:
+    """Every field of a config against what ``train.py`` (and the distillation) can write; ``ValueError`` naming
+    the file and the field.
+
+    ``residual_scale``, ``residual_cost``, ``reward_scale``, ``n_envs``, ``vec`` and ``timesteps`` pass train.py's
+    own checks of those hyperparameters (:data:`edt_lab.training.recipe.HYPERPARAMS`: e.g. ``residual_scale`` in
+    (0, 2]); ``hyperparams`` is present and passes :func:`edt_lab.training.recipe.validate_hyperparams`, with the
+    ``residual_scale`` and ``observe_base`` the model uses and ``normalize`` true exactly when ``vecnormalize``
+    names statistics; the record's other fields (:data:`_RUN_FIELDS`) have their types; a recorded
+    ``observation_layout`` is the one of ``env_kwargs``.
+    """
+    from edt_lab.training.recipe import HYPERPARAMS, TrainError, validate_hyperparams
+
+    where = f"config {str(cfg_file)!r}"
+    for key, (what, ok) in _RUN_FIELDS.items():
+        if key in config and not ok(config[key]):
+            raise ValueError(f"{where}: {key!r} must be {what}, got {_short(config[key])}")
+    labels = config.get("distilled", {}).get("labels", 0)
+    if not _is_count(labels):
+        raise ValueError(f"{where}: 'distilled.labels' must be an int >= 0, got {_short(labels)}")
+    for key, hp_key in _RUN_HYPERPARAMS.items():
+        if key in config:
+            what, ok, _ = HYPERPARAMS[hp_key]
+            if not ok(config[key]):
+                raise ValueError(f"{where}: {key!r} must be {what} (what train.py accepts), got {_short(config[key])}")
+    hyper = config.get("hyperparams")
+    if not isinstance(hyper, dict):
+        raise ValueError(f"{where}: 'hyperparams' must be a mapping (train.py records the run's), got {_short(hyper)}")
+    try:
+        validate_hyperparams(config["algo"], dict(hyper), where=f"{where}: 'hyperparams'")
+    except TrainError as e:
+        raise ValueError(str(e)) from None
+    for key in ("residual_scale", "observe_base"):
+        if hyper[key] != config[key]:
+            raise ValueError(
+                f"{where}: {key!r} {config[key]!r} contradicts 'hyperparams.{key}' {hyper[key]!r} (train.py "
+                "records one value in both)"
+            )
+    if hyper["normalize"] != (config["vecnormalize"] is not None):
+        said = "on" if hyper["normalize"] else "off"
+        has = f"names {config['vecnormalize']!r}" if config["vecnormalize"] is not None else "is null"
+        raise ValueError(
+            f"{where}: 'hyperparams.normalize' says observation normalisation was {said}, but 'vecnormalize' {has}"
+        )
+    if "observation_layout" in config:
+        layout = str(env_from_json(config["env_kwargs"], where).observation_layout)
+        if config["observation_layout"] != layout:
+            raise ValueError(
+                f"{where}: 'observation_layout' {config['observation_layout']!r} is not the layout of its "
+                f"'env_kwargs' ({layout})"
+            )
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a config's value in a one-line error)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[: limit - 5]}...{text[-2:]}"
 
 
 def _check_episode_length(env: dict[str, Any], cfg_file: Path) -> None:
@@ -696,8 +788,41 @@ def save_obs_normalizer(vec_normalize: Any, path: str | Path) -> None:
     tmp.replace(path)
 
 
-def load_obs_normalizer(path: str | Path, obs_dim: int) -> ObsNormalizer:
-    """Read statistics written by :func:`save_obs_normalizer` (``allow_pickle=False``; ``ValueError`` if malformed)."""
+#: The prior of SB3's running statistics (``RunningMeanStd``: mean 0, var 1, count 1e-4): every update adds to
+#: ``var * count`` (the sum of squared deviations), so statistics VecNormalize wrote have ``var * count`` >= 1e-4.
+_PRIOR_SQUARES = 1e-4
+#: Reset observations a run adds to its statistics beyond its steps: ``n_envs`` per start (a fresh run, each
+#: resume), allowed for this many starts.
+_MAX_STARTS = 64
+
+
+def normalizer_defaults() -> tuple[float, float]:
+    """``(epsilon, clip_obs)`` of SB3's ``VecNormalize``, read from its signature: what every statistics file
+    ``train.py`` (``VecNormalize(norm_obs=True, norm_reward=False)``) and the distillation write."""
+    import inspect
+
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    parameters = inspect.signature(VecNormalize.__init__).parameters
+    return float(parameters["epsilon"].default), float(parameters["clip_obs"].default)
+
+
+def load_obs_normalizer(
+    path: str | Path,
+    obs_dim: int,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    max_count: float | None = None,
+) -> ObsNormalizer:
+    """Read statistics written by :func:`save_obs_normalizer` (``allow_pickle=False``; ``ValueError`` naming the
+    file and the field if malformed or outside what training writes).
+
+    Checked: the keys, shapes ((obs_dim,) for mean and var), finite values; ``epsilon`` and ``clip_obs`` equal to
+    VecNormalize's (:func:`normalizer_defaults`: no run writes others); var > 0 and ``var * count`` at least the
+    running statistics' prior (1e-4); count >= 1 and, with ``max_count``, at most it (the observations the run
+    saw).  With ``bounds`` (the observation space's low and high), the mean inside them and the variance at most
+    ``((high - low) / 2)^2`` (the largest variance of values inside them): a running mean and variance of
+    observations of that space cannot be outside.
+    """
     path = Path(path)
     where = f"normalisation file {str(path)!r}"
     try:
@@ -725,15 +850,49 @@ def load_obs_normalizer(path: str | Path, obs_dim: int) -> ObsNormalizer:
     for key in ("count", "epsilon", "clip_obs"):
         if values[key].shape != ():
             raise ValueError(f"{where}: {key!r} must be a scalar, got shape {values[key].shape}")
-    if not all(np.all(np.isfinite(v)) for v in values.values()):
-        raise ValueError(f"{where}: statistics must be finite (no NaN or inf)")
-    if np.any(values["var"] <= 0):
+    for key, v in values.items():
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"{where}: statistics must be finite (no NaN or inf); {key!r} is not")
+    mean, var = values["mean"], values["var"]
+    count, epsilon, clip_obs = float(values["count"]), float(values["epsilon"]), float(values["clip_obs"])
+    if np.any(var <= 0):
         raise ValueError(f"{where}: var must be > 0 (a zero variance scales its entry by 1 / sqrt(epsilon))")
-    if values["epsilon"] < 0 or values["clip_obs"] <= 0 or values["count"] <= 0:
-        raise ValueError(f"{where}: epsilon must be >= 0, clip_obs and count > 0")
-    return ObsNormalizer(
-        values["mean"], values["var"], float(values["count"]), float(values["epsilon"]), float(values["clip_obs"])
-    )
+    for key, value, default in zip(("epsilon", "clip_obs"), (epsilon, clip_obs), normalizer_defaults(), strict=True):
+        if value != default:
+            raise ValueError(
+                f"{where}: {key!r} must be VecNormalize's {default:g} (what training writes), got {value:g}"
+            )
+    if not count >= 1:
+        raise ValueError(f"{where}: 'count' must be >= 1 (the observations behind the statistics), got {count:g}")
+    if max_count is not None and count > max_count:
+        raise ValueError(
+            f"{where}: 'count' {count:,.0f} is more than the {max_count:,.0f} observations its run saw "
+            "(timesteps_done, warm-up, labels and resets)"
+        )
+    k = int(np.argmin(var * count))
+    if var[k] * count < _PRIOR_SQUARES * (1 - 1e-6):
+        raise ValueError(
+            f"{where}: 'var'[{k}] = {var[k]:.3g} with count {count:,.0f} is below what running statistics can reach "
+            f"(var * count >= {_PRIOR_SQUARES:g})"
+        )
+    if bounds is not None:
+        low, high = (np.asarray(b, dtype=np.float64) for b in bounds)
+        slack = 1e-9 * np.maximum(1.0, high - low)
+        outside = np.flatnonzero((mean < low - slack) | (mean > high + slack))
+        if outside.size:
+            k = int(outside[0])
+            raise ValueError(
+                f"{where}: 'mean'[{k}] = {mean[k]:.6g} lies outside the observation's range [{low[k]:g}, {high[k]:g}]"
+            )
+        largest = ((high - low) / 2.0) ** 2 * (1 + 1e-9)
+        over = np.flatnonzero(var > largest)
+        if over.size:
+            k = int(over[0])
+            raise ValueError(
+                f"{where}: 'var'[{k}] = {var[k]:.6g} is more than the largest variance {largest[k]:.6g} of values in "
+                f"the observation's range [{low[k]:g}, {high[k]:g}]"
+            )
+    return ObsNormalizer(mean, var, count, epsilon, clip_obs)
 
 
 class TrainedAgent:
@@ -758,8 +917,11 @@ class TrainedAgent:
         self.config = config
         self.obs_normalizer = obs_normalizer
         residual = config["residual"]
-        env = env_from_json(config["env_kwargs"], "config") if residual != "none" else None
-        self.base = None if env is None else make_base_policy(residual, env)
+        env = env_from_json(config["env_kwargs"], "config")
+        #: The layout of the environment observations the agent acts on (its bundle's ``env_kwargs``):
+        #: :func:`baselines.policy.check_observation_layout` matches it with an environment's.
+        self.observation_layout = env.observation_layout
+        self.base = None if residual == "none" else make_base_policy(residual, env)
         self.scale = float(config.get("residual_scale", 1.0))
         self.observe_base = bool(config.get("observe_base", False))
         self.recurrent = config.get("algo") in RECURRENT_ALGOS
@@ -804,7 +966,9 @@ class TrainedAgent:
         """Actions in [-1, 1], shape (2,) or (n, 2), for raw environment observations (11,) / (n, 11) (21 on track).
 
         Returns ``(action, state)``: the recurrent policy's next state (see the class docstring), else None.
+        ``ValueError`` for observations of another width than :attr:`observation_layout`'s.
         """
+        check_observation_width(self.observation_layout, observation, "the trained agent")
         obs = np.asarray(observation, dtype=np.float32)
         base = None
         model_obs = obs
@@ -852,7 +1016,61 @@ def load_agent(path: str | Path) -> TrainedAgent:
             raise ValueError(f"config {str(cfg_file)!r}: 'vecnormalize' must name an .npz file, got {stats.name!r}")
         if not stats.is_file():
             raise ValueError(f"config {str(cfg_file)!r}: 'vecnormalize' file {stats.name!r} does not exist")
-        normalizer = load_obs_normalizer(stats, agent_spaces(config)[0].shape[0])
+        space = agent_spaces(config)[0]
+        normalizer = load_obs_normalizer(stats, space.shape[0], (space.low, space.high), _max_count(config))
     policy = build_policy(config, f"config {str(cfg_file)!r}")
     load_policy_weights(policy, path)
+    _check_normalisation_record(config, cfg_file, path)
     return TrainedAgent(policy, config, normalizer)
+
+
+def _max_count(config: dict[str, Any]) -> float | None:
+    """The most observations a run's statistics can count: its steps (``timesteps_done``), the replay buffer's
+    warm-up, the distillation's labels and ``n_envs`` reset observations per start (:data:`_MAX_STARTS`); None
+    without ``timesteps_done`` and ``n_envs``."""
+    done, n_envs = config.get("timesteps_done"), config.get("n_envs")
+    if not (_is_count(done) and _is_count(n_envs)):
+        return None
+    warmup = config["hyperparams"].get("warmup_steps", 0)
+    labels = config.get("distilled", {}).get("labels", 0)
+    return float(done + warmup + labels + n_envs * _MAX_STARTS + 1)
+
+
+def zip_normalisation(zip_path: Path) -> bool | None:
+    """Whether the on-policy model of ``zip_path`` was trained on normalised observations, from its zip: SB3's
+    ``data`` entry (JSON; its pickled entries are left encoded, never decoded) records ``_last_original_obs``,
+    which an on-policy algorithm sets only under VecNormalize.  None when it cannot tell (no ``data``, no step
+    taken, not JSON)."""
+    try:
+        with zipfile.ZipFile(zip_path) as zf:
+            info = zf.getinfo("data")
+            if info.file_size > MAX_CONFIG_BYTES:
+                return None
+            data = json.loads(zf.read(info))
+    except (KeyError, OSError, ValueError, RecursionError, zipfile.BadZipFile, NotImplementedError, RuntimeError):
+        return None
+    if not isinstance(data, dict) or data.get("_last_obs") is None or "_last_original_obs" not in data:
+        return None
+    return data["_last_original_obs"] is not None
+
+
+def _check_normalisation_record(config: dict[str, Any], cfg_file: Path, zip_path: Path) -> None:
+    """An on-policy model's zip and its config agree on the observation normalisation (:func:`zip_normalisation`;
+    the off-policy algorithms record nothing that tells); ``ValueError`` naming both files otherwise."""
+    from edt_lab.training.algorithms import ALGORITHMS
+
+    if ALGORITHMS[config["algo"]].off_policy:
+        return
+    trained = zip_normalisation(zip_path)
+    config_says = config["vecnormalize"] is not None
+    if trained is None or trained == config_says:
+        return
+    if trained:
+        raise ValueError(
+            f"config {str(cfg_file)!r}: 'vecnormalize' is null, but model {str(zip_path)!r} was trained on "
+            "normalised observations (its zip records VecNormalize's original observations)"
+        )
+    raise ValueError(
+        f"config {str(cfg_file)!r}: 'vecnormalize' names {config['vecnormalize']!r}, but model {str(zip_path)!r} "
+        "was trained on raw observations (its zip records no VecNormalize)"
+    )
