@@ -1,10 +1,12 @@
 """The benchmarks' shared command line: one-line errors (exit status 2) for bad arguments, checked before any work.
 
 Each benchmark builds its parser with :class:`Parser`, declares its numbers with the argparse types below
-(``type=positive_int``, ...) and checks each file it will write with :func:`check_output` before it starts,
-so that a bad value or an unusable path never costs a run and never ends in a traceback.  The scripts that
-report shipped agents on the held-out seeds (:mod:`edt_lab.seeds`) share :func:`add_held_out_arguments`,
-:func:`check_held_out_arguments` and :func:`write_results`.  Import it as
+(``type=positive_int``, ``type=thread_count``, ...) and checks each file it will write with :func:`check_output`
+before it starts, and that none of them is one of its inputs (:func:`check_not_inputs`), so that a bad value or
+an unusable path never costs a run, never replaces an input and never ends in a traceback.  Folders a benchmark
+fills (``--work``) are checked with :func:`check_work_folder`, JSON inputs read with :func:`read_json`.
+The scripts that report shipped agents on the held-out seeds (:mod:`edt_lab.seeds`) share
+:func:`add_held_out_arguments`, :func:`check_held_out_arguments` and :func:`write_results`.  Import it as
 
     try:  # python -m benchmarks.NAME
         from benchmarks import _cli
@@ -26,20 +28,25 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from edt_lab._cli import finite_float, nonnegative_int, positive_float, positive_int, print_error
-from edt_lab.agents.ship import check_destination
+from edt_lab.agents.ship import SYSTEM_DIRS, check_destination
 from edt_lab.seeds import EVAL_SEED_OFFSET, HELD_OUT_SEED, is_held_out
 
 __all__ = [
     "Parser",
     "add_held_out_arguments",
     "agent_bundles",
+    "bundle_files",
     "check_held_out_arguments",
+    "check_not_inputs",
     "check_output",
+    "check_work_folder",
     "fail",
     "finite_float",
     "nonnegative_int",
     "positive_float",
     "positive_int",
+    "read_json",
+    "thread_count",
     "write_results",
     "write_timed_json",
 ]
@@ -71,6 +78,101 @@ def check_output(
         return check_destination(path, overwrite, what=flag)
     except ValueError as e:
         parser.error(str(e))
+
+
+def thread_count(text: str) -> int:
+    """argparse type: a thread count in 1..``os.cpu_count()`` (more threads than cores only add contention; a huge
+    count would ask torch or numba for memory it cannot have)."""
+    value = positive_int(text)
+    cores = os.cpu_count() or 1
+    if value > cores:
+        raise argparse.ArgumentTypeError(f"must be at most the machine's {cores} CPUs, got {value}")
+    return value
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether ``a`` and ``b`` name one file: the same resolved path (symlinks followed), or hard links of one."""
+    if a.resolve() == b.resolve():
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist (then only the resolved paths can tell)
+        return False
+
+
+def check_not_inputs(
+    parser: argparse.ArgumentParser, outputs: list[tuple[str, Path]], inputs: list[tuple[str, Path]]
+) -> None:
+    """``parser.error`` (one line, exit 2) if an output ``(flag, path)`` is, or resolves to, one of the ``inputs``
+    ``(what, path)`` (the same resolved path, a symlink to it or a hard link of it: ``os.path.samefile``).
+
+    ``--overwrite`` replaces an earlier result, never a file the run reads: call this before any work.
+    """
+    for flag, out in outputs:
+        for what, path in inputs:
+            if _same_file(Path(out), Path(path)):
+                parser.error(f"{flag} {str(out)!r} is {what} {str(path)!r}, an input of this run; write elsewhere")
+
+
+def bundle_files(path: Path) -> list[Path]:
+    """The files an agent bundle ``NAME.zip`` is read from: the zip, its ``NAME.json`` and (if the config names
+    one) its statistics ``.npz``.  A config that cannot be read names the first two only (loading it is refused)."""
+    from edt_lab.agents.bundle import config_path
+
+    cfg = config_path(path)
+    files = [Path(path), cfg]
+    try:
+        stats = json.loads(cfg.read_text()).get("vecnormalize")
+        if isinstance(stats, str) and stats:
+            files.append(Path(path).parent / stats)
+    except (OSError, ValueError, AttributeError, RecursionError):
+        pass
+    return files
+
+
+def check_work_folder(parser: argparse.ArgumentParser, path: Path, flag: str = "--work") -> Path:
+    """``path`` if it is a folder, or one can be made there; else ``parser.error`` (one line, exit 2) naming ``flag``.
+
+    Refused before any work: an existing file; a path under a file; a system folder (``/dev``, ``/proc``,
+    ``/sys``); a nearest existing folder that is not writable.  Nothing is created.
+    """
+    path = Path(path)
+    resolved = path.resolve()
+    for system in SYSTEM_DIRS:
+        if resolved.is_relative_to(system):
+            parser.error(f"{flag} {str(path)!r} lies in the system folder {str(system)!r}")
+    if path.exists() and not path.is_dir():
+        parser.error(f"{flag} {str(path)!r} is not a folder")
+    existing = resolved
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        parser.error(f"{flag} {str(path)!r} lies under {str(existing)!r}, which is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        parser.error(f"{flag} {str(path)!r}: folder {str(existing)!r} is not writable")
+    return path
+
+
+MAX_JSON_BYTES = 2 * 2**20  # an input JSON of a benchmark (a result file): 2 MiB
+
+
+def read_json(path: Path, what: str) -> Any:
+    """The JSON value of the file ``path``; ``ValueError`` naming ``what`` and the file if it cannot be read, is
+    larger than :data:`MAX_JSON_BYTES`, is not JSON or is nested too deeply.  (Data only: nothing is run.)"""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        text = path.read_text() if size <= MAX_JSON_BYTES else None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"{what} {str(path)!r} cannot be read: {getattr(e, 'strerror', None) or e}") from None
+    if text is None:
+        raise ValueError(f"{what} {str(path)!r} has {size:,} bytes, more than {MAX_JSON_BYTES:,}")
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise ValueError(f"{what} {str(path)!r} is nested too deeply") from None
+    except ValueError as e:  # not JSON, or a number beyond Python's digit limit
+        raise ValueError(f"{what} {str(path)!r} is not valid JSON ({e})") from None
 
 
 def agent_bundles(parser: argparse.ArgumentParser, paths: list[Path], scenarios: list[str]) -> dict[str, Any]:

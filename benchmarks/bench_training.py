@@ -69,7 +69,7 @@ def main() -> int:
     parser.add_argument("--algo", default="ppo", choices=sorted(POLICY_CLASSES))
     parser.add_argument("--scenario", nargs="+", default=["saturated"], choices=sorted(SCENARIOS))
     parser.add_argument("--residual", default="decoupling", choices=["none", *residual_base_names()])
-    parser.add_argument("--torch-threads", type=_cli.positive_int, default=1)
+    parser.add_argument("--torch-threads", type=_cli.thread_count, default=1, help="1..the machine's CPUs")
     parser.add_argument("--vec", nargs="+", default=["native", "dummy"], choices=["native", "dummy", "subproc"])
     parser.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="passed to train.py")
     args = parser.parse_args()

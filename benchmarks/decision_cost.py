@@ -10,9 +10,10 @@ change in the machine's load hits all of them alike; each round times a block of
 and gives one per-call time. Reported: the median over rounds (µs) and its ratio to MPPI's median of the same run;
 MPPI is registry-default (256 samples x 30 steps, planned around the paper law; its rollouts use numba's threads,
 all the machine's cores by default). The networks run on ``--torch-threads`` (default 1: for one observation more
-threads only add synchronisation). Agents are loaded as data (:func:`edt_lab.agents.bundle.load_agent`; observation
-normalisation and, for a residual agent, its base law are part of its decision). Each ``--agent``'s scenario must
-be one of ``--scenario``. Machine-dependent: compare the ratios, not the microseconds, across machines.
+threads only add synchronisation; at most the machine's CPUs). Agents are loaded as data, all before the first
+measurement (:func:`edt_lab.agents.bundle.load_agent`; observation normalisation and, for a residual agent, its
+base law are part of its decision). Each ``--agent``'s scenario must be one of ``--scenario``; ``--out`` must not
+be one of their files. Machine-dependent: compare the ratios, not the microseconds, across machines.
 """
 
 from __future__ import annotations
@@ -103,7 +104,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--agent", nargs="*", type=Path, default=[], help="shipped bundles (.zip) to time")
     parser.add_argument("--rounds", type=_cli.positive_int, default=15)
     parser.add_argument("--seed", type=_cli.nonnegative_int, default=HELD_OUT_SEED, help="held-out episode seed")
-    parser.add_argument("--torch-threads", type=_cli.positive_int, default=1, help="torch intra-op threads")
+    parser.add_argument(
+        "--torch-threads", type=_cli.thread_count, default=1, help="torch intra-op threads (1..the machine's CPUs)"
+    )
     parser.add_argument("--out", type=Path, default=None, help="write the results as JSON (.json)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     args = parser.parse_args(argv)
@@ -112,6 +115,15 @@ def main(argv: list[str] | None = None) -> int:
     if not is_held_out(args.seed, 1):
         parser.error(f"--seed {args.seed} is not a held-out seed")
     agents = _cli.agent_bundles(parser, args.agent, args.scenario)
+    if args.out is not None:
+        inputs = [("--agent's file", f) for _, path in agents.values() for f in _cli.bundle_files(path)]
+        _cli.check_not_inputs(parser, [("--out", args.out)], inputs)
+    loaded: dict[str, Any] = {}  # every agent loaded before the first measurement: a bad bundle costs no run
+    for stem, (_, path) in agents.items():
+        try:
+            loaded[stem] = load_agent(path)
+        except (OSError, ValueError, TypeError) as exc:
+            parser.error(f"--agent {str(path)!r}: {exc}")
 
     import torch
 
@@ -127,9 +139,9 @@ def main(argv: list[str] | None = None) -> int:
             law_name: (make_policy(law_name, config), FAST_BLOCK),
             "mppi": (make_policy("mppi", config, seed=args.seed), MPPI_BLOCK),
         }
-        for stem, (scenario, path) in agents.items():
+        for stem, (scenario, _) in agents.items():
             if scenario == name:
-                agent = load_agent(path)
+                agent = loaded[stem]
                 policies[stem] = (agent, FAST_BLOCK)
                 kinds[stem] = {k: agent.config[k] for k in ("algo", "residual")}
                 kinds[stem]["net_arch"] = agent.config["policy"]["policy_kwargs"].get("net_arch")

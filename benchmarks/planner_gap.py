@@ -30,6 +30,12 @@ base and network).  IQM: the 25 % trimmed mean over episodes x seeds; CIs: perce
 training seed (``edt_lab.sweep.stats``).  The paper law's returns on the reference's episodes must equal the
 sweep's (both are deterministic): a mismatch means the files are of different episodes, and stops the script.
 Writes ``--out`` (JSON) and the tables beside it (``.md``).
+
+Before any evaluation, every input is read and checked: each summary's and JSON's entries this script reads
+(a wrong-shaped file is one line naming the file and the entry), the fit between them (held-out seeds, MPPI's
+episodes, the law's returns), each ``--runs`` pattern's matches and ``--work`` (a folder that can be made,
+holding neither output); an output (``--out`` or its ``.md``) that is one of the inputs is refused, with or
+without ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -62,15 +68,119 @@ class GapError(ValueError):
     """Inputs that do not fit together (other episodes, a missing scenario, an unreadable file)."""
 
 
-def read_summary(path: Path) -> dict[str, Any]:
-    """A sweep's ``summary.json`` (``path`` or ``path/summary.json``)."""
-    file = path / "summary.json" if path.is_dir() else path
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+
+def _is_seed_range(v: Any) -> bool:
+    return isinstance(v, list) and len(v) == 2 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)
+
+
+def _shape(ok: bool, what: str, path: Path, where: str, expected: str) -> None:
+    if not ok:
+        raise GapError(f"{what} {str(path)!r}: {where} must be {expected}")
+
+
+def _read(path: Path, what: str) -> Any:
     try:
-        data = json.loads(file.read_text())
-        _ = (data["config"]["test_seeds"], data["scenarios"])  # the keys this script reads
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise GapError(f"--sweep {str(path)!r} is not a readable sweep summary ({e})") from None
+        return _cli.read_json(path, what)
+    except ValueError as e:
+        raise GapError(str(e)) from None
+
+
+def _check_stats(stats: Any, what: str, path: Path, where: str) -> None:
+    """An aggregate of :func:`edt_lab.sweep.stats.aggregate` as this script reads it: mean, iqm and iqm_ci."""
+    ok = isinstance(stats, dict) and all(_is_number(stats.get(k)) for k in ("mean", "iqm"))
+    ci = stats.get("iqm_ci") if isinstance(stats, dict) else None
+    ok = ok and isinstance(ci, list) and len(ci) == 2 and all(_is_number(x) for x in ci)
+    _shape(ok, what, path, where, "an aggregate (finite 'mean', 'iqm' and a two-number 'iqm_ci')")
+
+
+def read_summary(path: Path) -> dict[str, Any]:
+    """A sweep's ``summary.json`` (``path`` or ``path/summary.json``), every entry this script reads checked
+    (``GapError`` naming the file and the entry)."""
+    file = path / "summary.json" if path.is_dir() else path
+    what = "--sweep"
+    data = _read(file, what)
+    _shape(isinstance(data, dict), what, file, "the file", "a JSON object (a sweep.py summary)")
+    cfg = data.get("config")
+    _shape(isinstance(cfg, dict), what, file, "'config'", "an object")
+    _shape(_is_seed_range(cfg.get("test_seeds")), what, file, "'config.test_seeds'", "two integer seeds")
+    _shape(cfg.get("timesteps") is None or _is_number(cfg["timesteps"]), what, file, "'config.timesteps'", "a number")
+    hp = cfg.get("hyperparams") or []
+    _shape(isinstance(hp, list) and all(isinstance(h, str) for h in hp), what, file, "'config.hyperparams'",
+           "a list of KEY=VALUE strings")  # fmt: skip
+    _shape(isinstance(data.get("scenarios"), dict), what, file, "'scenarios'", "an object")
+    for scenario, sc in data["scenarios"].items():
+        at = f"'scenarios.{scenario}"
+        _shape(isinstance(sc, dict) and isinstance(sc.get("policies", {}), dict), what, file, f"{at}'",
+               "an object with an object 'policies'")  # fmt: skip
+        for label, pol in sc.get("policies", {}).items():
+            here = f"{at}.policies.{label}"
+            _shape(isinstance(pol, dict), what, file, f"{here}'", "an object")
+            _shape(isinstance(pol.get("kind"), str), what, file, f"{here}.kind'", "a string")
+            seeds = pol.get("seeds")
+            _shape(seeds is None or isinstance(seeds, int), what, file, f"{here}.seeds'", "an integer or null")
+            _shape(isinstance(pol.get("episodes"), int), what, file, f"{here}.episodes'", "an integer")
+            _shape(isinstance(pol.get("runs"), list), what, file, f"{here}.runs'", "a list")
+            wall = pol.get("train_wall_time_s")
+            _shape(wall is None or _is_number(wall), what, file, f"{here}.train_wall_time_s'", "a number or null")
+            metrics = pol.get("metrics")
+            _shape(isinstance(metrics, dict), what, file, f"{here}.metrics'", "an object")
+            for m in SAME:
+                _check_stats(metrics.get(m), what, file, f"{here}.metrics.{m}'")
+            if "on_mppi_episodes" in pol:
+                same = pol["on_mppi_episodes"]
+                ok = isinstance(same, dict) and isinstance(same.get("metrics"), dict)
+                _shape(ok, what, file, f"{here}.on_mppi_episodes'", "an object with 'metrics'")
+                for m in SAME:
+                    _check_stats(same["metrics"].get(m), what, file, f"{here}.on_mppi_episodes.metrics.{m}'")
     data["_path"] = str(file)
+    return data
+
+
+def read_trajopt(path: Path) -> dict[str, Any]:
+    """``benchmarks/trajopt_reference.py``'s JSON, every entry this script reads checked (``GapError`` naming it)."""
+    what = "--trajopt"
+    data = _read(path, what)
+    _shape(isinstance(data, dict), what, path, "the file", "a JSON object (trajopt_reference.py's output)")
+    meta = data.get("meta")
+    _shape(isinstance(meta, dict) and _is_seed_range(meta.get("seeds")), what, path, "'meta.seeds'",
+           "two integer seeds")  # fmt: skip
+    _shape(isinstance(data.get("results"), dict), what, path, "'results'", "an object of scenarios")
+    for scenario, res in data["results"].items():
+        at = f"'results.{scenario}"
+        _shape(isinstance(res, dict) and isinstance(res.get("policies"), dict), what, path, f"{at}'",
+               "an object with an object 'policies'")  # fmt: skip
+        for key in ("reference_wall_time_s", "reference_env_steps"):
+            _shape(_is_number(res.get(key)), what, path, f"{at}.{key}'", "a finite number")
+        _shape("reference" in res["policies"], what, path, f"{at}.policies'", "an object with a 'reference' entry")
+        for name, pol in res["policies"].items():
+            rets = pol.get("returns") if isinstance(pol, dict) else None
+            ok = isinstance(rets, list) and len(rets) > 0 and all(_is_number(r) for r in rets)
+            _shape(ok, what, path, f"{at}.policies.{name}.returns'", "a non-empty list of finite numbers")
+    return data
+
+
+def read_decision_cost(path: Path) -> dict[str, Any]:
+    """``benchmarks/decision_cost.py``'s JSON, every entry this script reads checked (``GapError`` naming it)."""
+    what = "--decision-cost"
+    data = _read(path, what)
+    _shape(isinstance(data, dict), what, path, "the file", "a JSON object (decision_cost.py's output)")
+    _shape(isinstance(data.get("results"), dict), what, path, "'results'", "an object of scenarios")
+    for scenario, res in data["results"].items():
+        at = f"'results.{scenario}"
+        _shape(isinstance(res, dict) and isinstance(res.get("policies"), dict), what, path, f"{at}'",
+               "an object with an object 'policies'")  # fmt: skip
+        for name, c in res["policies"].items():
+            here = f"{at}.policies.{name}"
+            _shape(isinstance(c, dict), what, path, f"{here}'", "an object")
+            for key in ("median_us", "fraction_of_mppi"):
+                _shape(_is_number(c.get(key)), what, path, f"{here}.{key}'", "a finite number")
+            algo = c.get("algo")
+            _shape(algo is None or isinstance(algo, str), what, path, f"{here}.algo'", "a string or null")
+            if algo is not None:
+                _shape(isinstance(c.get("residual"), str), what, path, f"{here}.residual'", "a string")
     return data
 
 
@@ -119,6 +229,44 @@ def _distilled(config: dict[str, Any]) -> dict[str, Any] | None:
     return None
 
 
+def _matches(pattern: str, scenario: str) -> list[tuple[Path, Path, dict[str, Any]]]:
+    """``(folder or bundle, its final model, its config)`` of the runs or bundles of ``scenario`` that ``pattern``
+    (``{scenario}`` replaced) matches: a run folder (its ``model.zip``) or a bundle file (``models/NAME.zip``); a
+    pattern may match other scenarios' runs too: they are not this row's."""
+    from edt_lab.agents.bundle import config_path
+
+    found: list[tuple[Path, Path, dict[str, Any]]] = []
+    for f in sorted(Path(f) for f in glob.glob(pattern.replace("{scenario}", scenario))):
+        if (f / "model.zip").is_file():  # a run folder: its config must be there
+            found.append((f, f / "model.zip", _model_config(f / "model.zip")))
+        elif f.suffix == ".zip" and f.is_file() and config_path(f).is_file():
+            found.append((f, f, _model_config(f)))
+    return [(f, m, c) for f, m, c in found if isinstance(c, dict) and c.get("scenario") == scenario]
+
+
+def input_files(args, summaries: list[dict[str, Any]]) -> list[tuple[str, Path]]:
+    """``(what, path)`` of every file the run reads: the summaries, the two JSONs, and per ``--runs`` match its
+    saved models' files (zip, config, statistics; with ``--select-checkpoint`` every candidate's) and the configs
+    of the models it was resumed from."""
+    from edt_lab.agents.bundle import config_path
+    from edt_lab.sweep.evaluate import checkpoint_candidates
+
+    files = [("--sweep", Path(s["_path"])) for s in summaries]
+    files += [(flag, p) for flag, p in (("--trajopt", args.trajopt), ("--decision-cost", args.decision_cost)) if p]
+    for label, pattern in args.runs:
+        for scenario in args.scenario:
+            for folder, model, config in _matches(pattern, scenario):
+                models = checkpoint_candidates(folder) if folder != model else [model]
+                files += [(f"--runs {label}'s file", f) for m in models for f in _cli.bundle_files(m)]
+                for _ in range(8):  # the chain _distilled follows
+                    origin = config.get("resumed_from") if isinstance(config, dict) else None
+                    if not origin or not config_path(Path(origin)).is_file():
+                        break
+                    files.append((f"--runs {label}'s origin", config_path(Path(origin))))
+                    config = _model_config(Path(origin))
+    return files
+
+
 def _row_from_runs(
     label: str,
     pattern: str,
@@ -130,18 +278,9 @@ def _row_from_runs(
     select: bool = False,
 ) -> dict[str, Any] | None:
     """The row of the runs or bundles of ``scenario`` that ``pattern`` matches (None if it matches none)."""
-    from edt_lab.agents.bundle import config_path, load_agent
+    from edt_lab.agents.bundle import load_agent
 
-    matches = sorted(Path(f) for f in glob.glob(pattern.replace("{scenario}", scenario)))
-    # a run folder (its final model.zip, or with select its best saved model) or a bundle file (models/NAME.zip),
-    # of this scenario (a pattern may match other scenarios' runs too: they are not this row's)
-    found: list[tuple[Path, Path, dict[str, Any]]] = []
-    for f in matches:
-        if (f / "model.zip").is_file():  # a run folder: its config must be there
-            found.append((f, f / "model.zip", _model_config(f / "model.zip")))
-        elif f.suffix == ".zip" and f.is_file() and config_path(f).is_file():
-            found.append((f, f, _model_config(f)))
-    found = [(f, m, c) for f, m, c in found if c.get("scenario") == scenario]
+    found = _matches(pattern, scenario)
     if not found:
         return None
     env_kwargs = scenarios.get(scenario).env_kwargs()
@@ -201,26 +340,87 @@ def _cost(row: dict[str, Any], costs: dict[str, Any] | None) -> dict[str, Any] |
     return None
 
 
-def build(args) -> dict[str, Any]:
+def read_inputs(args) -> tuple[list[dict[str, Any]], dict[str, Any] | None, dict[str, Any] | None]:
+    """The ``--sweep`` summaries, the ``--trajopt`` and ``--decision-cost`` JSONs (None if not given), each
+    checked (:func:`read_summary`, :func:`read_trajopt`, :func:`read_decision_cost`) and fitted together: the
+    same held-out seeds in every summary; ``GapError`` (one line) otherwise.  Cheap: call before any work."""
     summaries = [read_summary(p) for p in args.sweep]
     first, last = summaries[0]["config"]["test_seeds"]
     for s in summaries[1:]:
         if s["config"]["test_seeds"] != [first, last]:
             raise GapError(f"{s['_path']} is of held-out seeds {s['config']['test_seeds']}, not {[first, last]}")
-    trajopt = json.loads(args.trajopt.read_text()) if args.trajopt else None
-    cost_data = json.loads(args.decision_cost.read_text()) if args.decision_cost else None
+    trajopt = read_trajopt(args.trajopt) if args.trajopt else None
+    cost_data = read_decision_cost(args.decision_cost) if args.decision_cost else None
+    return summaries, trajopt, cost_data
+
+
+def _sweep_rows(summaries: list[dict[str, Any]], scenario: str) -> dict[str, dict[str, Any]]:
+    """The rows of ``scenario`` from the summaries (a label from the first that has it on MPPI's episodes)."""
+    law = paper_law_name(scenarios.get(scenario).task)
+    rows: dict[str, dict[str, Any]] = {}
+    for s in summaries:
+        for label, p in (s["scenarios"].get(scenario) or {}).get("policies", {}).items():
+            if label not in rows or (rows[label]["same"] is None and "on_mppi_episodes" in p):
+                try:
+                    rows[label] = _row_from_sweep(label, p, s, scenario)
+                except (KeyError, TypeError, ValueError) as e:  # e.g. a label whose recipe does not merge
+                    raise GapError(f"--sweep {s['_path']!r}: policy {label!r} of {scenario!r}: {e}") from None
+    if law not in rows or "mppi" not in rows:
+        raise GapError(f"no --sweep summary has both the {law} law and MPPI on {scenario!r}")
+    return rows
+
+
+def _reference_row(trajopt: dict[str, Any], args, scenario: str, rows: dict[str, Any], first: int):
+    """The reference's row of ``scenario`` and (the law's, the reference's) mean return on its episodes, once
+    its episodes are checked to be MPPI's and the law's returns there the sweep's (``GapError`` otherwise)."""
+    law = paper_law_name(scenarios.get(scenario).task)
+    n_same = rows["mppi"]["episodes"]
+    ref = trajopt["results"].get(scenario)
+    if ref is None:
+        raise GapError(f"--trajopt {str(args.trajopt)!r} has no {scenario!r}")
+    lo, hi = trajopt["meta"]["seeds"]
+    if [lo, hi] != [first, first + n_same - 1]:
+        raise GapError(f"--trajopt episodes {lo}..{hi} are not MPPI's {first}..{first + n_same - 1}")
+    if law not in ref["policies"]:
+        raise GapError(f"--trajopt {str(args.trajopt)!r} has no {law} law's returns on {scenario!r}")
+    returns = ref["policies"]["reference"]["returns"]
+    if not len(ref["policies"][law]["returns"]) == len(returns) == n_same:
+        raise GapError(f"--trajopt {str(args.trajopt)!r}: {scenario!r} must have {n_same} returns per policy")
+    ref_law = statistics.fmean(ref["policies"][law]["returns"])
+    sweep_law = rows[law]["same"]["return"]["mean"] if rows[law]["same"] else None
+    if sweep_law is None or not np.isclose(ref_law, sweep_law, rtol=1e-9, atol=1e-6):
+        raise GapError(f"the {law} law's mean return on the reference's episodes is {ref_law:.6g} there "
+                       f"but {sweep_law} in the sweep: other episodes or another environment")  # fmt: skip
+    row = {
+        "label": "reference",
+        "kind": "reference",
+        "source": str(args.trajopt),
+        "seeds": None,
+        "episodes": len(returns),
+        "same": {"return": aggregate([returns], **BOOT)},
+        "all": None,
+        "train_wall_time_s": None,
+        "optimiser_wall_time_s_per_episode": ref["reference_wall_time_s"],
+        "optimiser_env_steps_per_episode": ref["reference_env_steps"],
+    }
+    return row, (ref_law, statistics.fmean(returns))
+
+
+def build(args, inputs: tuple | None = None) -> dict[str, Any]:
+    """The rows of every scenario; ``inputs``: :func:`read_inputs`'s (read here if None).  Every file and every
+    fit between them is checked before the first ``--runs`` evaluation."""
+    summaries, trajopt, cost_data = inputs if inputs is not None else read_inputs(args)
+    first, last = summaries[0]["config"]["test_seeds"]
+    checked: dict[str, tuple[dict[str, Any], Any, Any]] = {}
+    for scenario in args.scenario:  # the cheap part first: a misfit costs no evaluation
+        rows = _sweep_rows(summaries, scenario)
+        ref_row, share_ref = _reference_row(trajopt, args, scenario, rows, first) if trajopt else (None, None)
+        checked[scenario] = (rows, ref_row, share_ref)
     out: dict[str, Any] = {}
     matched: set[str] = set()
     for scenario in args.scenario:
         task = scenarios.get(scenario).task
-        law = paper_law_name(task)
-        rows: dict[str, dict[str, Any]] = {}
-        for s in summaries:
-            for label, p in (s["scenarios"].get(scenario) or {}).get("policies", {}).items():
-                if label not in rows or (rows[label]["same"] is None and "on_mppi_episodes" in p):
-                    rows[label] = _row_from_sweep(label, p, s, scenario)
-        if law not in rows or "mppi" not in rows:
-            raise GapError(f"no --sweep summary has both the {law} law and MPPI on {scenario!r}")
+        rows, ref_row, share_ref = checked[scenario]
         n_same = rows["mppi"]["episodes"]
         for spec in args.runs:
             label, pattern = spec
@@ -230,33 +430,8 @@ def build(args) -> dict[str, Any]:
             if row is not None:
                 rows[label] = row
                 matched.add(label)
-        share_ref = None
-        if trajopt is not None:
-            ref = trajopt["results"].get(scenario)
-            if ref is None:
-                raise GapError(f"--trajopt {str(args.trajopt)!r} has no {scenario!r}")
-            lo, hi = trajopt["meta"]["seeds"]
-            if [lo, hi] != [first, first + n_same - 1]:
-                raise GapError(f"--trajopt episodes {lo}..{hi} are not MPPI's {first}..{first + n_same - 1}")
-            ref_law = statistics.fmean(ref["policies"][law]["returns"])
-            sweep_law = rows[law]["same"]["return"]["mean"] if rows[law]["same"] else None
-            if sweep_law is None or not np.isclose(ref_law, sweep_law, rtol=1e-9, atol=1e-6):
-                raise GapError(f"the {law} law's mean return on the reference's episodes is {ref_law:.6g} there "
-                               f"but {sweep_law} in the sweep: other episodes or another environment")  # fmt: skip
-            returns = ref["policies"]["reference"]["returns"]
-            rows["reference"] = {
-                "label": "reference",
-                "kind": "reference",
-                "source": str(args.trajopt),
-                "seeds": None,
-                "episodes": len(returns),
-                "same": {"return": aggregate([returns], **BOOT)},
-                "all": None,
-                "train_wall_time_s": None,
-                "optimiser_wall_time_s_per_episode": ref["reference_wall_time_s"],
-                "optimiser_env_steps_per_episode": ref["reference_env_steps"],
-            }
-            share_ref = (ref_law, statistics.fmean(returns))
+        if ref_row is not None:
+            rows["reference"] = ref_row
         costs = (cost_data or {}).get("results", {}).get(scenario, {}).get("policies") if cost_data else None
         for row in rows.values():
             same = row.get("same")
@@ -357,15 +532,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("docs/results/planner-gap.json"))
     parser.add_argument("--overwrite", action="store_true", help="replace existing --out files")
     args = parser.parse_args(argv)
+    outputs = [("--out", args.out), ("--out (.md)", args.out.with_suffix(".md"))]
     _cli.check_output(parser, args.out, args.overwrite, suffix=".json")
-    _cli.check_output(parser, args.out.with_suffix(".md"), args.overwrite, flag="--out (.md)")
+    _cli.check_output(parser, outputs[1][1], args.overwrite, flag=outputs[1][0])
     for flag, path in (("--trajopt", args.trajopt), ("--decision-cost", args.decision_cost)):
         if path is not None and not path.is_file():
             parser.error(f"{flag} {str(path)!r} is not a file")
+    if args.runs:  # the evaluation cache: a folder that can be made, and not where the results go
+        _cli.check_work_folder(parser, args.work)
+        for flag, out in outputs:
+            if out.resolve().is_relative_to(args.work.resolve()):
+                parser.error(f"{flag} {str(out)!r} lies inside --work {str(args.work)!r} (the evaluation cache)")
+    try:  # every input read and checked, and fitted together, before any evaluation
+        inputs = read_inputs(args)
+        _cli.check_not_inputs(parser, outputs, input_files(args, inputs[0]))
+        for label, pattern in args.runs:
+            if not any(_matches(pattern, scenario) for scenario in args.scenario):
+                raise GapError(f"--runs {label}={pattern}: no run folder or bundle of any --scenario matches")
+    except GapError as e:
+        _cli.fail(parser.prog, str(e))
     start = time.perf_counter()
     try:
-        results = build(args)
-    except (GapError, ValueError) as e:  # incl. a JSON file that does not parse
+        results = build(args, inputs)
+    except (GapError, ValueError) as e:  # e.g. a run whose model cannot be loaded
         _cli.fail(parser.prog, str(e))
     _cli.write_timed_json(args.out, "benchmarks/planner_gap.py", argv, start, {"results": results})
     meta = json.loads(args.out.read_text())["meta"]

@@ -164,3 +164,128 @@ def test_runs_of_other_scenarios_are_not_a_row_and_a_pattern_matching_none_is_re
         planner_gap.main([*argv, "--work", str(tmp_path / "work")])
     assert e.value.code == 2 and "elsewhere=models/ppo-realistic.zip: no run folder" in capsys.readouterr().err
     assert not (tmp_path / "gap.json").exists()
+
+
+# ---------------------------------------------------------------- the probe's rows (issue 27): inputs checked first
+
+
+class WorkStarted(Exception):
+    """Raised by the evaluation of a --runs row: a check after it comes too late."""
+
+
+def _one_line(capsys, exc, *words: str) -> None:
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert all(w in err for w in words), err
+
+
+@pytest.mark.parametrize("which", ["sweep", "sweep folder", "trajopt", "decision-cost", "hard link", "md"])
+def test_an_output_that_is_an_input_is_refused_even_with_overwrite(tmp_path, capsys, which):
+    p = _files(tmp_path)
+    argv = _argv(p, tmp_path / "gap.json")
+    target = {"trajopt": p["trajopt"], "decision-cost": p["cost"]}.get(which, p["sweep"])
+    out = target
+    if which == "sweep folder":  # --sweep DIR reads DIR/summary.json
+        argv[argv.index("--sweep") + 1] = str(tmp_path)
+    elif which == "hard link":
+        out = tmp_path / "linked.json"
+        os.link(target, out)
+    elif which == "md":  # the tables beside --out: --out summary.json writes summary.md; a sweep there is read
+        target = tmp_path / "gap.md"
+        target.write_text(json.dumps(json.loads(p["sweep"].read_text())))
+        argv[argv.index("--sweep") + 1] = str(target)
+        out = tmp_path / "gap.json"
+    before = target.read_bytes()
+    argv[argv.index("--out") + 1] = str(out)
+    with pytest.raises(SystemExit) as e:
+        planner_gap.main([*argv, "--overwrite"])
+    _one_line(capsys, e, "an input of this run")
+    assert target.read_bytes() == before
+
+
+def _sat(d: dict, **changes) -> dict:
+    """The trajopt JSON ``d`` with its saturated entry's keys changed."""
+    return {**d, "results": {"saturated": {**d["results"]["saturated"], **changes}}}
+
+
+TRAJOPT_DAMAGE = {
+    "a list": lambda d: [],
+    "results a list": lambda d: {**d, "results": []},
+    "no meta": lambda d: {"results": d["results"]},
+    "seeds one number": lambda d: {**d, "meta": {"seeds": 90000}},
+    "policies a list": lambda d: _sat(d, policies=[]),
+    "returns a string": lambda d: _sat(d, policies={"decoupling": {"returns": "x"}, "reference": {"returns": REF}}),
+    "wall time a string": lambda d: _sat(d, reference_wall_time_s="5 s"),
+    "no law": lambda d: _sat(d, policies={"reference": {"returns": REF}}),
+    "returns nan": lambda d: _sat(
+        d, policies={"decoupling": {"returns": [float("nan")] * 3}, "reference": {"returns": REF}}
+    ),
+}
+COST_DAMAGE = {
+    "a list": lambda d: [1, 2],
+    "results a string": lambda d: {"results": "x"},
+    "policy a list": lambda d: {"results": {"saturated": {"policies": {"mppi": [1]}}}},
+    "median a string": lambda d: {"results": {"saturated": {"policies": {"mppi": {"median_us": "fast"}}}}},
+    "agent without residual": lambda d: {
+        "results": {"saturated": {"policies": {"x": {"median_us": 1.0, "fraction_of_mppi": 0.1, "algo": "sac"}}}}
+    },
+}
+
+
+@pytest.mark.parametrize(
+    "flag, damage", [("--trajopt", k) for k in TRAJOPT_DAMAGE] + [("--decision-cost", k) for k in COST_DAMAGE]
+)
+def test_a_wrong_shaped_json_is_one_line_naming_it_before_any_evaluation(tmp_path, capsys, monkeypatch, flag, damage):
+    monkeypatch.setattr(planner_gap, "evaluate_cached", lambda *a, **k: (_ for _ in ()).throw(WorkStarted()))
+    p = _files(tmp_path)
+    path = p["trajopt"] if flag == "--trajopt" else p["cost"]
+    fix = (TRAJOPT_DAMAGE if flag == "--trajopt" else COST_DAMAGE)[damage]
+    path.write_text(json.dumps(fix(json.loads(path.read_text()))))
+    argv = [*_argv(p, tmp_path / "gap.json"), "--runs", "shipped SAC=models/sac-saturated.zip"]
+    with pytest.raises(SystemExit) as e:
+        planner_gap.main([*argv, "--work", str(tmp_path / "work")])
+    _one_line(capsys, e, flag, str(path))
+    assert not (tmp_path / "gap.json").exists()
+
+
+@pytest.mark.parametrize("damage", ["truncated", "a list", "scenarios a list", "no metrics", "deep"])
+def test_a_wrong_shaped_sweep_summary_is_one_line_naming_it(tmp_path, capsys, damage):
+    p = _files(tmp_path)
+    data = json.loads(p["sweep"].read_text())
+    text = {
+        "truncated": json.dumps(data)[:100],
+        "a list": "[]",
+        "scenarios a list": json.dumps({**data, "scenarios": []}),
+        "no metrics": json.dumps(data).replace('"metrics"', '"metric"'),
+        "deep": "[" * 100000 + "]" * 100000,
+    }[damage]
+    p["sweep"].write_text(text)
+    with pytest.raises(SystemExit) as e:
+        planner_gap.main(_argv(p, tmp_path / "gap.json"))
+    _one_line(capsys, e, "--sweep", str(p["sweep"]))
+
+
+def test_a_misfit_reference_is_refused_before_the_runs_are_evaluated(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(planner_gap, "evaluate_cached", lambda *a, **k: (_ for _ in ()).throw(WorkStarted()))
+    p = _files(tmp_path, law_on_ref=[-1.0, -2.0, -3.0])
+    argv = [*_argv(p, tmp_path / "gap.json"), "--runs", "shipped SAC=models/sac-saturated.zip"]
+    with pytest.raises(SystemExit) as e:
+        planner_gap.main([*argv, "--work", str(tmp_path / "work")])
+    _one_line(capsys, e, "other episodes or another environment")
+
+
+@pytest.mark.parametrize("where", ["a file", "under a file", "in /proc", "holds --out"])
+def test_an_unusable_work_folder_is_refused_before_any_evaluation(tmp_path, capsys, monkeypatch, where):
+    monkeypatch.setattr(planner_gap, "evaluate_cached", lambda *a, **k: (_ for _ in ()).throw(WorkStarted()))
+    p = _files(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    work = {
+        "a file": tmp_path / "afile",
+        "under a file": tmp_path / "afile" / "cache",
+        "in /proc": Path("/proc/edt-planner-gap"),
+        "holds --out": tmp_path,
+    }[where]
+    argv = [*_argv(p, tmp_path / "gap.json"), "--runs", "shipped SAC=models/sac-saturated.zip"]
+    with pytest.raises(SystemExit) as e:
+        planner_gap.main([*argv, "--work", str(work)])
+    _one_line(capsys, e, "--work")

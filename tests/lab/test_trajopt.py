@@ -67,7 +67,8 @@ def test_reference_script_resumes_without_recomputing(tmp_path, monkeypatch):
     first = script.reference_episode("saturated", 90000, mppi, 2, tmp_path)
     again = script.reference_episode("saturated", 90000, mppi, 2, tmp_path)
     assert first == again and calls == [90000]
-    assert sorted(p.name for p in Path(tmp_path, "saturated").iterdir()) == ["90000.npz"]
-    with np.load(tmp_path / "saturated" / "90000.npz", allow_pickle=False) as f:
+    (cached,) = Path(tmp_path, "saturated").iterdir()
+    assert cached == script.cache_path(tmp_path, "saturated", script.episode_key(SHORT, 90000, mppi, 2))
+    with np.load(cached, allow_pickle=False) as f:
         assert f["reference_actions"].shape == (SHORT.max_episode_steps, 2)
         assert float(f["reference"]) >= float(f["mppi"])
