@@ -70,7 +70,7 @@ theta_k wrapped and its rate) and the currents of the step,
 
 with the constructor's weights `angle_error_scale` sa = 0.1 rad,
 `rate_error_scale` sr = 0.1 (units of n), `current_cost_weight` w = 0.05 and
-`cost_cap` C = 100 (each finite and positive; numpy scalars accepted).  The
+`cost_cap` C = 100 (bounded so that the reward is finite, see Arguments; numpy scalars accepted).  The
 last term is the ohmic loss of the tethers.  An episode that terminates
 collects the worst per-step reward, -C dt / 30 s, for every step it did not
 live, so ending early never pays.
@@ -155,7 +155,9 @@ environment validates them once by building one, or takes a built one,
   1e-11) and 8.9e-11 at 10 s, 16 times more; coarser steps leave the documented
   accuracy.
 - `angle_error_scale` (rad), `rate_error_scale` (units of n), `current_cost_weight`,
-  `cost_cap`: the reward's weights (see Rewards): finite, positive (`current_cost_weight` >= 0).
+  `cost_cap`: the reward's weights (see Rewards): the scales in [1e-6, 1e6] (`ERROR_SCALE_RANGE`: their squares
+  divide the errors), `current_cost_weight` in [0, 1e6], `cost_cap` in [1e-6, 1e9] (an episode's return stays
+  finite, in float32 too).  The roll scales below have the scales' range.
 - `render_mode`: None, "human" or "rgb_array".
 - `field`, `circuit`, `random_pole_phase`: the realistic model, below.
 - `out_of_plane` (bool), `roll_error_scale` (rad), `roll_rate_error_scale` (units of n):

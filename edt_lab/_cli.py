@@ -6,12 +6,14 @@ with :data:`EXIT_INTERRUPTED`: :func:`run_command` is that frame.  Their parsers
 (an argparse error is a :class:`UserError` too), and their ``KEY=VALUE`` options are read by
 :func:`parse_key_values` (values are YAML, never evaluated: :func:`yaml_value`).  Their numeric arguments use
 the argparse types :func:`positive_int`, :func:`nonnegative_int`, :func:`finite_float` and :func:`positive_float`
-(the benchmarks' too, through ``benchmarks/_cli.py``).
+(the benchmarks' too, through ``benchmarks/_cli.py``).  Every JSON file a user gives (a model config, a bundle, a
+result file) is parsed by :func:`json_loads`: an integer too long for a number names its key and the file.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 import sys
@@ -21,9 +23,12 @@ from typing import Any, NoReturn
 __all__ = [
     "EXIT_INTERRUPTED",
     "EXIT_USAGE",
+    "MAX_INT",
+    "MAX_JSON_INT_DIGITS",
     "ArgumentParser",
     "UserError",
     "finite_float",
+    "json_loads",
     "nonnegative_int",
     "parse_key_values",
     "positive_float",
@@ -37,22 +42,41 @@ EXIT_USAGE = 2  # a user error (bad argument, unusable path), as argparse exits
 EXIT_INTERRUPTED = 130  # the shell's code for SIGINT: a script can tell an interrupted run from a finished one
 #: A string YAML 1.1 leaves unparsed although it is a number (``1e-4``: no dot before the exponent).
 _NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
+#: Largest integer of a command-line argument or a ``KEY=VALUE`` option: 2**63 - 1 (numpy's int64; every count,
+#: seed and size of the project is far below it).
+MAX_INT = 2**63 - 1
+#: Longest integer of a JSON file (decimal digits): no count, seed or size has more; a longer one is refused by
+#: :func:`json_loads` naming its key (Python refuses to read one of more than 4300 digits at all).
+MAX_JSON_INT_DIGITS = 100
+#: Longest text of an argument echoed in a message (characters).
+_MAX_ECHO = 60
+
+
+def _echo(text: str) -> str:
+    """``repr(text)``, cut to :data:`_MAX_ECHO` characters (a message is one short line)."""
+    return repr(text) if len(text) <= _MAX_ECHO else f"{text[:_MAX_ECHO]!r}... ({len(text):,} characters)"
 
 
 def _int(text: str) -> int:
+    digits = text.strip().lstrip("+-")
+    if len(digits) > 19 and digits.isdigit():  # beyond 2**63 (and int() refuses more than 4300 digits)
+        raise argparse.ArgumentTypeError(f"must be an integer of at most {MAX_INT:,}, got {len(digits):,} digits")
     try:
-        return int(text)
+        value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be an integer, got {_echo(text)}") from None
+    if abs(value) > MAX_INT:
+        raise argparse.ArgumentTypeError(f"must be an integer of at most {MAX_INT:,} in magnitude, got {value}")
+    return value
 
 
 def _float(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be a number, got {_echo(text)}") from None
     if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be finite, got {_echo(text)}")
     return value
 
 
@@ -142,16 +166,75 @@ def yaml_value(text: str) -> Any:
 
 
 def parse_key_values(items: Sequence[str], flag: str) -> dict[str, Any]:
-    """``KEY=VALUE`` strings of ``flag`` as ``{key: yaml_value(VALUE)}``; :class:`UserError` naming ``flag``."""
+    """``KEY=VALUE`` strings of ``flag`` as ``{key: yaml_value(VALUE)}``; :class:`UserError` naming ``flag`` (and the
+    key) for a missing ``=``, a value that is not YAML, or an integer beyond +-:data:`MAX_INT` anywhere in it."""
     import yaml
 
     out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise UserError(f"{flag} takes KEY=VALUE, got {item!r}")
+            raise UserError(f"{flag} takes KEY=VALUE, got {_echo(item)}")
+        name = key.strip()
         try:
-            out[key.strip()] = yaml_value(value)
+            parsed = yaml_value(value)
         except yaml.YAMLError as e:
-            raise UserError(f"{flag} {key.strip()}: not a YAML value: {str(e).splitlines()[0]}") from None
+            raise UserError(f"{flag} {_echo(name)}: not a YAML value: {str(e).splitlines()[0][:200]}") from None
+        except ValueError:  # an integer beyond Python's 4300 digits
+            raise UserError(f"{flag} {_echo(name)}: an integer of more than 4300 digits") from None
+        where = _huge_int(parsed, MAX_INT)
+        if where is not None:
+            raise UserError(f"{flag} {_echo(name + where)}: an integer beyond +-{MAX_INT:,} (2**63 - 1)")
+        out[name] = parsed
     return out
+
+
+def _huge_int(value: Any, limit: int) -> str | None:
+    """The path (``""``, ``"[3]"``, ``".key"``) of the first int beyond +-``limit`` inside lists and dicts, or None."""
+    stack: list[tuple[str, Any]] = [("", value)]
+    while stack:
+        path, v = stack.pop()
+        if isinstance(v, int) and not isinstance(v, bool) and abs(v) > limit:
+            return path
+        if isinstance(v, dict):
+            stack.extend((f"{path}.{k}", item) for k, item in reversed(list(v.items())))
+        elif isinstance(v, list):
+            stack.extend((f"{path}[{i}]", item) for i, item in reversed(list(enumerate(v))))
+    return None
+
+
+class _LongInteger:
+    """A JSON integer of more than :data:`MAX_JSON_INT_DIGITS` digits, kept as its size until its key is known."""
+
+    __slots__ = ("digits",)
+
+    def __init__(self, digits: int) -> None:
+        self.digits = digits
+
+
+def _parse_int(text: str) -> int | _LongInteger:
+    digits = len(text.lstrip("-"))
+    return _LongInteger(digits) if digits > MAX_JSON_INT_DIGITS else int(text)
+
+
+def json_loads(text: str | bytes, source: str) -> Any:
+    """``json.loads(text)`` (data only: nothing is run), except that an integer of more than
+    :data:`MAX_JSON_INT_DIGITS` digits is a ``ValueError`` naming ``source`` (the file) and the integer's key
+    (``config 'm.json': key 'env_kwargs.dt' is an integer of 5,000 digits, at most 100``) instead of an
+    ``OverflowError`` later or Python's "Exceeds the limit (4300 digits)" without a name.
+
+    Other defects raise as ``json.loads`` does (``json.JSONDecodeError``, ``RecursionError``): the callers name
+    the file for them.
+    """
+    data = json.loads(text, parse_int=_parse_int)
+    stack: list[tuple[str, Any]] = [("", data)]
+    while stack:
+        path, v = stack.pop()
+        if isinstance(v, _LongInteger):
+            key = f"key {path.lstrip('.')!r}" if path else "the value"
+            raise ValueError(f"{source}: {key} is an integer of {v.digits:,} digits, at most {MAX_JSON_INT_DIGITS}")
+        if isinstance(v, dict):
+            stack.extend((f"{path}.{k}", item) for k, item in reversed(list(v.items())))
+        elif isinstance(v, list):
+            stack.extend((f"{path}[{i}]", item) for i, item in reversed(list(enumerate(v))))
+    return data

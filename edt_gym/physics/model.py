@@ -19,9 +19,10 @@ import numpy as np
 from edt_gym.physics import kernel, layout, out_of_plane
 from edt_gym.physics.circuit import CircuitModel, DensityProfile, pack_circuit
 from edt_gym.physics.params import Circuit, EDTParams, Field, plant_arguments
-from edt_gym.physics.validation import real
+from edt_gym.physics.validation import real, short_repr
 
 __all__ = [
+    "MAX_TIME",
     "REFERENCE_RADIUS",
     "EDTModel",
     "KeplerOrbit",
@@ -31,6 +32,12 @@ __all__ = [
 
 #: Radius of the paper's circular reference orbit, m (docs/model.md; period 7457 s).
 REFERENCE_RADIUS = 8_250_000.0
+#: Largest |t| (s) the model's methods take: 1e12 s, about 31 700 years (an episode lasts at most 6e9 s).  The
+#: field's phase pole_phase + omega_E t must stay a float whose sine is exact (at t = 1e308 it was NaN).
+MAX_TIME = 1.0e12
+#: Largest reference_radius, m: ten times the environment's escape radius (the reference orbit's mean motion
+#: sqrt(mu / r^3) stays a normal float).
+MAX_REFERENCE_RADIUS = 1.0e9
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
@@ -39,11 +46,24 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
 
 
-def _times(t: object, n: int) -> np.ndarray:
-    """Coerce a time (s), scalar or (n,), to a contiguous float64 (n,) array."""
-    ts = np.asarray(t, dtype=np.float64)
-    if not np.isfinite(ts).all():
-        raise ValueError(f"t must be finite (s), got {t!r}")
+def _float_array(value: object, name: str) -> np.ndarray:
+    """``value`` as a float64 array; ``TypeError`` naming ``name`` for one that is not numbers."""
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise TypeError(f"{name} must be an array of real numbers, got {short_repr(value)}") from None
+
+
+def _times(t: object, n: int | None) -> np.ndarray:
+    """Coerce a time (s), scalar or (n,), to a contiguous float64 (n,) array (``n`` None: its own shape, scalar or
+    1-D); finite and within +-MAX_TIME."""
+    ts = _float_array(t, "t")
+    if not (np.isfinite(ts).all() and (np.abs(ts) <= MAX_TIME).all()):
+        raise ValueError(f"t must be finite and within +-{MAX_TIME:g} s, got {short_repr(t)}")
+    if n is None:
+        if ts.ndim > 1:
+            raise ValueError(f"t must be a scalar or have shape (N,), got {ts.shape}")
+        return ts
     if ts.ndim == 0:
         return np.full(n, float(ts))
     if ts.shape != (n,):
@@ -52,13 +72,30 @@ def _times(t: object, n: int) -> np.ndarray:
 
 
 def _as_batch(value: object, width: int, name: str) -> tuple[np.ndarray, bool]:
-    """Coerce to a float64 (N, width) array; the flag says whether the input was one row."""
-    arr = np.asarray(value, dtype=np.float64)
+    """Coerce to a finite float64 (N, width) array; the flag says whether the input was one row."""
+    arr = _float_array(value, name)
     if arr.ndim == 1 and arr.shape[0] == width:
-        return np.ascontiguousarray(arr.reshape(1, width)), True
-    if arr.ndim == 2 and arr.shape[1] == width:
-        return np.ascontiguousarray(arr), False
-    raise ValueError(f"{name} must have shape ({width},) or (N, {width}), got {arr.shape}")
+        out, single = np.ascontiguousarray(arr.reshape(1, width)), True
+    elif arr.ndim == 2 and arr.shape[1] == width:
+        out, single = np.ascontiguousarray(arr), False
+    else:
+        raise ValueError(f"{name} must have shape ({width},) or (N, {width}), got {arr.shape}")
+    if not np.isfinite(out).all():
+        raise ValueError(f"{name} must be finite, got {short_repr(value)}")
+    return out, single
+
+
+def _finite_result(method: str, *values: np.ndarray | float, infinite_ok: bool = False) -> None:
+    """``ValueError`` if a result of ``method`` is NaN (or infinite unless ``infinite_ok``): a finite state outside
+    the model's range (a radius near zero, rates beyond float64), never returned silently."""
+    for v in values:
+        a = np.asarray(v)
+        bad = np.isnan(a).any() if infinite_ok else not np.isfinite(a).all()
+        if bad:
+            raise ValueError(
+                f"EDTModel.{method}: the arguments give a non-finite result (a state outside the model's range, "
+                "e.g. a radius near 0 or rates beyond float64)"
+            )
 
 
 def _rotate_z(v: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
@@ -128,12 +165,12 @@ class EDTModel:
         params, field, circuit = plant_arguments(params, field, circuit)
         if not isinstance(out_of_plane, (bool, np.bool_)):
             raise TypeError(f"out_of_plane must be a bool, got {type(out_of_plane).__name__}")
-        if not (math.isfinite(reference_radius) and reference_radius > params.earth_radius):
-            raise ValueError(f"reference_radius must be finite and above the Earth's radius, got {reference_radius!r}")
+        radius = real("reference_radius", reference_radius, gt=params.earth_radius, le=MAX_REFERENCE_RADIUS, unit="m",
+                      why="above the Earth's radius")  # fmt: skip
         self.params = params
         self.field = field
         self.circuit = circuit
-        self.reference_radius = float(reference_radius)
+        self.reference_radius = radius
         self._prm = kernel.pack_params(params.as_array(), field)
         #: The field and the tether circuit (docs/model.md E1-E3): EMFs, supply powers, current bounds.
         self.circuit_model = CircuitModel(params, field, circuit, profile)
@@ -169,8 +206,14 @@ class EDTModel:
 
         1.0 for the paper's aligned dipole: :meth:`edt_gym.physics.circuit.CircuitModel.field_factor` (the
         kernel's :func:`edt_gym.physics.kernel.field_factor`, which the equations of motion use).
+
+        Raises:
+            ValueError: ``t`` not finite or beyond +-MAX_TIME s, or not a scalar or (N,).
         """
-        return self.circuit_model.field_factor(t)
+        ts = _times(t, None)
+        kappa = self.circuit_model.field_factor(float(ts) if ts.ndim == 0 else ts)
+        _finite_result("field_factor", kappa)
+        return kappa
 
     def emf(self, x: np.ndarray, t: np.ndarray | float = 0.0) -> np.ndarray:
         """Motional EMFs (V) of the two tethers (docs/model.md E2), (2,) or (N, 2); positive drives current along e_k.
@@ -179,25 +222,37 @@ class EDTModel:
         With ``out_of_plane``: x (12,) or (N, 12), the EMF of the 3-D tether motion in the full field.
         """
         if self.out_of_plane:
-            return self._circuit3d(x, t, math.inf)[2]
-        return self.circuit_model.emf(x, t)
+            emf = self._circuit3d(x, t, math.inf)[2]
+        else:
+            xs, single = _as_batch(x, layout.N_STATE, "x")
+            emf = self.circuit_model.emf(xs, _times(t, xs.shape[0]))
+            emf = emf[0] if single else emf
+        _finite_result("emf", emf)
+        return emf
 
     def current_bounds(self, x: np.ndarray, t: np.ndarray | float, max_current: float) -> tuple[np.ndarray, np.ndarray]:
         """Feasible currents (lo, hi) in A, each (2,) or (N, 2) (docs/model.md E2, E3; [-max_current, max_current]
         without a circuit; with ``out_of_plane`` x is (12,) or (N, 12))."""
         if self.out_of_plane:
             lo, hi, _emf = self._circuit3d(x, t, max_current)
-            return lo, hi
-        return self.circuit_model.current_bounds(x, t, max_current)
+        else:
+            real("max_current", max_current, gt=0.0, unit="A", why="math.inf allowed", finite=False)
+            xs, single = _as_batch(x, layout.N_STATE, "x")
+            lo, hi = self.circuit_model.current_bounds(xs, _times(t, xs.shape[0]), max_current)
+            lo, hi = (lo[0], hi[0]) if single else (lo, hi)
+        _finite_result("current_bounds", lo, hi, infinite_ok=not math.isfinite(max_current))
+        return lo, hi
 
     def supply_power(self, x: np.ndarray, t: np.ndarray | float, currents: np.ndarray) -> np.ndarray:
         """Power the supplies deliver (W) at currents (A) (2,) or (N, 2): R I^2 - EMF I (docs/model.md E2)."""
-        if self.out_of_plane:
-            u = np.asarray(currents, dtype=np.float64)
-            if u.shape[-1:] != (2,):
-                raise ValueError(f"currents must have shape (2,) or (N, 2), got {u.shape}")
-            return self.circuit_model.resistances * u * u - self.emf(x, t) * u
-        return self.circuit_model.supply_power(x, t, currents)
+        u = _float_array(currents, "currents")
+        if u.shape[-1:] != (2,) or u.ndim > 2:
+            raise ValueError(f"currents must have shape (2,) or (N, 2), got {u.shape}")
+        if not np.isfinite(u).all():
+            raise ValueError(f"currents must be finite, got {short_repr(currents)}")
+        power = self.circuit_model.resistances * u * u - self.emf(x, t) * u
+        _finite_result("supply_power", power)
+        return power
 
     def affine(self, x: np.ndarray, t: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Affine form d^2 q/dt^2 = f(x) + g(x, t) u (paper Eq. 4; g(x, t) = kappa(t) g(x), docs/model.md E1).
@@ -215,11 +270,13 @@ class EDTModel:
             f = np.empty((xs.shape[0], layout.N_COORD3D))
             g = np.empty((xs.shape[0], layout.N_COORD3D, 2))
             out_of_plane.affine3d_batch(xs, _times(t, xs.shape[0]), self._prm, f, g)
+            _finite_result("affine", f, g)
             return (f[0], g[0]) if single else (f, g)
         xs, single = _as_batch(x, layout.N_STATE, "x")
         f = np.empty((xs.shape[0], 4))
         g = np.empty((xs.shape[0], 4, 2))
         kernel.affine_batch(xs, _times(t, xs.shape[0]), self._prm, f, g)
+        _finite_result("affine", f, g)
         return (f[0], g[0]) if single else (f, g)
 
     def rhs(self, x: np.ndarray, u: np.ndarray, t: np.ndarray | float = 0.0) -> np.ndarray:
@@ -234,6 +291,7 @@ class EDTModel:
             dx = np.empty_like(xs)
             dx[:, : layout.N_COORD3D] = xs[:, layout.N_COORD3D :]
             dx[:, layout.N_COORD3D :] = f + np.einsum("nij,nj->ni", g, np.broadcast_to(us, (xs.shape[0], 2)))
+            _finite_result("rhs", dx)
             return dx[0] if single else dx
         xs, single = _as_batch(x, layout.N_STATE, "x")
         us, _ = _as_batch(u, layout.N_CURRENT, "u")
@@ -243,6 +301,7 @@ class EDTModel:
         dx = np.empty_like(xs)
         dx[:, : layout.N_COORD] = xs[:, layout.N_COORD :]
         dx[:, layout.N_COORD :] = f + np.einsum("nij,nj->ni", g, np.broadcast_to(us, (xs.shape[0], 2)))
+        _finite_result("rhs", dx)
         return dx[0] if single else dx
 
     def positions(self, x: np.ndarray) -> np.ndarray:
@@ -313,6 +372,7 @@ class EDTModel:
         r = np.linalg.norm(self.positions(xs), axis=-1)
         v = -p.mu * (p.m0 / r[:, 0] + p.m1 / r[:, 1] + p.m2 / r[:, 2])
         e = t_orbit + t_int + v
+        _finite_result("energy", e)
         return float(e[0]) if single else e
 
     def angular_momentum(self, x: np.ndarray) -> np.ndarray | float:
@@ -326,6 +386,7 @@ class EDTModel:
         p = self.params
         a11, a22, a12, w1, w2 = self._kinetic_terms(xs)
         h = p.total_mass * xs[:, layout.RC] ** 2 * xs[:, layout.DETA] + a11 * w1 + a12 * (w1 + w2) + a22 * w2
+        _finite_result("angular_momentum", h)
         return float(h[0]) if single else h
 
     def lorentz_forces(self, x: np.ndarray, u: np.ndarray, t: float = 0.0) -> np.ndarray:
@@ -342,13 +403,15 @@ class EDTModel:
             per_amp = np.empty((1, 12))
             out_of_plane.lorentz3d_batch(xs[:1], _times(t, 1), self._prm, per_amp)
             forces = per_amp.reshape(4, 3) * np.repeat(us[0], 2)[:, None]
+            _finite_result("lorentz_forces", forces)
             return _rotate_z(forces, float(xs[0, layout.ETA]))
         xs, _ = _as_batch(x, layout.N_STATE, "x")
         us, _ = _as_batch(u, layout.N_CURRENT, "u")
         x0 = xs[0]
         j0, j11, j21, j2 = kernel.lorentz_per_ampere(
-            float(x0[layout.RC]), float(x0[layout.THETA1]), float(x0[layout.THETA2]), float(t), self._prm
+            float(x0[layout.RC]), float(x0[layout.THETA1]), float(x0[layout.THETA2]), float(_times(t, 1)[0]), self._prm
         )
+        _finite_result("lorentz_forces", np.array([j0, j11, j21, j2]) * us[0].repeat(2))
         phi1 = x0[layout.ETA] + x0[layout.THETA1]
         phi2 = phi1 + x0[layout.THETA2]
         n1 = np.array([math.sin(phi1), -math.cos(phi1)])  # e1 x z
@@ -365,6 +428,7 @@ class EDTModel:
         lo, hi, emf = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
         circ, alt, log_ne = self._circ3d
         out_of_plane.circuit_batch_3d(xs, _times(t, n), self._prm, circ, alt, log_ne, float(max_current), emf, lo, hi)
+        _finite_result("emf" if math.isinf(max_current) else "current_bounds", emf)
         return (lo[0], hi[0], emf[0]) if single else (lo, hi, emf)
 
     def _motion3d(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -411,10 +475,11 @@ class EDTModel:
             ``fM`` (2,) or (N, 2) in rad/s^2 and ``gM`` (2, 2) or (N, 2, 2) in rad/s^2/A.
         """
         xms, single = _as_batch(xm, layout.N_REFERENCE, "xm")
-        ts = np.ascontiguousarray(np.broadcast_to(np.asarray(t, dtype=np.float64), (xms.shape[0],)))
+        ts = _times(t, xms.shape[0])
         f = np.empty((xms.shape[0], 2))
         g = np.empty((xms.shape[0], 2, 2))
         kernel.reference_affine_batch(xms, ts, self.reference_radius, self._prm, f, g)
+        _finite_result("reference_affine", f, g)
         return (f[0], g[0]) if single else (f, g)
 
     def reference_rhs(self, xm: np.ndarray, t: np.ndarray | float = 0.0, um: np.ndarray | None = None) -> np.ndarray:

@@ -169,11 +169,20 @@ RESISTANCE_PER_METRE_BOUNDS = (1.0e-9, 1.0e6)
 MAX_SUPPLY_POWER = 1.0e12
 
 
+#: Largest magnitude of Field's periodic angles ``node``, ``perigee_argument``, ``pole_phase`` (rad): 100 turns.
+#: Angles are periodic, so a larger one is refused rather than reduced silently: their differences (pole_phase -
+#: node) must stay finite and keep their digits (an angle of 1e308 made the phase inf and gym.make fail).
+MAX_FIELD_ANGLE = 200.0 * math.pi
+
+
 def _real(owner: str, name: str, value: object) -> float:
     """``value`` as a float, or TypeError naming ``owner.name`` (bools and non-numbers refused)."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise TypeError(f"{owner}.{name} must be a real number, got {type(value).__name__}")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:  # an integer beyond the float range (10**400): refused by the caller's range check
+        return math.inf if value > 0 else -math.inf
 
 
 @dataclass(frozen=True)
@@ -193,6 +202,7 @@ class Field:
         perigee_argument: angle omega_p from the ascending node to the model's x axis (eta = 0).
         tilt: colatitude beta of the geomagnetic north pole, in [0, pi] (reference: REFERENCE_TILT).
         pole_phase: right ascension of the pole at t = 0.
+        node, perigee_argument and pole_phase are periodic: each in [-MAX_FIELD_ANGLE, MAX_FIELD_ANGLE] (100 turns).
 
     Defaults (i = 0, beta = 0) give kappa = 1: the paper's aligned dipole.
     """
@@ -210,6 +220,11 @@ class Field:
                 raise ValueError(f"Field.{f.name} must be finite, got {value!r}")
             if f.name in ("inclination", "tilt") and not 0.0 <= value <= math.pi:
                 raise ValueError(f"Field.{f.name} must be in [0, pi] rad, got {value!r}")
+            if abs(value) > MAX_FIELD_ANGLE:
+                raise ValueError(
+                    f"Field.{f.name} must be in [-200 pi, 200 pi] rad (100 turns; reduce a periodic angle), "
+                    f"got {value!r}"
+                )
             object.__setattr__(self, f.name, value)
 
     @property
@@ -341,6 +356,7 @@ def plant_arguments(
 __all__ += [
     "EARTH_ROTATION_RATE",
     "IGRF14_DIPOLE_2025",
+    "MAX_FIELD_ANGLE",
     "MAX_SUPPLY_POWER",
     "REFERENCE_MAX_POWER",
     "REFERENCE_PLASMA_ALTITUDE",

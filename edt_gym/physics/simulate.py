@@ -19,10 +19,14 @@ from typing import NamedTuple
 import numpy as np
 
 from edt_gym.physics import layout
-from edt_gym.physics.model import EDTModel
-from edt_gym.physics.validation import real
+from edt_gym.physics.model import MAX_TIME, EDTModel
+from edt_gym.physics.validation import real, short_repr
 
-__all__ = ["SimulationResult", "simulate"]
+__all__ = ["MAX_SIMULATED_STEPS", "SimulationResult", "simulate"]
+
+#: Largest number of RK4 steps of one :func:`simulate` call (t_final / step): a Python loop of four feedback calls
+#: per step (10 million steps are hours).
+MAX_SIMULATED_STEPS = 10_000_000
 
 Feedback = Callable[..., np.ndarray]
 
@@ -32,7 +36,7 @@ class SimulationResult(NamedTuple):
 
     Attributes:
         t: sample times, s, shape (K,).
-        x: plant states, shape (K, 8), SI.
+        x: plant states, shape (K, 8) (the out-of-plane model: (K, 12), layout.STATE3D_NAMES), SI.
         u: currents (A) applied at the samples, shape (K, 2): the feedback's, limited by ``max_current``
             and, with a circuit, projected onto the feasible intervals.
         xm: reference states, shape (K, 4), or None when no reference was simulated.
@@ -58,9 +62,11 @@ def simulate(
     """Integrate the closed loop from ``x0`` (8,) over ``[0, t_final]`` s with RK4 steps of ``step`` s.
 
     Args:
-        model: the plant (its ``rhs(x, u, t)``; the same kernel as the environment).
-        x0: initial plant state (8,).
-        t_final: end time, s (a whole number of steps; rounded up).
+        model: the plant (its ``rhs(x, u, t)``; the same kernel as the environment), planar or out-of-plane
+            (``EDTModel(out_of_plane=True)``: states of 12 entries, the feedback gets them).
+        x0: initial plant state (``model.state_size``,): 8, or 12 out of the plane.
+        t_final: end time, s (a whole number of steps; rounded up), at most ``MAX_SIMULATED_STEPS`` steps and
+            ``edt_gym.physics.model.MAX_TIME``.
         feedback: ``feedback(t, x) -> u`` (A, shape (2,)), or with a reference
             ``feedback(t, x, xm) -> u``; evaluated at every RK4 stage.
         xm0: initial state (4,) of the unforced circular reference model, integrated alongside.
@@ -71,37 +77,38 @@ def simulate(
             onto the feasible intervals at each stage's own state and time -- the continuous-time
             counterpart of the environment's projection at the start of each step.
     Raises:
-        ValueError: bad shapes, non-positive times, a non-positive ``max_current``, or a non-finite feedback
-            output.
-        TypeError: ``max_current`` is not a real number.
+        ValueError: bad shapes, non-positive times, more than ``MAX_SIMULATED_STEPS`` steps, a non-positive
+            ``max_current``, or a non-finite feedback output (one line each; arrays are not echoed).
+        TypeError: ``model`` is not an ``EDTModel``, or a number argument is not a real number.
     """
-    x = np.array(x0, dtype=np.float64)
-    if x.shape != (8,) or not np.isfinite(x).all():
-        raise ValueError(f"x0 must be a finite vector of shape (8,), got {x0!r}")
-    if not (math.isfinite(t_final) and t_final > 0):
-        raise ValueError(f"t_final must be finite and positive, got {t_final!r}")
-    if not (math.isfinite(step) and step > 0):
-        raise ValueError(f"step must be finite and positive, got {step!r}")
-    if not (math.isfinite(sample_interval) and sample_interval >= step):
-        raise ValueError(f"sample_interval must be at least step, got {sample_interval!r}")
+    if not isinstance(model, EDTModel):
+        raise TypeError(f"model must be an edt_gym.physics.model.EDTModel, got {type(model).__name__}")
+    n_x = model.state_size  # 8, or 12 out of the plane
+    x = _vector("x0", x0, n_x)
+    t_final = real("t_final", t_final, gt=0.0, le=MAX_TIME, unit="s")
+    step = real("step", step, gt=0.0, unit="s")
+    sample_interval = real("sample_interval", sample_interval, ge=step, unit="s", why="at least step")
     max_current = real("max_current", max_current, gt=0.0, unit="A", why="math.inf: no limit", finite=False)
     limited = math.isfinite(max_current)
     tracking = xm0 is not None
-    xm = np.array(xm0, dtype=np.float64) if tracking else None
-    if tracking and (xm.shape != (4,) or not np.isfinite(xm).all()):
-        raise ValueError(f"xm0 must be a finite vector of shape (4,), got {xm0!r}")
+    xm = _vector("xm0", xm0, layout.N_REFERENCE) if tracking else None
 
     n_steps = math.ceil(t_final / step - 1e-9)
+    if n_steps > MAX_SIMULATED_STEPS:
+        raise ValueError(
+            f"t_final / step = {t_final:g} s / {step:g} s makes {n_steps:,} RK4 steps, more than "
+            f"{MAX_SIMULATED_STEPS:,}: take a larger step or a shorter t_final"
+        )
     every = max(1, round(sample_interval / step))
-    width = layout.N_STATE + layout.N_REFERENCE if tracking else layout.N_STATE
+    width = n_x + layout.N_REFERENCE if tracking else n_x
 
     def law(t: float, y: np.ndarray) -> np.ndarray:
-        u = feedback(t, y[: layout.N_STATE], y[layout.N_STATE :]) if tracking else feedback(t, y)
+        u = feedback(t, y[:n_x], y[n_x:]) if tracking else feedback(t, y)
         u = np.asarray(u, dtype=np.float64)
         if u.shape != (2,) or not np.isfinite(u).all():
-            raise ValueError(f"feedback must return a finite vector of shape (2,), got {u!r} at t = {t} s")
+            raise ValueError(f"feedback must return a finite vector of shape (2,), got {short_repr(u)} at t = {t} s")
         if model.circuit is not None:
-            lo, hi = model.current_bounds(y[: layout.N_STATE], t, max_current)
+            lo, hi = model.current_bounds(y[:n_x], t, max_current)
             return np.minimum(np.maximum(u, lo), hi)
         if limited:
             return np.clip(u, -max_current, max_current)
@@ -109,9 +116,9 @@ def simulate(
 
     def deriv(t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:
         d = np.empty(width)
-        d[: layout.N_STATE] = model.rhs(y[: layout.N_STATE], u, t)
+        d[:n_x] = model.rhs(y[:n_x], u, t)
         if tracking:
-            d[layout.N_STATE :] = model.reference_rhs(y[layout.N_STATE :], t)
+            d[n_x:] = model.reference_rhs(y[n_x:], t)
         return d
 
     y = np.concatenate([x, xm]) if tracking else x
@@ -135,6 +142,18 @@ def simulate(
         y = y + step / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         t = (k + 1) * step
     yy = np.array(ys)
-    return SimulationResult(
-        np.array(ts), yy[:, : layout.N_STATE], np.array(us), yy[:, layout.N_STATE :] if tracking else None
-    )
+    return SimulationResult(np.array(ts), yy[:, :n_x], np.array(us), yy[:, n_x:] if tracking else None)
+
+
+def _vector(name: str, value: object, n: int) -> np.ndarray:
+    """``value`` as a finite float64 vector of shape (n,); ``ValueError`` naming ``name`` (the shape, not the
+    values, in the message)."""
+    try:
+        v = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be a finite vector of shape ({n},) of real numbers") from None
+    if v.shape != (n,):
+        raise ValueError(f"{name} must be a finite vector of shape ({n},), got shape {v.shape}")
+    if not np.isfinite(v).all():
+        raise ValueError(f"{name} must be a finite vector of shape ({n},); it has non-finite entries")
+    return v

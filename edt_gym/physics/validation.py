@@ -16,7 +16,37 @@ import numbers
 
 import numpy as np
 
-__all__ = ["action_array", "is_real", "range_text", "real", "seed_value"]
+__all__ = ["MAX_REPR", "action_array", "is_real", "range_text", "real", "seed_value", "short_repr"]
+
+#: Longest repr of a value that an error message echoes (characters); longer ones are cut (:func:`short_repr`).
+MAX_REPR = 80
+#: Integers of more decimal digits than this are described by their size, never printed (Python refuses to print
+#: one of more than ``sys.get_int_max_str_digits()`` digits, and a message should stay one short line).
+_MAX_INT_DIGITS = 40
+
+
+def short_repr(value: object, limit: int = MAX_REPR) -> str:
+    """``repr(value)`` cut to about ``limit`` characters (``...`` and the full length appended), for messages.
+
+    An integer too long to print is named by its size (``an integer of about 5000 digits``), an array by its dtype
+    and shape when its repr is long; a repr that raises is replaced by the type's name.  Never raises.
+    """
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 3.33 * _MAX_INT_DIGITS:
+        return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
+    try:
+        text = repr(value)
+    except Exception:  # a huge integer inside a container, a broken __repr__
+        return f"<{type(value).__name__}>"
+    if len(text) <= limit:
+        return text
+    if isinstance(value, np.ndarray):
+        return f"<array of dtype {value.dtype} and shape {value.shape}>"
+    if hasattr(value, "__len__"):
+        try:
+            return f"{text[:limit]}... ({type(value).__name__} of {len(value):,} entries)"  # type: ignore[arg-type]
+        except Exception:
+            pass
+    return f"{text[:limit]}... ({len(text):,} characters)"
 
 
 def is_real(value: object) -> bool:
@@ -65,9 +95,14 @@ def real(
         ValueError: ``value`` is not finite or outside the range; the message names ``name`` and the range.
     """
     if not is_real(value):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
-    v = float(value)  # type: ignore[arg-type]
-    ok = math.isfinite(v) if finite else not math.isnan(v)
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {short_repr(value)}")
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except OverflowError:  # an integer beyond the float range (10**400)
+        v = math.inf if value > 0 else -math.inf  # type: ignore[operator]
+        ok = False
+    else:
+        ok = math.isfinite(v) if finite else not math.isnan(v)
     ok = ok and (ge is None or v >= ge) and (gt is None or v > gt)
     ok = ok and (le is None or v <= le) and (lt is None or v < lt)
     if not ok:
@@ -76,7 +111,9 @@ def real(
             interval = interval.replace("(-inf", "[-inf").replace("inf)", "inf]")
         interval += f" {unit}" if unit else ""
         reason = f" ({why})" if why else ""
-        raise ValueError(f"{name} must be a {'finite ' if finite else ''}number in {interval}{reason}, got {value!r}")
+        raise ValueError(
+            f"{name} must be a {'finite ' if finite else ''}number in {interval}{reason}, got {short_repr(value)}"
+        )
     return v
 
 
@@ -90,9 +127,9 @@ def seed_value(name: str, seed: object) -> int | None:
     if seed is None:
         return None
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(f"{name} must be None or a non-negative integer, got {type(seed).__name__} {seed!r}")
+        raise TypeError(f"{name} must be None or a non-negative integer, got {type(seed).__name__} {short_repr(seed)}")
     if seed < 0:
-        raise ValueError(f"{name} must be None or a non-negative integer, got {seed!r}")
+        raise ValueError(f"{name} must be None or a non-negative integer, got {short_repr(seed)}")
     return int(seed)
 
 

@@ -58,9 +58,11 @@ MESSAGES = [
      "param_spread['m1'] must be a finite number in [0, 1) (a relative half-width), got 1.5"),
     ({"params": EDTParams(l1=4.9e5), "param_spread": {"l1": 0.1}}, ValueError,
      "param_spread['l1'] = 0.1 draws EDTParams.l1 in [441000, 539000], outside its range [1, 500000]"),
-    ({"angle_error_scale": 0.0}, ValueError, "angle_error_scale must be a finite number in (0, inf) rad, got 0.0"),
-    ({"rate_error_scale": -1.0}, ValueError, "rate_error_scale must be a finite number in (0, inf) n, got -1.0"),
-    ({"current_cost_weight": -0.1}, ValueError, "current_cost_weight must be a finite number in [0, inf), got -0.1"),
+    ({"angle_error_scale": 0.0}, ValueError,
+     "angle_error_scale must be a finite number in [1e-06, 1e+06] rad (an error of unit cost), got 0.0"),
+    ({"rate_error_scale": -1.0}, ValueError,
+     "rate_error_scale must be a finite number in [1e-06, 1e+06] n (an error of unit cost), got -1.0"),
+    ({"current_cost_weight": -0.1}, ValueError, "current_cost_weight must be a finite number in [0, 1e+06], got -0.1"),
     ({"cost_cap": "1"}, TypeError, "cost_cap must be a real number, got str '1'"),
 ]  # fmt: skip
 
