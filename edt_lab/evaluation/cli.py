@@ -237,15 +237,16 @@ def env_kwargs_from_config(config: dict[str, Any], source: str) -> dict[str, Any
 
 
 def _probe(env_kwargs: dict[str, Any], source: str) -> dict[str, Any]:
-    """The resolved config of the environment of ``env_kwargs``, with its observation length under
-    ``"observation_size"`` (not an environment argument: popped by the caller before comparing configs)."""
+    """The resolved config of the environment of ``env_kwargs``, with its observation layout
+    (:class:`edt_gym.config.ObservationLayout`) under ``"observation_layout"`` (not an environment argument:
+    popped by the caller before comparing configs)."""
 
     try:
         config = EnvConfig(**env_kwargs)
     except (TypeError, ValueError) as e:
         raise CLIError(f"{source}: invalid environment arguments: {e}") from None
     cfg = config.to_json()
-    cfg["observation_size"] = int(config.transition_config().low.shape[0])
+    cfg["observation_layout"] = config.observation_layout
     return cfg
 
 
@@ -320,7 +321,7 @@ def resolve_environment(
         kwargs = env_kwargs_from_config(raw, f"model {path!r}")
         name = config.get("scenario") or raw.get("scenario") or kwargs.get("task", "stabilize")
         model_envs[path] = (str(name), kwargs, _probe(kwargs, f"config of model {path!r}"))
-    sizes = {path: env[2].pop("observation_size") for path, env in model_envs.items()}
+    layouts = {path: env[2].pop("observation_layout") for path, env in model_envs.items()}
 
     if scenario is not None:
         try:
@@ -342,7 +343,7 @@ def resolve_environment(
         name, kwargs = task, {"task": task}
         resolved = _probe(kwargs, f"task {task!r}")
     resolved = dict(resolved)
-    size = resolved.pop("observation_size", None)
+    layout = resolved.pop("observation_layout", None)
 
     for path, (m_name, _, m_cfg) in model_envs.items():
         if m_cfg["task"] != resolved["task"]:
@@ -350,11 +351,10 @@ def resolve_environment(
                 f"model {path!r} was trained for task {m_cfg['task']!r}, not {resolved['task']!r} "
                 "(its observations differ)"
             )
-        if size is not None and sizes[path] != size:
+        if layout is not None and layouts[path] != layout:  # the layout, not only the length (issue 27)
             raise CLIError(
-                f"model {path!r} was trained on {m_name!r}, whose observations have {sizes[path]} entries; "
-                f"{name!r} gives {size} (the realistic plant adds the current bounds and the field phase): "
-                "it cannot be evaluated there"
+                f"model {path!r} was trained on {m_name!r}, which observes {layouts[path]}; {name!r} gives "
+                f"{layout}: it cannot be evaluated there"
             )
         diff = _differences(m_cfg, resolved)
         if diff:
