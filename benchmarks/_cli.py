@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Any, NoReturn
 
-from edt_lab._cli import finite_float, nonnegative_int, positive_float, positive_int, print_error
+from edt_lab._cli import finite_float, json_loads, nonnegative_int, positive_float, positive_int, print_error
 from edt_lab.agents.ship import SYSTEM_DIRS, check_destination
 from edt_lab.seeds import EVAL_SEED_OFFSET, HELD_OUT_SEED, is_held_out
 
@@ -168,10 +168,10 @@ def read_json(path: Path, what: str) -> Any:
     if text is None:
         raise ValueError(f"{what} {str(path)!r} has {size:,} bytes, more than {MAX_JSON_BYTES:,}")
     try:
-        return json.loads(text)
+        return json_loads(text, f"{what} {str(path)!r}")  # an integer too long for a number names its key
     except RecursionError:
         raise ValueError(f"{what} {str(path)!r} is nested too deeply") from None
-    except ValueError as e:  # not JSON, or a number beyond Python's digit limit
+    except json.JSONDecodeError as e:  # (json_loads names the file and the key of a too-long integer itself)
         raise ValueError(f"{what} {str(path)!r} is not valid JSON ({e})") from None
 
 

@@ -224,8 +224,10 @@ def read_json_file(path: str | Path, what: str, max_bytes: int = MAX_JSON_BYTES)
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise ValueError(f"cannot read {name}: {getattr(e, 'strerror', None) or e}") from None
+    from edt_lab._cli import json_loads
+
     try:
-        return json.loads(text)
+        return json_loads(text, name)  # an integer too long for a number names its key and the file
     except json.JSONDecodeError as e:
         raise ValueError(f"{name} is not valid JSON (truncated?): {e}") from None
     except RecursionError:

@@ -49,6 +49,7 @@ import numpy as np
 from baselines.policy import check_observation_width
 from baselines.registry import make_policy, residual_base_names
 from edt_gym.wrappers import combine_actions
+from edt_lab._cli import json_loads
 
 __all__ = [
     "ACTIVATIONS",
@@ -380,7 +381,7 @@ def read_config(cfg_file: str | Path) -> dict[str, Any]:
         size = cfg_file.stat().st_size
         if size > MAX_CONFIG_BYTES:
             raise ValueError(f"config {str(cfg_file)!r} has {size:,} bytes, more than {MAX_CONFIG_BYTES:,}")
-        config = json.loads(cfg_file.read_text())
+        config = json_loads(cfg_file.read_text(), f"config {str(cfg_file)!r}")  # a too-long integer names its key
     except (OSError, UnicodeDecodeError) as e:
         raise ValueError(f"cannot read config {str(cfg_file)!r}: {e}") from None
     except json.JSONDecodeError as e:

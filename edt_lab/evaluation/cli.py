@@ -34,7 +34,7 @@ import numpy as np
 
 from baselines.registry import POLICIES, get_policy_spec, make_policy, policy_options
 from edt_gym.config import EnvConfig
-from edt_lab._cli import ArgumentParser, UserError, run_command, yaml_value
+from edt_lab._cli import ArgumentParser, UserError, json_loads, run_command, yaml_value
 from edt_lab.evaluation.metrics import SUMMARY_KEYS
 from edt_lab.evaluation.paper import (
     MAX_ORBITS,
@@ -407,8 +407,12 @@ def _check_config_json(model: str) -> None:
             raise CLIError(
                 f"config {str(config)!r} of model {model!r} has {size:,} bytes, more than {agent.MAX_CONFIG_BYTES:,}"
             )
-        data = json.loads(config.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+        data = json_loads(config.read_text(), f"config {str(config)!r} of model {model!r}")
+    except ValueError as e:  # json_loads: an integer too long for a number, its key and the file named
+        if not isinstance(e, json.JSONDecodeError):
+            raise CLIError(str(e)) from None
+        raise CLIError(f"config {str(config)!r} of model {model!r} is not valid JSON: {e}") from None
+    except (OSError, UnicodeDecodeError, RecursionError) as e:
         why = "nested too deeply" if isinstance(e, RecursionError) else str(e)
         raise CLIError(f"config {str(config)!r} of model {model!r} is not valid JSON: {why}") from None
     if not isinstance(data, dict):
