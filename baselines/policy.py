@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
@@ -25,20 +25,21 @@ from llvmlite import ir
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from edt_gym.config import check_observation_layout
 from edt_gym.observation import ROLL_OBSERVATION_SIZE, DecodedObservation, decode_observation
 from edt_gym.physics.model import REFERENCE_RADIUS, EDTModel
 from edt_gym.physics.params import EDTParams
 from edt_gym.physics.validation import real, short_repr
 
 if TYPE_CHECKING:
-    from edt_gym.config import EnvConfig, ObservationLayout
+    from edt_gym.config import ObservationLayout
 
 __all__ = [
     "ControllerPolicy",
     "RandomPolicy",
     "ZeroPolicy",
     "check_gains",
-    "check_observation_layout",
+    "check_observation_layout",  # edt_gym.config's, here beside the policies it checks
     "check_observation_width",
     "cond_2x2",
     "lu_solve_2x2",
@@ -317,24 +318,6 @@ def check_gains(name: str, value: float | tuple[float, float]) -> np.ndarray:
     if not (np.isfinite(arr).all() and (arr >= 0).all() and (arr <= MAX_GAIN).all()):
         raise ValueError(f"{name} must be in [0, {MAX_GAIN:g}] (finite), got {short_repr(value)}")
     return arr
-
-
-def check_observation_layout(policy: Any, config: EnvConfig, name: str) -> None:
-    """The one check that ``policy`` can act on the observations of the environment ``config``.
-
-    A policy that knows the layout of the observations it reads (``policy.observation_layout``: a law built by
-    :func:`baselines.registry.make_policy` for an environment, a trained agent from its bundle's environment)
-    must see exactly that layout (:attr:`edt_gym.config.EnvConfig.observation_layout`): the same length is not
-    enough (a planar realistic plant and an out-of-plane one both give 17 entries).  A policy without one
-    (``zero``, ``random``, a duck-typed one) reads no entry by meaning and passes.
-
-    Raises:
-        ValueError: the layouts differ, naming ``name`` and both layouts.
-    """
-    mine = getattr(policy, "observation_layout", None)
-    theirs = config.observation_layout
-    if mine is not None and tuple(mine) != tuple(theirs):
-        raise ValueError(f"{name} observes {mine}; the environment gives {theirs}: it cannot act there")
 
 
 def check_observation_width(layout: ObservationLayout | None, observation: np.ndarray, who: str) -> None:

@@ -52,6 +52,7 @@ __all__ = [
     "EnvConfig",
     "ObservationLayout",
     "ParamSpread",
+    "check_observation_layout",
     "episode_steps",
     "observation_layout",
     "packed_plant",
@@ -219,6 +220,25 @@ def observation_layout(tracking: bool, circuit: bool, field_phase: bool, out_of_
     if out_of_plane:
         blocks.append(("rolls", ROLL_OBSERVATION_SIZE))
     return ObservationLayout("out-of-plane" if out_of_plane else "planar", tuple(blocks))
+
+
+def check_observation_layout(policy: Any, config: EnvConfig, name: str) -> None:
+    """The one check that ``policy`` can act on the observations of the environment ``config``.
+
+    A policy that knows the layout of the observations it reads (``policy.observation_layout``: a law built by
+    :func:`baselines.registry.make_policy` for an environment, a trained agent from its bundle's environment)
+    must see exactly that layout (:attr:`EnvConfig.observation_layout`): the same length is not enough (a planar
+    realistic plant and an out-of-plane one both give 17 entries).  A policy without one (``zero``, ``random``,
+    a duck-typed one) reads no entry by meaning and passes.  Used by the evaluation, ``edt-eval`` and the
+    residual wrappers.
+
+    Raises:
+        ValueError: the layouts differ, naming ``name`` and both layouts.
+    """
+    mine = getattr(policy, "observation_layout", None)
+    theirs = config.observation_layout
+    if mine is not None and tuple(mine) != tuple(theirs):
+        raise ValueError(f"{name} observes {mine}; the environment gives {theirs}: it cannot act there")
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
 
-from edt_gym.config import EnvConfig
+from edt_gym.config import EnvConfig, check_observation_layout
 from edt_gym.physics.validation import real
 from edt_gym.transition import STATUS_NAMES
 from edt_gym.vector_env import EDTDoublePendulumVectorEnv
@@ -108,6 +108,10 @@ class ResidualVecEnv(VecEnvWrapper):
 
     def __init__(self, venv: VecEnv, base_policy: Any, scale: float = 0.5, observe_base: bool = False) -> None:
         scale = real("scale", scale, gt=0.0, why="residual authority in normalised action units")
+        inner = getattr(venv, "unwrapped", venv)  # EDTVecEnv under SB3's wrappers
+        config = getattr(getattr(inner, "venv", None), "config", None)
+        if isinstance(config, EnvConfig):  # a base law built for another observation layout cannot read these
+            check_observation_layout(base_policy, config, "base_policy")
         obs_space = with_base_action_space(venv.observation_space) if observe_base else venv.observation_space
         super().__init__(venv, observation_space=obs_space, action_space=spaces.Box(-1.0, 1.0, (2,), np.float32))
         self.base_policy = base_policy

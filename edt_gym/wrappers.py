@@ -29,6 +29,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from edt_gym.config import check_observation_layout
 from edt_gym.physics.validation import real
 
 __all__ = ["ResidualWrapper", "combine_actions", "with_base_action_space"]
@@ -77,6 +78,9 @@ class ResidualWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if not callable(getattr(base_policy, "predict", None)):
             raise TypeError(f"base_policy must have an SB3-style predict method, got {type(base_policy).__name__}")
         self.scale = real("scale", scale, gt=0.0, why="residual authority in normalised action units")
+        config = getattr(env.unwrapped, "config", None)
+        if config is not None:  # a base law built for another observation layout cannot read this env's
+            check_observation_layout(base_policy, config, "base_policy")
         self.base_policy = base_policy
         self.observe_base = bool(observe_base)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.policy import check_observation_layout
 from edt_lab.evaluation.metrics import SETTLE_TOL, EpisodeMetrics, SummaryAccumulator, error_norms
 
 __all__ = ["DEFAULT_CHUNK", "MAX_EPISODES", "StepMetrics", "evaluate_batched", "evaluate_policy_metrics", "run_episode"]
@@ -149,6 +150,13 @@ def evaluate_policy_metrics(
     """
     _check_count(episodes, seed)
     env = env_factory()
+    config = getattr(env.unwrapped, "config", None)
+    if config is not None:
+        try:  # the one layout check (baselines.policy): a policy acts only on the observations it knows
+            check_observation_layout(policy, config, label or "the policy")
+        except ValueError:
+            env.close()
+            raise
     seeds = range(seed, seed + episodes)
     if progress:
         from tqdm.auto import tqdm
@@ -209,6 +217,11 @@ def evaluate_batched(
             if venv is not None:
                 venv.close()
             venv = EDTDoublePendulumVectorEnv(n, autoreset_mode=AutoresetMode.DISABLED, **env_kwargs)
+            try:  # the one layout check (baselines.policy): a policy acts only on the observations it knows
+                check_observation_layout(policy, venv.config, label or "the policy")
+            except ValueError:
+                venv.close()
+                raise
         metrics, trace = _batched_chunk(venv, policy, seed + start, record_first=start == 0)
         dt = venv.dt
         metrics.add_to(acc, dt)
