@@ -73,14 +73,14 @@ def _row(summary: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def run_scenario(name: str, args: argparse.Namespace) -> dict[str, Any]:
-    """Both policies on ``args.episodes`` episodes of scenario ``name``; their summaries and MPPI's cost."""
+def policies(name: str, args: argparse.Namespace) -> tuple[dict[str, Any], str, Any, str | None, MPPIPolicy]:
+    """``(env_kwargs, law name, law, MPPI's base, MPPI)`` of scenario ``name``; ``ValueError`` for arguments
+    that do not fit it (e.g. ``--base model-following`` on a stabilising scenario).  Cheap: no episode runs."""
     spec = scenarios.get(name)
     env_kwargs = spec.env_kwargs()
     if args.episode_orbits is not None:
         env_kwargs["episode_orbits"] = args.episode_orbits
-    task = spec.task
-    law_name = paper_law_name(task)
+    law_name = paper_law_name(spec.task)
     law = make_policy(law_name, EnvConfig(**env_kwargs))  # reads a 3-D observation's pitch entries (observes_rolls)
     base = {"auto": law_name, "none": None}.get(args.base, args.base)
     mppi = MPPIPolicy(
@@ -93,6 +93,12 @@ def run_scenario(name: str, args: argparse.Namespace) -> dict[str, Any]:
         base=base,
         seed=args.policy_seed,
     )
+    return env_kwargs, law_name, law, base, mppi
+
+
+def run_scenario(name: str, args: argparse.Namespace) -> dict[str, Any]:
+    """Both policies on ``args.episodes`` episodes of scenario ``name``; their summaries and MPPI's cost."""
+    env_kwargs, law_name, law, base, mppi = policies(name, args)
     out: dict[str, Any] = {"env_kwargs": {k: repr(v) for k, v in env_kwargs.items()}, "policies": {}}
     t0 = time.perf_counter()
     law_summary, _ = evaluate_batched(env_kwargs, law, args.episodes, args.seed)
@@ -142,20 +148,11 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.json:
         _cli.check_output(p, args.json, args.overwrite, flag="--json")
-    try:
+    try:  # every scenario's policies built as its run builds them, before any long run
         for name in args.scenario:
-            scenarios.get(name)
-        MPPIPolicy(
-            {},
-            samples=args.samples,
-            horizon=args.horizon,
-            sigma=args.sigma,
-            temperature=args.temperature,
-            iterations=args.iterations,
-            seed=args.policy_seed,
-        )  # validates the planner's arguments before any long run
-    except ValueError as e:
-        p.error(str(e))
+            policies(name, args)
+    except (ValueError, TypeError) as e:
+        p.error(f"--scenario {name}: {e}" if name in scenarios.SCENARIOS else str(e))
 
     console = Console(width=160)
     report: dict[str, Any] = {

@@ -65,6 +65,10 @@ def main(argv: list[str] | None = None) -> int:
     kwargs = scenarios.get(args.scenario).env_kwargs()
     if kwargs.get("circuit") is None or not np.isfinite(kwargs["circuit"].max_power):
         parser.error(f"scenario {args.scenario!r} has no power-limited circuit")
+    try:  # the policy as drift() builds it, before any episode
+        make_policy(args.policy, EnvConfig(**kwargs))
+    except (ValueError, TypeError) as e:
+        parser.error(f"--policy {args.policy} on --scenario {args.scenario}: {e}")
     d = drift(args.scenario, args.policy, args.episodes, args.first_seed)
     if d.size == 0:
         print("no step had a supply at its power limit")

@@ -105,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(e))
     if not found:
         parser.error(f"no shipped model of {' or '.join(SCENARIOS)} in {str(args.models)!r}")
+    inputs = [("a shipped model's file", f) for path in loaded for f in _cli.bundle_files(path)]
+    _cli.check_not_inputs(parser, [("--out", args.out)], inputs)
     results = {
         scenario: compare(scenario, paths, args.episodes, args.first_seed, loaded) for scenario, paths in found.items()
     }

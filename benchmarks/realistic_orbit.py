@@ -143,6 +143,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     _cli.check_output(parser, args.out, args.overwrite, suffix=".png")
     _cli.check_output(parser, args.out.with_suffix(".json"), args.overwrite, flag="--out's JSON")
+    if args.density is not None:
+        outputs = [("--out", args.out), ("--out's JSON", args.out.with_suffix(".json"))]
+        _cli.check_not_inputs(parser, outputs, [("--density", args.density)])
     if not 0.0 <= args.inclination_deg <= 180.0:
         parser.error(f"--inclination-deg must be in [0, 180], got {args.inclination_deg:g}")
     try:

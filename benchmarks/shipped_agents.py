@@ -111,6 +111,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(e))
     if not agents:
         parser.error(f"--models {str(args.models)!r} holds no shipped residual model (residual-*.zip with its .json)")
+    inputs = [("a shipped model's file", f) for path, _ in agents.values() for f in _cli.bundle_files(path)]
+    _cli.check_not_inputs(parser, [("--out", args.out)], inputs)
     results = {
         scenario: compare(path, args.episodes, args.first_seed, agent) for scenario, (path, agent) in agents.items()
     }

@@ -21,6 +21,9 @@ from edt_gym import scenarios
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 import decision_cost  # noqa: E402
+import realistic_agents  # noqa: E402
+import realistic_orbit  # noqa: E402
+import shipped_agents  # noqa: E402
 import trajopt_reference as trajopt  # noqa: E402
 
 SHORT = scenarios.get("saturated").env_config(episode_orbits=0.06)  # 15 steps of 30 s
@@ -220,3 +223,34 @@ def test_decision_cost_out_is_never_an_agents_file_and_agents_load_first(no_work
     with pytest.raises(SystemExit) as e:  # a bundle without its statistics: refused before the first measurement
         decision_cost.main(["--scenario", "saturated", "--agent", str(agent)])
     _one_line_error(capsys, e, "--agent", "vecnormalize")
+
+
+# ---------------------------------------------------------------- the other benchmarks that read files
+
+
+@pytest.mark.parametrize(
+    "script, bundle",
+    [(shipped_agents, "residual-decoupling-saturated"), (realistic_agents, "ppo-realistic")],
+    ids=["shipped_agents", "realistic_agents"],
+)
+def test_held_out_reports_never_write_over_a_models_config(tmp_path, capsys, monkeypatch, script, bundle):
+    monkeypatch.setattr(script, "compare", lambda *a, **k: (_ for _ in ()).throw(WorkStarted()))
+    models = tmp_path / "models"
+    models.mkdir()
+    config = _bundle(models, bundle).with_suffix(".json")
+    before = config.read_bytes()
+    with pytest.raises(SystemExit) as e:
+        script.main(["--models", str(models), "--out", str(config), "--overwrite", "--episodes", "1"])
+    _one_line_error(capsys, e, "--out", "an input of this run")
+    assert config.read_bytes() == before
+
+
+def test_realistic_orbit_never_writes_over_its_density_table(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(realistic_orbit, "run", lambda *a, **k: (_ for _ in ()).throw(WorkStarted()))
+    table = tmp_path / "orbit.json"  # a density table named like the figure's JSON
+    shutil.copy(ROOT / "edt_gym" / "physics" / "data" / "electron_density.csv", table)
+    before = table.read_bytes()
+    with pytest.raises(SystemExit) as e:
+        realistic_orbit.main(["--out", str(tmp_path / "orbit.png"), "--density", str(table), "--overwrite"])
+    _one_line_error(capsys, e, "--out's JSON", "an input of this run")
+    assert table.read_bytes() == before
