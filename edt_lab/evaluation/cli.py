@@ -35,7 +35,7 @@ import numpy as np
 from baselines.registry import POLICIES, get_policy_spec, make_policy, policy_options
 from edt_gym.config import EnvConfig
 from edt_lab._cli import ArgumentParser, UserError, json_loads, run_command, yaml_value
-from edt_lab.evaluation.metrics import SUMMARY_KEYS
+from edt_lab.evaluation.metrics import INTERVAL_KEYS, SUMMARY_KEYS
 from edt_lab.evaluation.paper import (
     MAX_ORBITS,
     PAPER_COLUMNS,
@@ -48,7 +48,7 @@ from edt_lab.evaluation.paper import (
 )
 from edt_lab.evaluation.rollout import MAX_EPISODES, evaluate_batched, evaluate_policy_metrics
 
-__all__ = ["CLIError", "build_parser", "command_env", "command_paper", "main", "resolve_environment"]
+__all__ = ["CLIError", "build_parser", "command_env", "command_paper", "main", "plant_name", "resolve_environment"]
 
 MAX_SEED = 2**62
 #: The table's column of the energy the supplies delivered (only with a circuit, docs/model.md E2).
@@ -146,6 +146,16 @@ def _fmt(v: float | None, digits: int = 3) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "—"
     return f"{v:.{digits}g}"
+
+
+def _with_ci(value: float | None, ci: list[float] | None, spec: str) -> str:
+    """``value [low, high]`` (``spec``: a format of the three numbers); "—" for a missing value, no interval
+    when it is missing (fewer than 2 episodes)."""
+    if value is None:
+        return "—"
+    if ci is None:
+        return f"{value:{spec}}"
+    return f"{value:{spec}} [{ci[0]:{spec}}, {ci[1]:{spec}}]"
 
 
 def paper_outputs(out: Path) -> list[Path]:
@@ -250,30 +260,51 @@ def _probe(env_kwargs: dict[str, Any], source: str) -> dict[str, Any]:
     return cfg
 
 
+def plant_name(cfg: dict[str, Any]) -> str:
+    """ "out-of-plane" (the 3-D tethers, docs/model.md E4) or "planar" (the paper's in-plane libration)."""
+    return "out-of-plane" if cfg.get("out_of_plane") else "planar"
+
+
+def _field_text(cfg: dict[str, Any]) -> str | None:
+    """The field of a resolved config as the banner names it (angles in degrees), None for the paper's field
+    (an aligned dipole normal to an equatorial orbit: kappa = 1)."""
+    field = cfg.get("field") or {}
+    tilt, inclination = (float(field.get(k, 0.0)) for k in ("tilt", "inclination"))
+    if tilt == 0.0 and inclination == 0.0 and not cfg.get("random_pole_phase"):
+        return None
+    angles = ", ".join(
+        f"{k}={math.degrees(float(field.get(k, 0.0))):.4g} deg" for k in ("inclination", "node", "perigee_argument")
+    )
+    if tilt == 0.0:  # the pole on the Earth's axis: its phase does not matter
+        return f"field: aligned dipole (on the Earth's axis), {angles}, tilt=0 deg"
+    pole = (
+        "random per episode"
+        if cfg.get("random_pole_phase")
+        else f"{math.degrees(float(field.get('pole_phase', 0.0))):.4g} deg"
+    )
+    return f"field: tilted dipole, {angles}, tilt={math.degrees(tilt):.4g} deg, pole_phase {pole}"
+
+
 def _describe(cfg: dict[str, Any]) -> str:
-    """The "environment:" line's arguments; on the realistic plant (docs/model.md E1-E3) also its field and
-    circuit (angles in degrees, power in W, resistivity in Ohm m, cross-section in m^2)."""
+    """The "environment:" line's arguments, then the plant: planar or out-of-plane (docs/model.md E4), with the
+    extensions of docs/model.md it uses, the field's actual geometry (E1; angles in degrees) and the circuit
+    (E2, E3; power in W, resistivity in Ohm m, cross-section in m^2)."""
     parts = []
     for key in KEY_KWARGS:
         v = cfg[key]
         unit = {"max_current": " A", "dt": " s"}.get(key, "")
         parts.append(f"{key}={v:g}{unit}" if isinstance(v, float) else f"{key}={v}")
     text = ", ".join(parts)
-    field, circuit = cfg.get("field"), cfg.get("circuit")
-    if field is None and circuit is None and not cfg.get("random_pole_phase"):
-        return text
-    extra = []
-    if field is not None or cfg.get("random_pole_phase"):
-        f = field or {}
-        angles = ", ".join(
-            f"{k}={math.degrees(f.get(k, 0.0)):.4g} deg" for k in ("inclination", "node", "perigee_argument", "tilt")
-        )
-        pole = (
-            "random per episode"
-            if cfg.get("random_pole_phase")
-            else f"{math.degrees(f.get('pole_phase', 0.0)):.4g} deg"
-        )
-        extra.append(f"field: tilted dipole, {angles}, pole_phase {pole}")
+    field, circuit = _field_text(cfg), cfg.get("circuit")
+    extensions = [
+        *(["E1"] if field is not None else []),
+        *(["E2", "E3"] if circuit is not None and circuit.get("plasma") else ["E2"] if circuit is not None else []),
+        *(["E4"] if cfg.get("out_of_plane") else []),
+    ]
+    if not extensions:
+        return f"{text}; plant: planar, the paper's model"
+    extra = [f"plant: {plant_name(cfg)} (docs/model.md {', '.join(extensions)})"]
+    extra.append(field if field is not None else "field: the paper's (aligned dipole, equatorial orbit)")
     if circuit is not None:
         power = circuit["max_power"]
         extra.append(
@@ -281,7 +312,9 @@ def _describe(cfg: dict[str, Any]) -> str:
             f"resistivity={circuit['resistivity']:g} Ohm m, area={circuit['area']:g} m^2, "
             f"corotation={circuit['corotation']}, plasma bound={circuit['plasma']}"
         )
-    return f"{text}; realistic model (docs/model.md E1-E3): " + "; ".join(extra)
+    else:
+        extra.append("circuit: none (ideal current sources)")
+    return f"{text}; " + "; ".join(extra)
 
 
 def _differences(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
@@ -465,7 +498,12 @@ def command_env(args, console) -> dict[str, Any]:
     if len(set(args.policy)) != len(args.policy):
         raise CLIError("a --policy is given twice")
     options = parse_policy_options(args.policy_option, args.policy)
-    report_file = check_new_file(args.json, "--json file", args.overwrite) if args.json is not None else None
+    report_file = None
+    if args.json is not None:  # its folder is created like --out's (and edt-eval paper's --out)
+        parent = _check_name(args.json, "--json file").absolute().parent
+        if not parent.exists():
+            prepare_dir(parent, "folder of the --json file")
+        report_file = check_new_file(args.json, "--json file", args.overwrite)
     out = prepare_dir(args.out, "--out") if args.out is not None else None
 
     agents = _load_models(args.policy)
@@ -503,10 +541,11 @@ def command_env(args, console) -> dict[str, Any]:
         "scenario": where,
         "episodes": args.episodes,
         "seed": args.seed,
+        "plant": plant_name(resolved),
         "env_kwargs": resolved,
         "warnings": warnings,
         "policy_options": options,
-        "units": SUMMARY_KEYS,
+        "units": {**SUMMARY_KEYS, **INTERVAL_KEYS},
         "policies": {},
     }
     firsts = {}
@@ -518,17 +557,40 @@ def command_env(args, console) -> dict[str, Any]:
                 return gym.make("EDTDoublePendulum-v0", **env_kwargs)
 
             summary, results = evaluate_policy_metrics(
-                factory, policy, args.episodes, args.seed, progress=not args.quiet, label=name, keep_results=False
+                factory,
+                policy,
+                args.episodes,
+                args.seed,
+                progress=not args.quiet,
+                label=name,
+                keep_results=False,
+                intervals=True,
             )
         else:
             summary, results = evaluate_batched(
-                env_kwargs, policy, args.episodes, args.seed, progress=not args.quiet, label=name, keep_results=False
+                env_kwargs,
+                policy,
+                args.episodes,
+                args.seed,
+                progress=not args.quiet,
+                label=name,
+                keep_results=False,
+                intervals=True,
             )
         report["policies"][name] = summary
         firsts[name] = results[0].trace
     table = Table(title=f"{where}: {args.episodes} episodes, seeds {args.seed}…{args.seed + args.episodes - 1}")
     circuit = resolved.get("circuit") is not None  # the supplies' energy is a figure of the realistic plant
-    columns = ["policy", "return (mean ± std)", "final error [rad]", "settling [s]", "peak |I| [A]", "∫I² dt [A²s]"]
+    columns = [
+        "policy",
+        "return mean ± std",
+        "return IQM [95% CI]",
+        "final error [rad] mean ± std",
+        "final error IQM [95% CI]",
+        "settling [s]",
+        "peak |I| [A]",
+        "∫I² dt [A²s]",
+    ]
     columns += [SUPPLY_ENERGY_COLUMN] if circuit else []
     rolls = bool(resolved.get("out_of_plane"))  # docs/model.md E4: the rolls the paper's laws cannot see
     columns += [ROLL_COLUMN] if rolls else []
@@ -538,7 +600,9 @@ def command_env(args, console) -> dict[str, Any]:
         cells = [
             escape(name),
             f"{s['mean_return']:.1f} ± {s['std_return']:.1f}",
-            _fmt(s["mean_final_error"]),
+            _with_ci(s["iqm_return"], s["iqm_return_ci"], ".0f"),
+            f"{_fmt(s['mean_final_error'])} ± {_fmt(s['std_final_error'])}",
+            _with_ci(s["iqm_final_error"], s["iqm_final_error_ci"], ".3g"),
             _fmt(s["mean_settling_time"], 4),
             _fmt(s["mean_peak_current"]),
             _fmt(s["mean_current_sq_integral"]),
@@ -547,6 +611,15 @@ def command_env(args, console) -> dict[str, Any]:
         cells += [_fmt(s.get("mean_final_roll_error"))] if rolls else []
         table.add_row(*cells, f"{100 * s['success_rate']:.0f} %")
     console.print(table)
+    resamples = {s["bootstrap_resamples"] for s in report["policies"].values()}
+    console.print(
+        f"IQM: mean of the middle 50 % of the episodes; CI: 95 % percentile bootstrap over the episodes "
+        f"({', '.join(map(str, sorted(resamples)))} resamples); final error: pitch"
+        + (" and roll" if rolls else "")
+        + " angle errors' norm at the last step",
+        highlight=False,
+        soft_wrap=True,
+    )
     if report_file is not None:
         report_file.write_text(json.dumps(report, indent=2))
         console.print(escape(f"wrote {report_file}"), soft_wrap=True)
@@ -594,7 +667,7 @@ def _policy_epilog() -> str:
 
     pol = "\n".join(f"  {n:<16} {s.description}" for n, s in POLICIES.items())
     scen = "\n".join(f"  {n:<16} {s.purpose}" for n, s in scenarios.SCENARIOS.items())
-    units = ", ".join(f"{k} [{u}]" for k, u in SUMMARY_KEYS.items())
+    units = ", ".join(f"{k} [{u}]" for k, u in {**SUMMARY_KEYS, **INTERVAL_KEYS}.items())
     return (
         f"policies (or a model .zip saved by train.py):\n{pol}\n\nscenarios:\n{scen}\n\n"
         f"JSON summary keys per policy: {units}"
@@ -645,8 +718,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--seed", type=_bounded_int(0, MAX_SEED), default=0, help="seed of the first episode (S, S+1, ... for the rest)"
     )
-    e.add_argument("--json", help="write the report as JSON to this file")
-    e.add_argument("--out", help="directory for the figure of each policy's first episode (env-NAME.png)")
+    e.add_argument("--json", help="write the report as JSON to this file (its folder created)")
+    e.add_argument("--out", help="directory for the figure of each policy's first episode, env-NAME.png (created)")
     e.add_argument("--overwrite", action="store_true", help="replace an existing --json file or figure")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.add_argument(
@@ -663,7 +736,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rich.console import Console
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    console = Console() if sys.stdout.isatty() else Console(width=150)
+    console = Console() if sys.stdout.isatty() else Console(width=250)  # a file: the table unwrapped
 
     def work() -> int:
         args = build_parser().parse_args(argv)

@@ -15,6 +15,11 @@ Per episode (then averaged over episodes):
 - ``success``: the episode was not terminated and settled;
 - ``final_roll_error``: on the out-of-plane plant, the norm of the two wrapped rolls (phi1, phi2) at the last
   step, rad (part of ``final_error``, shown apart because the paper's laws cannot see it); nan on the planar plant.
+
+With intervals (:meth:`SummaryAccumulator.intervals`, ``edt-eval env``), the return and the final error also get
+their interquartile mean (IQM, the 25 % trimmed mean over the episodes) and 95 % percentile-bootstrap confidence
+intervals of the mean and the IQM (:mod:`edt_lab.evaluation.stats`, the sweep's statistics; the episodes are one
+stratum), keys :data:`INTERVAL_KEYS`.
 """
 
 from __future__ import annotations
@@ -28,8 +33,12 @@ import numpy as np
 
 from edt_gym.physics.layout import N_STATE3D, PHI1, PHI2
 from edt_gym.physics.model import wrap_angle
+from edt_lab.evaluation.stats import MIN_BOOTSTRAP, iqm, stratified_bootstrap_ci
 
 __all__ = [
+    "BOOTSTRAP_BUDGET",
+    "BOOTSTRAP_RESAMPLES",
+    "INTERVAL_KEYS",
     "SETTLE_TOL",
     "SUMMARY_KEYS",
     "EpisodeMetrics",
@@ -55,6 +64,25 @@ SUMMARY_KEYS: dict[str, str] = {
     "mean_final_roll_error": "rad",
     "success_rate": "-",
 }
+
+#: Keys the intervals add to a summary (:meth:`SummaryAccumulator.intervals`), with their units: the IQM and
+#: the 95 % bootstrap CIs [low, high] of the mean and of the IQM (null CIs with fewer than 2 episodes), the final
+#: error's standard deviation over the episodes, and the number of bootstrap resamples.
+INTERVAL_KEYS: dict[str, str] = {
+    "iqm_return": "-",
+    "mean_return_ci": "-",
+    "iqm_return_ci": "-",
+    "std_final_error": "rad",
+    "iqm_final_error": "rad",
+    "mean_final_error_ci": "rad",
+    "iqm_final_error_ci": "rad",
+    "bootstrap_resamples": "-",
+}
+BOOTSTRAP_RESAMPLES = 2000  # resamples of the intervals up to BOOTSTRAP_BUDGET / 2000 = 10 000 episodes (the sweep's)
+#: resampled scores per interval (about 2 s on one core): beyond 10 000 episodes fewer resamples, at least
+#: MIN_BOOTSTRAP (then the intervals of 10^6 episodes take about 40 s; the rollouts about 10 min)
+BOOTSTRAP_BUDGET = 20_000_000
+_BOOTSTRAP_ELEMENTS = 4_000_000  # resampled scores per vectorised bootstrap call (32 MB), bounding its memory
 
 
 def angle_errors(task: str, x: np.ndarray, xm: np.ndarray | None) -> np.ndarray:
@@ -141,6 +169,8 @@ class SummaryAccumulator:
         self.sums = dict.fromkeys(("final_error", "settling_time", "peak", "isq", "energy", "roll"), 0.0)
         self.n_energy = 0
         self.n_roll = 0
+        self._returns: list[np.ndarray] = []  # per-episode returns and final errors, for the IQM and the CIs
+        self._final_errors: list[np.ndarray] = []
 
     def add(
         self,
@@ -163,6 +193,8 @@ class SummaryAccumulator:
         energy = np.full(n, math.nan) if energy is None else energy
         roll = np.full(n, math.nan) if roll is None else roll
         columns = (ret, final_error, settling, peak, isq, terminated, energy, roll)
+        self._returns.append(np.asarray(ret, dtype=np.float64).ravel().copy())
+        self._final_errors.append(np.asarray(final_error, dtype=np.float64).ravel().copy())
         for r, fe, st, pk, iq, term, en, ro in zip(*(np.asarray(c).tolist() for c in columns), strict=True):
             self.n += 1
             delta = r - self.ret_mean
@@ -213,6 +245,38 @@ class SummaryAccumulator:
             "mean_final_roll_error": self.sums["roll"] / self.n_roll if self.n_roll == n else None,
             "success_rate": self.n_success / n,
         }
+
+    def intervals(self, *, confidence: float = 0.95, n_resamples: int | None = None, seed: int = 0) -> dict[str, Any]:
+        """The IQM and the bootstrap CIs of the mean and the IQM of the return and the final error (keys
+        :data:`INTERVAL_KEYS`; CIs [low, high], None with fewer than 2 episodes or a non-finite score).
+
+        The episodes are one stratum of :func:`edt_lab.evaluation.stats.stratified_bootstrap_ci`; deterministic
+        for ``seed``; memory bounded for any number of episodes (the resamples are drawn in batches).
+        ``n_resamples``: None for :data:`BOOTSTRAP_RESAMPLES`, fewer (at least ``MIN_BOOTSTRAP``) beyond
+        :data:`BOOTSTRAP_BUDGET` resampled scores; the number used is ``bootstrap_resamples``.
+        """
+        if self.n == 0:
+            raise ValueError("no episodes to summarise")
+        if n_resamples is None:
+            n_resamples = max(MIN_BOOTSTRAP, min(BOOTSTRAP_RESAMPLES, BOOTSTRAP_BUDGET // self.n))
+        out: dict[str, Any] = {"bootstrap_resamples": int(n_resamples)}
+        for name, parts in (("return", self._returns), ("final_error", self._final_errors)):
+            scores = np.concatenate(parts)
+            finite = bool(np.all(np.isfinite(scores)))
+            if name == "final_error":
+                out["std_final_error"] = float(scores.std()) if finite else None
+            out[f"iqm_{name}"] = iqm(scores) if finite else None
+            big = scores.size * n_resamples > _BOOTSTRAP_ELEMENTS
+            batch = max(1, _BOOTSTRAP_ELEMENTS // scores.size) if big else None
+            for stat in ("mean", "iqm"):
+                ci = None
+                if finite and scores.size >= 2:
+                    low, high = stratified_bootstrap_ci(
+                        [scores], stat, confidence=confidence, n_resamples=n_resamples, seed=seed, batch=batch
+                    )
+                    ci = [low, high]
+                out[f"{stat}_{name}_ci"] = ci
+        return {key: out[key] for key in INTERVAL_KEYS}
 
 
 def summarise(results: Iterable[EpisodeMetrics]) -> dict[str, Any]:

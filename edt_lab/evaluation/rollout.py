@@ -142,11 +142,13 @@ def evaluate_policy_metrics(
     label: str = "",
     *,
     keep_results: bool = True,
+    intervals: bool = False,
 ) -> tuple[dict[str, Any], list[EpisodeMetrics]]:
     """Roll ``policy`` out for ``episodes`` episodes with seeds seed, seed + 1, ... through ``env_factory()``.
 
-    Returns the summary (:data:`edt_lab.evaluation.metrics.SUMMARY_KEYS`) and every episode's metrics with its trace
-    (``keep_results``), or only the first episode's (memory independent of ``episodes``).
+    Returns the summary (:data:`edt_lab.evaluation.metrics.SUMMARY_KEYS`, with ``intervals`` also
+    :data:`~edt_lab.evaluation.metrics.INTERVAL_KEYS`: the IQM and bootstrap CIs) and every episode's metrics with
+    its trace (``keep_results``), or only the first episode's (memory independent of ``episodes``).
     """
     _check_count(episodes, seed)
     env = env_factory()
@@ -170,7 +172,14 @@ def evaluate_policy_metrics(
         if keep_results or not results:
             results.append(episode)
     env.close()
-    return acc.summary(), results
+    return _summary(acc, intervals), results
+
+
+def _summary(acc: SummaryAccumulator, intervals: bool) -> dict[str, Any]:
+    summary = acc.summary()
+    if intervals:
+        summary.update(acc.intervals())
+    return summary
 
 
 def evaluate_batched(
@@ -183,6 +192,7 @@ def evaluate_batched(
     *,
     chunk: int = DEFAULT_CHUNK,
     keep_results: bool = True,
+    intervals: bool = False,
 ) -> tuple[dict[str, Any], list[EpisodeMetrics]]:
     """The same evaluation as :func:`evaluate_policy_metrics` in batched rollouts of the native vector env.
 
@@ -238,7 +248,7 @@ def evaluate_batched(
     if bar is not None:
         bar.close()
     venv.close()
-    return acc.summary(), results
+    return _summary(acc, intervals), results
 
 
 def _batched_chunk(venv, policy, seed: int, record_first: bool) -> tuple[StepMetrics, dict[str, np.ndarray] | None]:

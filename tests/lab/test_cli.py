@@ -85,7 +85,6 @@ def test_paper_with_default_out_creates_the_folder_and_refuses_to_clobber(tmp_pa
         (lambda d: None, ["paper", "--out", ""], "--out: empty path"),
         (lambda d: (d / "f").write_text("x"), ["env", "--policy", "zero", "--json", "{d}/f/r.json"], "which is a file"),
         (lambda d: (d / "f").write_text("x"), ["env", "--policy", "zero", "--out", "{d}/f/figs"], "which is a file"),
-        (lambda d: None, ["env", "--policy", "zero", "--json", "{d}/missing/r.json"], "does not exist"),
         (
             lambda d: (d / "link.json").symlink_to(d / "nowhere.json"),
             ["env", "--policy", "zero", "--json", "{d}/link.json"],
@@ -246,9 +245,9 @@ def test_help_shows_defaults_scenarios_and_policies(capsys):
     ("model", "scenario", "needle"),
     [
         # issue 17: KeyError 'field' (the realistic config records a field the nominal one lacks)
-        ("ppo-realistic.zip", "nominal", "observations have 17 entries; 'nominal' gives 11"),
+        ("ppo-realistic.zip", "nominal", "= 17 entries); 'nominal' gives planar (plant state 11 = 11 entries)"),
         # issue 17: the normaliser's (11,) statistics broadcast against (1, 17) observations mid-rollout
-        ("residual-decoupling-saturated.zip", "realistic", "observations have 11 entries; 'realistic' gives 17"),
+        ("residual-decoupling-saturated.zip", "realistic", "= 11 entries); 'realistic' gives planar (plant state 11 +"),
     ],
 )
 def test_model_on_a_scenario_with_other_observations_is_refused_in_one_line(
@@ -281,7 +280,9 @@ def test_mppi_options_beyond_their_bounds_are_one_line_errors(capsys, no_simulat
         assert main(argv) == 2
         _one_line_error(capsys, needle)
     assert main(["env", "--policy", "decoupling", "--policy-option", "decoupling.kp=" + "9" * 400]) == 2
-    _one_line_error(capsys, "policy 'decoupling': int too large to convert to float")
+    _one_line_error(
+        capsys, "policy 'decoupling': kp must be a number or a pair of numbers, got an integer of about 401 digits"
+    )
 
 
 def _run_env(tmp_path, monkeypatch, scenario: str):
@@ -330,3 +331,83 @@ def test_paper_plant_has_no_realistic_header_column_or_bounds(tmp_path, monkeypa
     assert "environment: 'nominal'" in out and "field:" not in out and "circuit:" not in out
     assert cli.SUPPLY_ENERGY_COLUMN not in out
     assert not any(BOUNDS_LABEL in line.get_label() for line in fig.axes[2].get_lines())
+
+
+# ------------------------------------------------ issue 27: --out alike, the plant in the banner, IQM and CIs
+def test_out_and_json_create_a_missing_folder_and_refuse_an_existing_result(tmp_path, capsys):
+    """``env --json`` and ``env --out`` create a missing folder as ``paper --out`` does (``--json`` refused one),
+    and refuse an existing result unless ``--overwrite``, before any simulation."""
+    argv = ["env", "--policy", "zero", "--episodes", "1", "--quiet"]
+    report, figs = tmp_path / "new" / "deeper" / "r.json", tmp_path / "figs" / "sub"
+    assert main([*argv, "--json", str(report), "--out", str(figs)]) == 0
+    assert report.is_file() and (figs / "env-stabilize.png").is_file()
+    capsys.readouterr()
+    first = report.read_text()
+    assert main([*argv, "--json", str(report)]) == 2
+    _one_line_error(capsys, "r.json' exists; pass --overwrite")
+    assert main([*argv, "--out", str(figs)]) == 2
+    _one_line_error(capsys, "env-stabilize.png' exists; pass --overwrite")
+    assert report.read_text() == first
+    assert main([*argv, "--json", str(report), "--out", str(figs), "--overwrite", "--seed", "1"]) == 0
+    assert json.loads(report.read_text())["seed"] == 1
+
+
+@pytest.mark.parametrize("name", sorted(__import__("edt_gym.scenarios", fromlist=["SCENARIOS"]).SCENARIOS))
+def test_the_banner_names_the_plant_and_the_fields_actual_geometry(name):
+    import math
+
+    from edt_gym import scenarios
+    from edt_gym.config import EnvConfig
+
+    config = EnvConfig(**scenarios.get(name).env_kwargs())
+    text = cli._describe(cli._probe(scenarios.get(name).env_kwargs(), name))
+    assert ("plant: out-of-plane" in text) == config.out_of_plane
+    assert ("plant: planar" in text) == (not config.out_of_plane)
+    assert ("E4" in text) == config.out_of_plane
+    field = config.field
+    if field is None or (field.tilt == 0.0 and field.inclination == 0.0 and not config.random_pole_phase):
+        assert "field: " not in text
+        return
+    assert f"inclination={math.degrees(field.inclination):.4g} deg" in text
+    assert f"tilt={math.degrees(field.tilt):.4g} deg" in text
+    assert ("tilted dipole" in text) == (field.tilt > 0.0)  # inclined-3d's dipole is on the Earth's axis
+    assert ("aligned dipole" in text) == (field.tilt == 0.0)
+    assert ("circuit: none" in text) == (config.circuit is None)
+
+
+def test_inclined_3d_banner_and_report_say_out_of_plane(tmp_path, capsys):
+    argv = ["env", "--scenario", "inclined-3d", "--policy", "zero", "--episodes", "1", "--quiet"]
+    assert main([*argv, "--json", str(tmp_path / "r.json")]) == 0
+    header = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("environment:"))
+    assert "plant: out-of-plane (docs/model.md E1, E4)" in header and "tilted" not in header
+    assert "field: aligned dipole (on the Earth's axis), inclination=30 deg" in header and "tilt=0 deg" in header
+    assert json.loads((tmp_path / "r.json").read_text())["plant"] == "out-of-plane"
+
+
+@pytest.mark.parametrize("sequential", [False, True])
+def test_env_reports_iqm_and_bootstrap_cis_beside_mean_and_std(tmp_path, capsys, sequential):
+    from edt_lab.evaluation import evaluate_batched
+    from edt_lab.evaluation.stats import iqm, stratified_bootstrap_ci
+
+    argv = ["env", "--task", "stabilize", "--policy", "decoupling", "--episodes", "6", "--seed", "3", "--quiet"]
+    assert main([*argv, "--json", str(tmp_path / "r.json"), *(["--sequential"] if sequential else [])]) == 0
+    out = capsys.readouterr().out
+    assert "return IQM [95% CI]" in out and "final error IQM [95% CI]" in out and "2000 resamples" in out
+    s = json.loads((tmp_path / "r.json").read_text())["policies"]["decoupling"]
+    _, episodes = evaluate_batched({"task": "stabilize"}, cli.make_policy("decoupling", cli.EnvConfig()), 6, 3)
+    for key, scores in (("return", [e.ret for e in episodes]), ("final_error", [e.final_error for e in episodes])):
+        assert s[f"iqm_{key}"] == iqm(scores)
+        assert s[f"iqm_{key}_ci"] == list(stratified_bootstrap_ci([scores], "iqm"))
+        assert s[f"mean_{key}_ci"] == list(stratified_bootstrap_ci([scores], "mean"))
+        low, high = s[f"iqm_{key}_ci"]
+        assert low <= s[f"iqm_{key}"] <= high and low < high
+    assert s["std_final_error"] == pytest.approx(np.std([e.final_error for e in episodes]), rel=1e-12)
+    row = next(ln for ln in out.splitlines() if ln.startswith("│ decoupling"))
+    assert f"{s['iqm_return']:.0f} [{s['iqm_return_ci'][0]:.0f}, {s['iqm_return_ci'][1]:.0f}]" in row
+
+
+def test_one_episode_has_an_iqm_but_no_interval(tmp_path, capsys):
+    argv = ["env", "--policy", "zero", "--episodes", "1", "--quiet", "--json", str(tmp_path / "r.json")]
+    assert main(argv) == 0
+    s = json.loads((tmp_path / "r.json").read_text())["policies"]["zero"]
+    assert s["iqm_return"] == s["mean_return"] and s["iqm_return_ci"] is None and s["mean_final_error_ci"] is None
