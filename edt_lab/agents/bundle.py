@@ -40,6 +40,7 @@ import itertools
 import json
 import math
 import struct
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -714,9 +715,16 @@ def load_policy_weights(policy: Any, zip_path: Path) -> None:
     except (zipfile.BadZipFile, KeyError, OSError, EOFError, NotImplementedError, RuntimeError) as e:
         raise ValueError(f"{where} is not an SB3 zip with a policy.pth entry: {e}") from None
     try:
-        state = th.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch warns (2 lines on stderr) about a pickle protocol it then refuses
+            warnings.simplefilter("ignore")
+            state = th.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises UnpicklingError, RuntimeError, ... on bad data
-        raise ValueError(f"model {str(zip_path)!r}: policy.pth is not a plain tensor state dict: {e}") from None
+        raise ValueError(
+            f"model {str(zip_path)!r}: policy.pth is not a plain tensor state dict (nothing in it was run): "
+            f"{_torch_reason(e)}"
+        ) from None
+    if not isinstance(state, dict):
+        raise ValueError(f"model {str(zip_path)!r}: policy.pth holds a {type(state).__name__}, not a state dict")
     try:
         policy.load_state_dict(state)
     except (RuntimeError, TypeError, KeyError) as e:
@@ -728,6 +736,17 @@ def load_policy_weights(policy: Any, zip_path: Path) -> None:
         if key.endswith("ra_var") and bool((tensor < 0).any()):  # CrossQ's batch renormalisation divides by it
             raise ValueError(f"model {str(zip_path)!r}: running variance {key!r} of policy.pth is negative")
     policy.set_training_mode(False)
+
+
+def _torch_reason(error: BaseException) -> str:
+    """The reason of a refused ``torch.load(weights_only=True)`` in one short line (torch's message is ~8 lines of
+    advice around a line such as "Unsupported operand 149")."""
+    text = str(error)
+    _, sep, tail = text.partition("WeightsUnpickler error:")
+    if sep:
+        text = tail.split("Check the documentation")[0]
+    text = " ".join(text.split()) or type(error).__name__
+    return text if len(text) <= 200 else text[:197] + "..."
 
 
 def _check_zip_directory(path: Path, where: str) -> None:
@@ -1002,7 +1021,13 @@ def load_agent(path: str | Path) -> TrainedAgent:
 
     ``ValueError`` with the file and the key on a missing or malformed model, config or statistics file.
     """
-    path = Path(path)
+    try:
+        return _load_agent(Path(path))
+    except ValueError as e:  # one line, whatever a library put in the message (every CLI prints it as is)
+        raise ValueError(" ".join(str(e).split())) from None
+
+
+def _load_agent(path: Path) -> TrainedAgent:
     if not path.is_file():
         raise ValueError(f"no model file {str(path)!r}")
     cfg_file = config_path(path)
