@@ -10,8 +10,9 @@ the model came from (``shipped_from``, ``selection``).  The model is first loade
 :func:`edt_lab.agents.bundle.load_agent` (data only, no unpickling) so that a broken run is never shipped.
 
 Everything is checked before anything is written: the destination is not the source, is not a directory, its
-folder exists, is writable and is no system folder (``/dev``, ``/proc``, ``/sys``), and its files do not exist
-unless ``--overwrite``.  A refusal is one line on stderr and exit status 2.
+folder exists, is writable and is no system folder (``/dev``, ``/proc``, ``/sys``), its files stay in that folder
+(no ``..``, no symlink out of it) and do not exist unless ``--overwrite``.  A refusal is one line on stderr and
+exit status 2.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import shutil
 import sys
 from pathlib import Path
 
-__all__ = ["SYSTEM_DIRS", "check_destination", "ship_model"]
+__all__ = ["SYSTEM_DIRS", "check_destination", "check_inside_folder", "ship_model"]
 
 #: Folders of the operating system (device files, kernel interfaces) that no result file is written into.
 SYSTEM_DIRS = (Path("/dev"), Path("/proc"), Path("/sys"))
@@ -52,6 +53,27 @@ def check_destination(path: str | Path, overwrite: bool = False, what: str = "de
         raise ValueError(f"{what} {str(path)!r}: folder {str(parent)!r} is not writable")
     if path.exists() and not overwrite:
         raise ValueError(f"{what} {str(path)!r} exists; pass --overwrite to replace it")
+    return path
+
+
+def check_inside_folder(path: str | Path, what: str = "destination") -> Path:
+    """``path`` if the file it names lies in the folder it names; ``ValueError`` naming ``what`` if not.
+
+    Refused: a ``..`` component (``models/../../x.zip`` names ``models`` but writes two levels above it) and a
+    path whose resolved target (a symlink followed) is outside the resolved folder of its name.
+    """
+    path = Path(path)
+    text = str(path)
+    if ".." in path.parts or ".." in text.split("\\"):
+        raise ValueError(
+            f"{what} {text!r} leaves its folder through '..'; give the destination folder itself "
+            f"(it resolves to {str(path.resolve().parent)!r})"
+        )
+    folder = path.parent.resolve()
+    if path.resolve().parent != folder:
+        raise ValueError(
+            f"{what} {text!r} resolves to {str(path.resolve())!r}, outside its folder {str(folder)!r} (a symlink?)"
+        )
     return path
 
 
@@ -90,6 +112,7 @@ def ship_model(src: str | Path, dst: str | Path, note: str = "", overwrite: bool
     src, dst = Path(src), Path(dst)
     if dst.suffix != ".zip":
         raise ValueError(f"dst must be a .zip path, got {str(dst)!r}")
+    check_inside_folder(dst, "dst")
     if _same_file(src, dst):
         raise ValueError(f"dst {str(dst)!r} is the source model itself")
     check_destination(dst, overwrite=True, what="dst")  # its folder, before loading anything
@@ -108,6 +131,7 @@ def ship_model(src: str | Path, dst: str | Path, note: str = "", overwrite: bool
             if _same_file(source, target):
                 raise ValueError(f"destination file {str(target)!r} is the source file {str(source)!r}")
         check_destination(target, overwrite=True, what="destination file")
+        check_inside_folder(target, "destination file")
     existing = [str(p) for p in targets if p.exists()]
     if existing and not overwrite:
         raise ValueError(f"{', '.join(existing)} exist(s); pass overwrite=True (--overwrite) to replace")
