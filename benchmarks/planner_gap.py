@@ -33,9 +33,9 @@ Writes ``--out`` (JSON) and the tables beside it (``.md``).
 
 Before any evaluation, every input is read and checked: each summary's and JSON's entries this script reads
 (a wrong-shaped file is one line naming the file and the entry), the fit between them (held-out seeds, MPPI's
-episodes, the law's returns), each ``--runs`` pattern's matches and ``--work`` (a folder that can be made,
-holding neither output); an output (``--out`` or its ``.md``) that is one of the inputs is refused, with or
-without ``--overwrite``.
+episodes, the law's returns), each ``--runs`` pattern's matches (each model loaded once) and ``--work`` (a
+folder that can be made, holding neither output); an output (``--out`` or its ``.md``) that is one of the
+inputs is refused, with or without ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -265,6 +265,22 @@ def input_files(args, summaries: list[dict[str, Any]]) -> list[tuple[str, Path]]
                     files.append((f"--runs {label}'s origin", config_path(Path(origin))))
                     config = _model_config(Path(origin))
     return files
+
+
+def check_models(args) -> None:
+    """Load every model a ``--runs`` row would fly (with ``--select-checkpoint`` every candidate), as data;
+    ``GapError`` naming the first that cannot be loaded, so that a bad bundle is found before any evaluation."""
+    from edt_lab.agents.bundle import load_agent
+    from edt_lab.sweep.evaluate import checkpoint_candidates
+
+    for label, pattern in args.runs:
+        for scenario in args.scenario:
+            for folder, model, _ in _matches(pattern, scenario):
+                for m in checkpoint_candidates(folder) if args.select_checkpoint and folder != model else [model]:
+                    try:
+                        load_agent(m)
+                    except (OSError, ValueError, TypeError) as e:
+                        raise GapError(f"--runs {label}: model {str(m)!r} cannot be loaded: {e}") from None
 
 
 def _row_from_runs(
@@ -549,6 +565,7 @@ def main(argv: list[str] | None = None) -> int:
         for label, pattern in args.runs:
             if not any(_matches(pattern, scenario) for scenario in args.scenario):
                 raise GapError(f"--runs {label}={pattern}: no run folder or bundle of any --scenario matches")
+        check_models(args)
     except GapError as e:
         _cli.fail(parser.prog, str(e))
     start = time.perf_counter()

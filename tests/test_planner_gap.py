@@ -289,3 +289,17 @@ def test_an_unusable_work_folder_is_refused_before_any_evaluation(tmp_path, caps
     with pytest.raises(SystemExit) as e:
         planner_gap.main([*argv, "--work", str(work)])
     _one_line(capsys, e, "--work")
+
+
+def test_a_run_that_cannot_be_loaded_is_refused_before_any_evaluation(tmp_path, capsys, monkeypatch):
+    import shutil
+
+    monkeypatch.setattr(planner_gap, "evaluate_cached", lambda *a, **k: (_ for _ in ()).throw(WorkStarted()))
+    p = _files(tmp_path)
+    for suffix in (".zip", ".json"):  # a bundle without the statistics file its config names
+        shutil.copy(ROOT / "models" / f"dagger-ppo-saturated{suffix}", tmp_path / f"dagger-ppo-saturated{suffix}")
+    argv = [*_argv(p, tmp_path / "gap.json"), "--runs", "shipped SAC=models/sac-saturated.zip"]
+    argv += [f"broken={tmp_path}/dagger-ppo-saturated.zip", "--work", str(tmp_path / "work")]
+    with pytest.raises(SystemExit) as e:
+        planner_gap.main(argv)
+    _one_line(capsys, e, "--runs broken", "vecnormalize")
