@@ -1,7 +1,10 @@
 """Figures of ``edt-eval`` (matplotlib, Agg backend): the paper's two scenarios and first episodes of policies.
 
-Time axes in orbits of the nominal period (7457 s), angles in rad, currents in A.  Legends sit below the axes,
-so they never cover data.
+Time axes in orbits of the nominal period (7457 s), angles in rad, currents in A.  Legends sit outside the axes,
+so they never cover data: below them, in the episode figure one legend for the figure, its columns fitted to the
+figure's width.  A policy has the same colour in every figure (:func:`policy_colours`): the
+paper's decoupling law blue, allocation-3d orange, MPPI green, trained agents red (then other reds), the zero policy
+grey.
 """
 
 from __future__ import annotations
@@ -16,7 +19,24 @@ from edt_gym.physics.model import wrap_angle
 from edt_gym.physics.simulate import SimulationResult
 from edt_lab.evaluation.metrics import angle_errors
 
-__all__ = ["BOUNDS_LABEL", "episode_figure", "paper_figure"]
+__all__ = ["AGENT_COLOURS", "BOUNDS_LABEL", "POLICY_COLOURS", "episode_figure", "paper_figure", "policy_colours"]
+
+#: The colour of each registry policy in every figure (matplotlib's tab10 names and hex colours).
+POLICY_COLOURS: dict[str, str] = {
+    "decoupling": "C0",  # blue: the paper's law
+    "allocation-3d": "C1",  # orange
+    "mppi": "C2",  # green
+    "model-following": "C4",  # purple
+    "zero": "C7",  # grey
+    "random": "C8",  # olive
+    "informed-decoupling": "C9",  # cyan
+    "constrained-decoupling": "C5",  # brown
+    "informed-model-following": "#1a237e",  # navy
+    "constrained-model-following": "#e6ab02",  # gold
+}
+#: Trained agents (model files) in the order given: red, then other reds and pinks, then repeating.
+AGENT_COLOURS: tuple[str, ...] = ("C3", "#8b0000", "C6", "#ff7f50", "#800080", "#f4a6a6")
+LEGEND_MAX_LABEL = 80  # characters: a longer policy name (a model path) is shortened in the middle
 
 PAPER_TITLES = {
     "decoupling": "Decoupling control (paper Fig. 2): θ1 held at π, θ2 → 0",
@@ -80,6 +100,40 @@ def paper_figure(
 BOUNDS_LABEL = "feasible current"
 
 
+def policy_colours(names: list[str]) -> dict[str, str]:
+    """The colour of each policy name: :data:`POLICY_COLOURS` for a registry policy, :data:`AGENT_COLOURS` in
+    turn for the others (trained agents), so a policy keeps its colour whatever the order or company."""
+    colours, agents = {}, 0
+    for name in names:
+        if name in POLICY_COLOURS:
+            colours[name] = POLICY_COLOURS[name]
+        else:
+            colours[name] = AGENT_COLOURS[agents % len(AGENT_COLOURS)]
+            agents += 1
+    return colours
+
+
+def _short(label: str, limit: int = LEGEND_MAX_LABEL) -> str:
+    """``label``, or its start and end around "…" when longer than ``limit`` characters."""
+    if len(label) <= limit:
+        return label
+    keep = limit - 1
+    return label[: keep // 2] + "…" + label[len(label) - (keep - keep // 2) :]
+
+
+def _figure_legend(fig, handles: list) -> object:
+    """One legend below the axes (outside them), as many columns as fit the figure's width (at least one)."""
+    margin = 4.0  # px at each side
+    for ncol in range(len(handles), 0, -1):
+        legend = fig.legend(handles=handles, loc="outside lower center", ncol=ncol, fontsize=8, frameon=False)
+        fig.canvas.draw()
+        box = legend.get_window_extent()
+        if ncol == 1 or (box.x0 >= margin and box.x1 <= fig.bbox.width - margin):
+            return legend
+        legend.remove()
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
 def episode_figure(task: str, where: str, path: Path, traces: dict[str, dict[str, np.ndarray]]):
     """The angle errors and currents of each policy's first episode on the environment ``where``; the figure
     (saved to ``path`` and closed) is returned.
@@ -91,28 +145,34 @@ def episode_figure(task: str, where: str, path: Path, traces: dict[str, dict[str
     out-of-plane plant (states of 12, docs/model.md E4) add two panels, the rolls φ1 and φ2.
     """
     plt = _pyplot()
+    from matplotlib.lines import Line2D
+
+    colours = policy_colours(list(traces))
     rolls = any(tr["x"].shape[1] == N_STATE3D for tr in traces.values())
     rows = 5 if rolls else 3
     fig, axes = plt.subplots(rows, 1, figsize=(8, 3 * rows), sharex=True, constrained_layout=True)
     current_ax = axes[-1]
     names = ("θ1 − π", "θ2") if task == "stabilize" else ("θM1 − θ1", "θM2 − θ2")
-    for i, (name, tr) in enumerate(traces.items()):
+    any_bounds = False
+    for name, tr in traces.items():
+        colour = colours[name]
         t = tr["t"] / NOMINAL_PERIOD
         err = angle_errors(task, tr["x"], tr["xm"])
-        axes[0].plot(t, err[:, 0], color=f"C{i}", label=name)
-        axes[1].plot(t, err[:, 1], color=f"C{i}", label=name)
+        axes[0].plot(t, err[:, 0], color=colour, label=name)
+        axes[1].plot(t, err[:, 1], color=colour, label=name)
         if rolls and tr["x"].shape[1] == N_STATE3D:
-            axes[2].plot(t, wrap_angle(tr["x"][:, PHI1]), color=f"C{i}", label=name)
-            axes[3].plot(t, wrap_angle(tr["x"][:, PHI2]), color=f"C{i}", label=name)
-        current_ax.step(t, tr["u"][:, 0], where="pre", color=f"C{i}", lw=1.0, label=f"{name} I1")
-        current_ax.step(t, tr["u"][:, 1], where="pre", color=f"C{i}", lw=1.0, ls="--", label=f"{name} I2")
+            axes[2].plot(t, wrap_angle(tr["x"][:, PHI1]), color=colour, label=name)
+            axes[3].plot(t, wrap_angle(tr["x"][:, PHI2]), color=colour, label=name)
+        current_ax.step(t, tr["u"][:, 0], where="pre", color=colour, lw=1.0, label=f"{name} I1")
+        current_ax.step(t, tr["u"][:, 1], where="pre", color=colour, lw=1.0, ls="--", label=f"{name} I2")
         bounds = tr.get("bounds")
         if bounds is not None and len(bounds) == len(t):
+            any_bounds = True
             for j, ls in enumerate((":", "-.")):
                 for side in (0, 1):  # lo, hi: one legend entry per tether
                     label = f"{name} I{j + 1} {BOUNDS_LABEL}" if side == 0 else None
                     current_ax.step(
-                        t, bounds[:, j, side], where="pre", color=f"C{i}", lw=0.6, ls=ls, alpha=0.7, label=label
+                        t, bounds[:, j, side], where="pre", color=colour, lw=0.6, ls=ls, alpha=0.7, label=label
                     )
     axes[0].set_ylabel(f"{names[0]} [rad]")
     axes[1].set_ylabel(f"{names[1]} [rad]")
@@ -123,9 +183,19 @@ def episode_figure(task: str, where: str, path: Path, traces: dict[str, dict[str
     current_ax.set_xlabel(f"time [orbits of {NOMINAL_PERIOD:.0f} s]")
     for ax in axes:
         ax.grid(alpha=0.3)
-    n = len(traces)
-    current_ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=min(4, 2 * n), fontsize=8, frameon=False)
     fig.suptitle(f"First episode of each policy on {where!r} (task {task})", fontsize=11)
+    # one entry per policy (its colour), then the currents' line styles, in black
+    handles = [Line2D([], [], color=colours[name], lw=2.0, label=_short(name)) for name in traces]
+    handles += [
+        Line2D([], [], color="k", lw=1.0, label="current I1"),
+        Line2D([], [], color="k", lw=1.0, ls="--", label="current I2"),
+    ]
+    if any_bounds:
+        handles += [
+            Line2D([], [], color="k", lw=0.6, ls=":", label=f"I1 {BOUNDS_LABEL}"),
+            Line2D([], [], color="k", lw=0.6, ls="-.", label=f"I2 {BOUNDS_LABEL}"),
+        ]
+    _figure_legend(fig, handles)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return fig

@@ -192,7 +192,7 @@ def _capture_figures(monkeypatch):
     def savefig(self, *args, **kwargs):
         original(self, *args, **kwargs)
         renderer = self.canvas.get_renderer()
-        legends = [leg for ax in self.axes if (leg := ax.get_legend()) is not None]
+        legends = [leg for ax in self.axes if (leg := ax.get_legend()) is not None] + list(self.legends)
         overlaps = [
             leg.get_window_extent(renderer).overlaps(ax.get_window_extent(renderer))
             for leg in legends
@@ -370,3 +370,62 @@ def test_out_of_plane_episode_figure_draws_the_rolls(tmp_path):
     ]
     planar = {**trace, "x": x[:, :8]}
     assert len(episode_figure("stabilize", "nominal", tmp_path / "g.png", {"decoupling": planar}).axes) == 3
+
+
+# ------------------------------------------------------------ issue 27: legends that fit, colours by policy
+def _trace(n_state: int, k: int, bounds: bool = False) -> dict[str, np.ndarray]:
+    t = np.linspace(0.0, 4 * 7457.0, 200)
+    x = np.zeros((t.size, n_state))
+    x[:, 2], x[:, 3] = np.pi + 0.1 * np.sin(t / 3000 + k), 0.1 * np.cos(t / 2000 + k)
+    u = 5.0 * np.column_stack([np.sin(t / 800 + k), np.cos(t / 700 + k)])
+    trace = {"t": t, "x": x, "xm": np.zeros((t.size, 4)), "u": u}
+    if bounds:
+        trace["bounds"] = np.stack([np.full((t.size, 2), -8.0), np.full((t.size, 2), 8.0)], axis=-1)
+    return trace
+
+
+@pytest.mark.parametrize("n_state", [8, 12])
+@pytest.mark.parametrize("bounds", [False, True])
+def test_the_episode_figures_legend_fits_inside_the_figure_and_covers_no_axes(tmp_path, n_state, bounds):
+    """Three to five policies with model paths of any length (issue 27: env-inclined-3d.png's legend ran off
+    both edges): the legend lies inside the figure and outside every axes."""
+    from edt_lab.evaluation.figures import episode_figure
+
+    long = "runs/" + "a" * 70 + "/seed-0/model.zip"
+    for names in (
+        ["decoupling", "allocation-3d", "mppi"],
+        ["decoupling", "allocation-3d", "mppi", "models/residual-allocation-3d-inclined-3d.zip"],
+        ["zero", "decoupling", "mppi", long, "models/x.zip"],
+    ):
+        traces = {name: _trace(n_state, k, bounds) for k, name in enumerate(names)}
+        fig = episode_figure("stabilize", "inclined-3d", tmp_path / "f.png", traces)
+        fig.canvas.draw()
+        (legend,) = fig.legends
+        box, page = legend.get_window_extent(), fig.bbox
+        assert page.x0 <= box.x0 and box.x1 <= page.x1 and page.y0 <= box.y0 and box.y1 <= page.y1, names
+        for ax in fig.axes:
+            assert not box.overlaps(ax.get_window_extent()), (names, ax.get_ylabel())
+        labels = [text.get_text() for text in legend.get_texts()]
+        assert labels[: len(names)] == [n if len(n) <= 80 else labels[names.index(n)] for n in names]
+        assert any("…" in label for label in labels) == (long in names)
+
+
+def test_a_policy_keeps_its_colour_whatever_the_order_and_the_text_of_the_docs_holds(tmp_path):
+    """The docs' figure text (docs/out-of-plane.md): the paper's law blue, MPPI green, allocation-3d orange, the
+    trained agent red; a policy's colour does not depend on its place in --policy (it did: C0, C1, ... in order)."""
+    from matplotlib.colors import to_hex
+
+    from edt_lab.evaluation.figures import episode_figure
+
+    def colours(names):
+        fig = episode_figure("stabilize", "inclined-3d", tmp_path / "f.png", {n: _trace(12, 0) for n in names})
+        return {line.get_label(): to_hex(line.get_color()) for line in fig.axes[0].get_lines()}
+
+    agent = "models/residual-allocation-3d-inclined-3d.zip"
+    docs = colours(["decoupling", "allocation-3d", "mppi", agent])
+    assert docs == {"decoupling": "#1f77b4", "allocation-3d": "#ff7f0e", "mppi": "#2ca02c", agent: "#d62728"}
+    shuffled = colours([agent, "mppi", "decoupling"])
+    assert all(shuffled[name] == docs[name] for name in shuffled)
+    laws = colours(["zero", "random", "decoupling", "model-following", "mppi"])
+    assert len(set(laws.values())) == 5 and laws["decoupling"] == docs["decoupling"]
+    assert docs[agent] not in laws.values()  # an agent's red is no law's colour
