@@ -1,0 +1,266 @@
+"""``edt-eval benchmark``: every policy over the suite's held-out episodes, scored against the law and the reference.
+
+Per scenario of the suite (:mod:`edt_lab.suite`) and per policy: the return, final error and success of each
+held-out episode, their IQM and mean with 95 % stratified-bootstrap CIs, and the normalised score
+``(R - R_law) / (R_ref - R_law)`` of each episode (:mod:`edt_lab.suite.score`) where the suite's reference file
+covers the scenario; over the suite, rliable's aggregates (IQM, mean, optimality gap, probability of improvement
+over the baseline law) of the scenarios every policy covers, and its plots.  A policy is
+
+- a law of :mod:`baselines.registry` (``decoupling``, ``allocation-3d``, ...), or ``baseline``: each scenario's
+  own baseline law (its normalised score is 0 by construction, a check of the reference file);
+- ``mppi``: MPPI planned around the paper's law, on the first ``mppi_episodes`` episodes (recorded);
+- ``reference``: the reference's own actions replayed open loop (score 1 by construction);
+- agent bundles (``train.py``'s ``NAME.zip`` + ``NAME.json``): ``LABEL=A.zip,B.zip`` for several training seeds
+  of one method, a ``{scenario}`` in a path for one bundle per scenario (``models/residual-decoupling-{scenario}.zip``);
+  each bundle flies the scenario its config names.
+
+Everything is deterministic: the same policies give the same JSON (no dates or timings in it; those go to the
+Markdown report).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edt_lab.evaluation.stats import iqm, stratified_bootstrap_ci
+from edt_lab.suite import Suite, SuiteScenario
+from edt_lab.suite.reference import ScenarioReference
+from edt_lab.suite.score import aggregate, normalised_scores
+
+__all__ = ["Method", "ReplayPolicy", "parse_methods", "run_benchmark"]
+
+_LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]{0,63}$")
+
+
+class ReplayPolicy:
+    """The reference's open-loop actions (E, T, 2) of E consecutive episodes, replayed row k = episode k."""
+
+    def __init__(self, actions: np.ndarray) -> None:
+        self.actions = np.asarray(actions, dtype=np.float32)
+        self.max_batch = len(self.actions)  # one rollout of all the episodes: row k is episode k
+        self.k = 0
+
+    def reset(self) -> None:
+        self.k = 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        n = len(observation)
+        if n != len(self.actions):
+            raise ValueError(f"the replay holds {len(self.actions)} episodes, the rollout has {n}")
+        a = self.actions[:, min(self.k, self.actions.shape[1] - 1)]
+        self.k += 1
+        return a, state
+
+
+@dataclass(frozen=True)
+class Method:
+    """One benchmarked policy: its label, kind ("law", "baseline", "mppi", "reference", "agents") and bundles."""
+
+    label: str
+    kind: str
+    law: str | None = None
+    bundles: tuple[str, ...] = field(default_factory=tuple)  # paths, "{scenario}" expanded per scenario
+
+
+def parse_methods(items: Sequence[str]) -> list[Method]:
+    """``--policy`` values -> methods (``ValueError`` naming the value: unknown law, bad label, missing file)."""
+    from baselines.registry import POLICIES
+
+    out: list[Method] = []
+    for item in items:
+        if not isinstance(item, str) or not item.strip():
+            raise ValueError(f"--policy: an empty value {item!r}")
+        label, _, spec = item.partition("=") if "=" in item else ("", "", item)
+        if item in ("baseline", "reference", "mppi"):
+            out.append(Method(item, item))
+            continue
+        if item in POLICIES:
+            out.append(Method(item, "law", law=item))
+            continue
+        paths = tuple(p for p in spec.split(",") if p)
+        if not paths or not all(p.endswith(".zip") for p in paths):
+            raise ValueError(
+                f"--policy {item[:80]!r}: not a law ({', '.join(POLICIES)}), baseline, mppi, reference, "
+                "nor agent bundles (NAME.zip, LABEL=A.zip,B.zip)"
+            )
+        label = label or Path(paths[0]).stem.replace("{scenario}", "").strip("-_") or "agent"
+        if not _LABEL.match(label):
+            raise ValueError(f"--policy {item[:80]!r}: a label is 1-64 letters, digits and _.+- ({label[:80]!r})")
+        for p in paths:
+            if "{scenario}" not in p and not Path(p).is_file():
+                raise ValueError(f"--policy {item[:80]!r}: no model file {p[:200]!r}")
+        out.append(Method(label, "agents", bundles=paths))
+    labels = [m.label for m in out]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"--policy: two policies share the label {next(x for x in labels if labels.count(x) > 1)!r}")
+    return out
+
+
+def _bundles_for(method: Method, scenario: SuiteScenario) -> list[Path]:
+    """The bundles of ``method`` that fly ``scenario`` (their config's scenario), "{scenario}" expanded."""
+    from edt_lab.agents.bundle import config_path, read_config
+
+    found = []
+    for p in method.bundles:
+        path = Path(p.replace("{scenario}", scenario.name))
+        if "{scenario}" in p and not path.is_file():
+            continue
+        if read_config(config_path(path)).get("scenario") == scenario.name:
+            found.append(path)
+    return found
+
+
+def _episodes(scenario: SuiteScenario, policy: Any, episodes: int) -> dict[str, np.ndarray]:
+    from edt_lab.evaluation.rollout import evaluate_batched
+
+    _, results = evaluate_batched(
+        {"config": scenario.config}, policy, episodes, scenario.first_seed, chunk=episodes, keep_results=True
+    )
+    return {
+        "returns": np.array([r.ret for r in results]),
+        "final_errors": np.array([r.final_error for r in results]),
+        "successes": np.array([r.success for r in results], dtype=float),
+    }
+
+
+def _ci(strata: list[np.ndarray], statistic: str) -> list[float] | None:
+    if all(len(s) >= 2 for s in strata):
+        return [float(v) for v in stratified_bootstrap_ci(strata, statistic)]
+    return None
+
+
+def _row(runs: list[dict[str, np.ndarray]], scores: list[np.ndarray] | None) -> dict[str, Any]:
+    """One policy on one scenario: figures over its runs (training seeds) x episodes."""
+    returns = [r["returns"] for r in runs]
+    errors = [r["final_errors"] for r in runs]
+    row: dict[str, Any] = {
+        "runs": len(runs),
+        "episodes": len(runs[0]["returns"]),
+        "return_mean": float(np.mean(np.concatenate(returns))),
+        "return_iqm": iqm(np.concatenate(returns)),
+        "return_iqm_ci": _ci(returns, "iqm"),
+        "final_error_mean": float(np.mean(np.concatenate(errors))),
+        "final_error_iqm": iqm(np.concatenate(errors)),
+        "final_error_iqm_ci": _ci(errors, "iqm"),
+        "success_rate": float(np.mean(np.concatenate([r["successes"] for r in runs]))),
+        "returns": [[float(v) for v in r] for r in returns],
+        "final_errors": [[float(v) for v in e] for e in errors],
+    }
+    if scores is not None:
+        row["score_mean"] = float(np.mean(np.concatenate(scores)))
+        row["score_iqm"] = iqm(np.concatenate(scores))
+        row["score_iqm_ci"] = _ci(scores, "iqm")
+        row["scores"] = [[float(v) for v in s] for s in scores]
+    return row
+
+
+def run_benchmark(
+    suite: Suite,
+    methods: Sequence[Method],
+    references: dict[str, ScenarioReference] | None,
+    *,
+    mppi_episodes: int = 5,
+    progress: Any = None,
+) -> dict[str, Any]:
+    """The benchmark's results (module docstring) as a JSON-ready dict; ``progress(text)`` is told each step."""
+    from baselines.registry import make_policy
+    from edt_lab.agents.bundle import load_agent
+    from edt_lab.suite import candidate_laws
+
+    say = progress or (lambda text: None)
+    references = references or {}
+    out: dict[str, Any] = {"suite": suite.version, "scenarios": {}, "aggregate": {}}
+    for scenario in suite.scenarios:
+        say(f"{scenario.name}: {scenario.baseline} (baseline)")
+        law = _episodes(scenario, make_policy(scenario.baseline, scenario.config), scenario.episodes)
+        ref = references.get(scenario.name)
+        ref_returns = None
+        if ref is not None:
+            idx = ref.index(scenario.seeds)
+            if not np.allclose(ref.law_returns[idx], law["returns"], rtol=1e-9, atol=1e-9):
+                raise ValueError(
+                    f"{scenario.name}: the reference file's baseline returns are not {scenario.baseline}'s on "
+                    "these episodes (a stale reference file, or another suite)"
+                )
+            ref_returns = ref.returns[idx]
+        block: dict[str, Any] = {
+            "env_id": scenario.env_id,
+            "baseline": scenario.baseline,
+            "seeds": [scenario.first_seed, scenario.first_seed + scenario.episodes - 1],
+            "reference": ref is not None,
+            "policies": {},
+        }
+        for method in methods:
+            episodes = scenario.episodes
+            if method.kind in ("law", "baseline"):
+                name = scenario.baseline if method.kind == "baseline" else method.law
+                if name not in (*candidate_laws(scenario.config), "zero", "random"):
+                    continue  # a law of another plant or task
+                runs = [law] if name == scenario.baseline else None
+                if runs is None:
+                    say(f"{scenario.name}: {method.label}")
+                    runs = [_episodes(scenario, make_policy(name, scenario.config, seed=0), episodes)]
+            elif method.kind == "mppi":
+                episodes = min(mppi_episodes, scenario.episodes)
+                say(f"{scenario.name}: mppi ({episodes} episodes)")
+                runs = [_episodes(scenario, make_policy("mppi", scenario.config, seed=0), episodes)]
+            elif method.kind == "reference":
+                if ref is None:
+                    continue
+                say(f"{scenario.name}: reference (replayed)")
+                runs = [_episodes(scenario, ReplayPolicy(ref.actions[ref.index(scenario.seeds)]), episodes)]
+            else:
+                bundles = _bundles_for(method, scenario)
+                if not bundles:
+                    continue
+                runs = []
+                for path in bundles:
+                    say(f"{scenario.name}: {method.label} ({path.name})")
+                    runs.append(_episodes(scenario, load_agent(path), episodes))
+            scores = None
+            if ref_returns is not None:
+                n = len(runs[0]["returns"])
+                scores = [normalised_scores(r["returns"], law["returns"][:n], ref_returns[:n]) for r in runs]
+            row = _row(runs, scores)
+            if method.kind == "mppi":
+                row["note"] = f"MPPI on the first {episodes} episodes, planned around the paper's law"
+            block["policies"][method.label] = row
+        out["scenarios"][scenario.name] = block
+    out["aggregate"] = _aggregate(out["scenarios"])
+    return out
+
+
+def _aggregate(blocks: dict[str, Any]) -> dict[str, Any]:
+    """rliable's aggregates per method over the scenarios with a reference that it covers on all episodes."""
+    scored = [name for name, b in blocks.items() if b["reference"]]
+    if not scored:
+        return {"scenarios": [], "methods": {}, "note": "no reference covers these scenarios: no normalised scores"}
+    labels: list[str] = []
+    for b in (blocks[n] for n in scored):
+        labels += [m for m in b["policies"] if m not in labels]
+    matrices = {}
+    for m in labels:
+        cols = []
+        for name in scored:
+            row = blocks[name]["policies"].get(m)
+            if (
+                row is None
+                or "scores" not in row
+                or row["episodes"] != blocks[name]["seeds"][1] - blocks[name]["seeds"][0] + 1
+            ):
+                break
+            cols.append(np.array(row["scores"]).reshape(-1))
+        else:
+            if len({len(c) for c in cols}) == 1:
+                matrices[m] = np.stack(cols, axis=1)
+    result = {"scenarios": scored, "methods": aggregate(matrices) if matrices else {}}
+    left = [m for m in labels if m not in matrices]
+    if left:
+        result["not_aggregated"] = {m: "not on every scored scenario's episodes (or another run count)" for m in left}
+    return result

@@ -1,0 +1,196 @@
+"""The benchmark suite: the shipped suite, its baselines, reference files, normalised scores and the runner."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from baselines.registry import make_policy
+from edt_gym import scenarios
+from edt_lab.evaluation.trajopt import optimise_episode
+from edt_lab.seeds import VALIDATION_EPISODES, VALIDATION_SEED, is_held_out
+from edt_lab.suite import Suite, SuiteScenario, candidate_laws, load_suite, parse_suite, suite_versions
+from edt_lab.suite.benchmark import parse_methods, run_benchmark
+from edt_lab.suite.reference import (
+    ScenarioReference,
+    load_references,
+    policy_actions,
+    replay_returns,
+    save_references,
+)
+
+ROOT = Path(__file__).parents[2]
+
+
+def test_the_shipped_suite_loads_and_every_id_makes_its_scenario():
+    assert suite_versions() == (1,)
+    suite = load_suite()
+    assert suite.version == 1 and len(suite.scenarios) >= 10
+    for s in suite.scenarios:
+        assert gym.spec(s.env_id).kwargs == dict(scenarios.get(s.name).kwargs)
+        assert is_held_out(s.first_seed, s.episodes) and s.episodes >= 20
+        assert s.baseline in candidate_laws(s.config)
+
+
+def test_each_baseline_is_the_best_law_on_the_validation_episodes():
+    """The suite's baselines are benchmarks/suite_baselines.py's choices, made on validation seeds only."""
+    record = json.loads((ROOT / "docs" / "results" / "suite-baselines.json").read_text())
+    assert record["meta"]["seeds"] == [VALIDATION_SEED, VALIDATION_SEED + VALIDATION_EPISODES - 1]
+    assert record["meta"]["suite"] == 1
+    for s in load_suite().scenarios:
+        laws = record["results"][s.name]["laws"]
+        assert set(laws) == set(candidate_laws(s.config)), s.name
+        assert s.baseline == record["results"][s.name]["best"] == max(laws, key=lambda n: laws[n]["mean_return"])
+
+
+def _row(**changes):
+    return {
+        "name": "saturated",
+        "env_id": "edt_gym/Saturated-v0",
+        "tier": "saturation",
+        "baseline": "decoupling",
+        "first_seed": 90000,
+        "episodes": 20,
+    } | changes
+
+
+@pytest.mark.parametrize(
+    ("row", "needle"),
+    [
+        (_row(name="nope"), "unknown scenario"),
+        (_row(env_id="edt_gym/Coarse-v0"), "env_id"),
+        (_row(first_seed=50000), "held-out"),
+        (_row(episodes=0), "episodes"),
+        (_row(episodes=True), "episodes"),
+        (_row(baseline="allocation-3d"), "baseline"),
+        (_row(baseline="model-following"), "baseline"),
+        ({k: v for k, v in _row().items() if k != "tier"}, "exactly the keys"),
+        (_row(extra=1), "exactly the keys"),
+    ],
+)
+def test_a_suite_file_with_a_bad_field_is_refused_naming_it(row, needle):
+    with pytest.raises(ValueError, match=needle):
+        parse_suite({"version": 1, "description": "x", "scenarios": [row]}, "suite test.json")
+
+
+def test_unknown_versions_and_subsets_are_refused():
+    with pytest.raises(ValueError, match="unknown suite version"):
+        load_suite(99)
+    with pytest.raises(ValueError, match="not in suite v1"):
+        load_suite().subset(["nominal"])
+    assert load_suite().subset(["coarse", "saturated"]).names == ("saturated", "coarse")  # the suite's order
+
+
+def _toy_reference(scenario: SuiteScenario) -> ScenarioReference:
+    """A reference of a few L-BFGS-B iterations warm-started from the baseline law (float32 actions, replayed)."""
+    law = make_policy(scenario.baseline, scenario.config)
+    seeds = np.array(list(scenario.seeds), dtype=np.int64)
+    starts = np.stack([policy_actions(scenario.config, s, law) for s in seeds])
+    law_returns = replay_returns(scenario.config, seeds, starts)
+    best = np.stack(
+        [optimise_episode(scenario.config, int(s), a, iterations=2).actions for s, a in zip(seeds, starts, strict=True)]
+    )
+    actions = best.astype(np.float32).astype(np.float64)  # what the environment receives from a policy
+    return ScenarioReference(
+        scenario.name, seeds, actions, replay_returns(scenario.config, seeds, actions), law_returns
+    )
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    """A two-scenario suite of two episodes each, with its reference file."""
+    suite = Suite(
+        1,
+        "toy",
+        (
+            SuiteScenario("saturated", "edt_gym/Saturated-v0", "saturation", "decoupling", 90000, 2),
+            SuiteScenario("coarse", "edt_gym/Coarse-v0", "coarse sampling", "decoupling", 90000, 2),
+        ),
+    )
+    refs = {s.name: _toy_reference(s) for s in suite.scenarios}
+    path = tmp_path_factory.mktemp("suite") / "refs.npz"
+    save_references(path, 1, refs)
+    return suite, path
+
+
+@pytest.mark.slow  # the toy suite's reference (L-BFGS-B) and two benchmark runs: ~1-3 min
+def test_a_reference_file_round_trips_and_is_data(toy):
+    suite, path = toy
+    refs = load_references(path, 1)
+    assert set(refs) == {"saturated", "coarse"}
+    for name, ref in refs.items():
+        assert np.all(ref.returns > ref.law_returns)
+        np.testing.assert_array_equal(replay_returns(suite.get(name).config, ref.seeds, ref.actions), ref.returns)
+    with pytest.raises(ValueError, match="versions never mix"):
+        load_references(path, 2)
+
+
+@pytest.mark.slow  # the toy suite's reference (L-BFGS-B) and two benchmark runs: ~1-3 min
+def test_a_tampered_reference_file_is_refused(toy, tmp_path):
+    _, path = toy
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    bad = dict(arrays, **{"saturated.returns": arrays["saturated.law_returns"] - 1.0})
+    np.savez(tmp_path / "below.npz", **bad)
+    with pytest.raises(ValueError, match="beat the baseline law"):
+        load_references(tmp_path / "below.npz", 1)
+    np.savez(tmp_path / "obj.npz", **dict(arrays, **{"coarse.seeds": np.array([object()], dtype=object)}))
+    with pytest.raises(ValueError, match="not a readable reference file"):
+        load_references(tmp_path / "obj.npz", 1)  # an object array would need pickle: refused, nothing runs
+    np.savez(tmp_path / "big.npz", **dict(arrays, **{"coarse.actions": 2.0 * arrays["coarse.actions"] + 3.0}))
+    with pytest.raises(ValueError, match=r"\[-1, 1\]"):
+        load_references(tmp_path / "big.npz", 1)
+
+
+@pytest.mark.slow  # the toy suite's reference (L-BFGS-B) and two benchmark runs: ~1-3 min
+def test_the_normalised_score_is_0_for_the_baseline_and_1_for_the_reference_and_reruns_give_the_same_json(toy):
+    suite, path = toy
+    refs = load_references(path, 1)
+    methods = parse_methods(["baseline", "reference", "zero", "models/residual-decoupling-saturated.zip"])
+    first = run_benchmark(suite, methods, refs)
+    for name in suite.names:
+        rows = first["scenarios"][name]["policies"]
+        assert rows["baseline"]["scores"] == [[0.0, 0.0]]
+        np.testing.assert_allclose(rows["reference"]["scores"], [[1.0, 1.0]], rtol=0, atol=1e-12)
+        assert all(v < 1.0 for v in rows["zero"]["scores"][0])
+    assert "residual-decoupling-saturated" in first["scenarios"]["saturated"]["policies"]
+    assert "residual-decoupling-saturated" not in first["scenarios"]["coarse"]["policies"]  # its own scenario only
+    agg = first["aggregate"]["methods"]
+    assert agg["baseline"]["iqm"] == 0.0 and agg["reference"]["iqm"] == pytest.approx(1.0, abs=1e-12)
+    assert agg["reference"]["optimality_gap"] == pytest.approx(0.0, abs=1e-12)
+    assert "residual-decoupling-saturated" in first["aggregate"]["not_aggregated"]
+    again = run_benchmark(suite, methods, refs)
+    assert json.dumps(again, sort_keys=True) == json.dumps(first, sort_keys=True)
+
+
+@pytest.mark.slow  # the toy suite's reference (L-BFGS-B) and two benchmark runs: ~1-3 min
+def test_a_stale_reference_file_is_refused(toy):
+    suite, path = toy
+    refs = load_references(path, 1)
+    other = Suite(
+        1, "toy", tuple(SuiteScenario(s.name, s.env_id, s.tier, s.baseline, 90000, 2) for s in suite.scenarios)
+    )
+    refs["coarse"] = ScenarioReference(
+        "coarse", refs["coarse"].seeds, refs["coarse"].actions, refs["coarse"].returns, refs["coarse"].law_returns - 1.0
+    )
+    with pytest.raises(ValueError, match="stale reference file"):
+        run_benchmark(other, parse_methods(["baseline"]), refs)
+
+
+@pytest.mark.parametrize(
+    ("items", "needle"),
+    [
+        (["nope"], "not a law"),
+        (["a=missing.zip"], "no model file"),
+        (["bad label!=models/sac-saturated.zip"], "label"),
+        (["decoupling", "decoupling"], "share the label"),
+        ([""], "empty"),
+    ],
+)
+def test_bad_policies_are_refused_before_any_episode(items, needle):
+    with pytest.raises(ValueError, match=needle):
+        parse_methods(items)
