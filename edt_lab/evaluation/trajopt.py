@@ -13,9 +13,11 @@ same episode), and keeps the best sequence it has stepped, so its return is neve
 The result is the best *known* return of the episode, a lower bound of the optimum: the return landscape of a
 chaotic libration with a termination is not convex, and L-BFGS finds a local optimum near its start.
 
-Only deterministic scenarios make sense here (no observation noise, no per-episode parameter or field-phase
-draws that the seed does not fix: those are fixed by the seed too, but a policy could not know them);
-:func:`check_deterministic` says which.
+Only deterministic scenarios make sense for a comparison with what a policy could know (no observation noise,
+no per-episode parameter or field-phase draws: those are fixed by the seed too, but a policy could not know
+them); :func:`check_deterministic` says which.  ``oracle=True`` lifts the check: the suite's references
+(:mod:`edt_lab.suite.reference`) are an oracle that knows the episode's draws (the noise enters the
+observations only, so an open-loop sequence's return does not depend on it).
 """
 
 from __future__ import annotations
@@ -48,12 +50,13 @@ class EpisodeReturns:
     ``rows``: the vector environment's width (sequences are stepped ``rows`` at a time).
     """
 
-    def __init__(self, config: EnvConfig, seed: int, rows: int = 1024) -> None:
+    def __init__(self, config: EnvConfig, seed: int, rows: int = 1024, *, oracle: bool = False) -> None:
         if not isinstance(config, EnvConfig):
             raise TypeError(f"config must be an EnvConfig, got {type(config).__name__}")
         if isinstance(rows, bool) or not isinstance(rows, int) or rows < 1:
             raise ValueError(f"rows must be a positive integer, got {rows!r}")
-        check_deterministic(config)
+        if not oracle:
+            check_deterministic(config)
         self.config = config
         self.seed = int(seed)
         self.steps = config.max_episode_steps
@@ -119,17 +122,18 @@ def optimise_episode(
     iterations: int = 30,
     step: float = 1e-4,
     rows: int = 1024,
+    oracle: bool = False,
 ) -> TrajectoryResult:
     """Bounded L-BFGS-B from ``start`` (T, 2) on the episode ``seed`` of ``config``; see the module docstring.
 
     ``iterations``: L-BFGS-B iterations (each costs at least one gradient: 2 T + 1 rollouts of T steps);
-    ``step``: the finite-difference step in normalised-current units.
+    ``step``: the finite-difference step in normalised-current units; ``oracle``: see the module docstring.
     """
     if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
         raise ValueError(f"iterations must be a non-negative integer, got {iterations!r}")
     if not (isinstance(step, (int, float)) and 0.0 < step < 0.5 and math.isfinite(step)):
         raise ValueError(f"step must be a float in (0, 0.5), got {step!r}")
-    objective = EpisodeReturns(config, seed, rows)
+    objective = EpisodeReturns(config, seed, rows, oracle=oracle)
     x0 = np.clip(np.asarray(start, dtype=np.float64), -1.0, 1.0)
     if x0.shape != (objective.steps, 2):
         raise ValueError(f"start must have shape ({objective.steps}, 2), got {np.shape(start)}")
