@@ -2,7 +2,7 @@
 
     edt-train | python train.py
               [--algo {sac,td3,ppo,tqc,crossq,recurrentppo}] [--scenario NAME]
-              [--residual {none,decoupling,model-following}]
+              [--residual {none,decoupling,model-following,allocation-3d}]
               [--timesteps N] [--n-envs K] [--seed S] [--out DIR] [--vec {dummy,subproc,native}]
               [--normalize | --no-normalize] [--overwrite] [--quiet] [--no-progress]
               [--resume CHECKPOINT.zip --trust-checkpoint] [--hyperparams KEY=VALUE ...]
@@ -11,8 +11,8 @@ Algorithms (:data:`edt_lab.training.algorithms.ALGORITHMS`): SB3's SAC, TD3 and 
 and RecurrentPPO (an LSTM policy, for the partially observed scenarios ``noisy`` and ``mismatch``); residual
 runs of each start at the base law (the policy's action head zeroed).
 Defaults: SAC, residual on the decoupling law, scenario ``saturated``, the
-hyperparameters of ``hyperparams/<algo>.yml`` (package data:
-``edt_lab/training/hyperparams/``; ``default`` merged with the scenario's section,
+hyperparameters of ``edt_lab/training/hyperparams/<algo>.yml`` (package data; ``default`` merged with the
+scenario's section,
 then with ``--hyperparams``; the files and values are read with ``yaml.safe_load``,
 never evaluated, and checked against :data:`edt_lab.training.recipe.HYPERPARAMS`
 and the chosen algorithm's SB3 constructor before anything is built or written).
@@ -105,7 +105,8 @@ from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
 
-from baselines.registry import residual_base_names
+from baselines.registry import get_policy_spec, residual_base_names
+from edt_gym.physics.validation import short_repr
 from edt_lab._cli import EXIT_INTERRUPTED, ArgumentParser, run_command
 from edt_lab.seeds import EVAL_SEED_OFFSET
 from edt_lab.training.algorithms import ALGORITHMS
@@ -125,18 +126,35 @@ class _Explicit(argparse.Action):
         namespace.explicit = {*getattr(namespace, "explicit", set()), self.dest}
 
 
-def prog_name() -> str:
-    """``edt-train`` when run as the console script, else ``train.py`` (the prefix of the messages)."""
-    return "edt-train" if Path(sys.argv[0]).name == "edt-train" else "train.py"
+def prog_name(argv0: str | None = None) -> str:
+    """The name the user invoked (``sys.argv[0]`` by default), the prefix of ``--help`` and the messages:
+    ``train.py`` for the script, ``python -m edt_lab.training`` for the package (its ``__main__`` or this
+    module run with ``-m``), ``edt-train`` for the console script and anything else."""
+    path = Path(sys.argv[0] if argv0 is None else argv0)
+    if path.name == "train.py":
+        return "train.py"
+    if path.parent.name == "training" and path.parent.parent.name == "edt_lab" and path.name == "__main__.py":
+        return "python -m edt_lab.training"
+    if path.parent.name == "training" and path.parent.parent.name == "edt_lab" and path.name == "cli.py":
+        return "python -m edt_lab.training.cli"
+    return "edt-train"
 
 
 def build_parser() -> argparse.ArgumentParser:
     from edt_gym.scenarios import SCENARIOS
 
     residuals = ("none", *residual_base_names())
+    needs = []
+    for name in residual_base_names():
+        spec = get_policy_spec(name)
+        if spec.needs_reference:
+            needs.append(f"{name} needs a tracking scenario (track-*)")
+        if spec.out_of_plane:
+            needs.append(f"{name} needs an out-of-plane scenario (*-3d)")
     epilog = (
         f"scenarios: {', '.join(SCENARIOS)}.  residual bases: {', '.join(residuals)} "
-        "(model-following needs a track-* scenario).  Hyperparameters: hyperparams/<algo>.yml.  "
+        f"({'; '.join(needs)}).  Hyperparameters: edt_lab/training/hyperparams/<algo>.yml (package data: the "
+        "recipe's 'default' section, then the scenario's, then --hyperparams).  "
         "Evaluation every eval_freq steps (unless given with --hyperparams: min(the recipe's, T/10), T the "
         "steps this run trains) and once more at the end; a checkpoint every checkpoint_freq steps (unless "
         "given: min(the recipe's, T/2)).  --resume continues in the checkpoint's run folder with the run's "
@@ -225,6 +243,10 @@ def check_args(args: argparse.Namespace) -> None:
         raise TrainError(f"--timesteps must be positive, got {args.timesteps}")
     if args.timesteps is not None and args.timesteps > MAX_TIMESTEPS:
         raise TrainError(f"--timesteps must be at most {MAX_TIMESTEPS:.0e}, got {args.timesteps}")
+    if args.resume is not None and args.resume.is_dir():
+        raise TrainError(f"--resume checkpoint {short_repr(str(args.resume))} is a folder, not a model file (.zip)")
+    if args.resume is not None and not args.resume.is_file():
+        raise TrainError(f"--resume checkpoint {short_repr(str(args.resume))} does not exist")
     if args.resume is not None and not args.trust_checkpoint:
         raise TrainError(
             "--resume runs SB3's full load, which unpickles the checkpoint and can run code from it; "

@@ -21,8 +21,17 @@ from typing import Any
 
 import yaml
 
+from edt_gym.physics.validation import short_repr
 from edt_lab._cli import UserError, parse_key_values
-from edt_lab.agents.bundle import POLICY_CLASSES, RECURRENT_ALGOS, check_policy_kwargs, network_parameters
+from edt_lab.agents.bundle import (
+    MAX_PARAMETERS,
+    MAX_WEIGHTS_BYTES,
+    POLICY_CLASSES,
+    POLICY_KWARGS,
+    RECURRENT_ALGOS,
+    check_policy_kwargs,
+    network_parameters,
+)
 from edt_lab.training.algorithms import ALGORITHMS
 
 __all__ = [
@@ -48,6 +57,9 @@ RECIPES: Any = importlib.resources.files("edt_lab.training") / "hyperparams"
 VEC_KINDS = ("dummy", "subproc", "native")
 MAX_TIMESTEPS = 10**12  # environment steps of one invocation (years at 10^4 steps/s; SB3 logs them as int64)
 MAX_N_ENVS = 4096
+#: The largest magnitude of any integer hyperparameter (as ``--timesteps``): larger ones overflow float
+#: arithmetic (sizes, schedules) and have no meaning for a run of at most :data:`MAX_TIMESTEPS` steps.
+MAX_INT = MAX_TIMESTEPS
 
 
 class TrainError(UserError):
@@ -55,7 +67,12 @@ class TrainError(UserError):
 
 
 def _real(v: Any) -> bool:
-    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an int beyond the float range
+        return False
 
 
 def _int(v: Any) -> bool:
@@ -175,32 +192,86 @@ def allowed_hyperparams(algo: str) -> set[str]:
 
 def parse_overrides(overrides: Sequence[str]) -> dict[str, Any]:
     """``--hyperparams`` ``KEY=VALUE`` strings as a dict (values parsed as YAML, never evaluated; ``1e-4`` is a
-    float): :func:`edt_lab._cli.parse_key_values`, the one parser of edt-train and edt-sweep."""
-    return parse_key_values(overrides, "--hyperparams")
+    float): :func:`edt_lab._cli.parse_key_values`, the one parser of edt-train and edt-sweep.  A value YAML
+    cannot turn into a Python value (an integer of more digits than Python converts) is a :class:`TrainError`
+    naming its key."""
+    out: dict[str, Any] = {}
+    for item in overrides:
+        try:
+            out.update(parse_key_values([item], "--hyperparams"))
+        except ValueError as e:  # YAML's int() of a literal past sys.get_int_max_str_digits()
+            key = item.partition("=")[0].strip()
+            raise TrainError(f"--hyperparams {short_repr(key)}: not a usable value ({first_line(e)})") from None
+    return out
+
+
+def first_line(error: BaseException, limit: int = 160) -> str:
+    """The first line of an exception's message, cut to ``limit`` characters (for a one-line error)."""
+    text = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+    return text if len(text) <= limit else f"{text[:limit]}..."
+
+
+def _too_large(value: Any) -> bool:
+    """An int (anywhere inside lists and mappings) of magnitude above :data:`MAX_INT`."""
+    if isinstance(value, dict):
+        return any(_too_large(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return any(_too_large(v) for v in value)
+    return isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_INT
 
 
 def validate_hyperparams(algo: str, hp: dict[str, Any], where: str = "hyperparameter") -> dict[str, Any]:
-    """Check every key and value of ``hp`` for ``algo`` (:class:`TrainError` naming the key)."""
+    """Check every key and value of ``hp`` for ``algo`` (:class:`TrainError` naming the key).
+
+    Every message echoes a value cut to a short text (:func:`edt_gym.physics.validation.short_repr`), so a
+    huge value gives a short line; an integer above :data:`MAX_INT` is refused for every key.
+    """
     allowed = allowed_hyperparams(algo)
     unknown = sorted((k for k in hp if k not in allowed), key=str)
     if unknown:
-        raise TrainError(f"unknown hyperparameter(s) {unknown} for {algo}; known: {', '.join(sorted(allowed))}")
+        shown = ", ".join(short_repr(k, 40) for k in unknown[:5]) + (
+            f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
+        )
+        raise TrainError(f"unknown hyperparameter(s) {shown} for {algo}; known: {', '.join(sorted(allowed))}")
     for key, value in hp.items():
         what, ok, _ = HYPERPARAMS[key]
         if not ok(value):
-            raise TrainError(f"{where} {key} must be {what}, got {value!r}")
+            raise TrainError(f"{where} {key} must be {what}, got {short_repr(value)}")
+        if key != "policy_kwargs" and _too_large(value):  # policy_kwargs: bounded by check_kwargs below
+            raise TrainError(
+                f"{where} {key}: integers must be at most {MAX_INT:.0e} in magnitude, got {short_repr(value)}"
+            )
     policy = hp.get("policy", ALGORITHMS[algo].policies[0])
     if policy not in ALGORITHMS[algo].policies:
-        raise TrainError(f"{where} policy must be one of {', '.join(ALGORITHMS[algo].policies)}, got {policy!r}")
-    try:
-        check_policy_kwargs(hp.get("policy_kwargs", {}), f"{where} policy_kwargs")
-    except ValueError as e:
-        raise TrainError(str(e)) from None
+        raise TrainError(
+            f"{where} policy must be one of {', '.join(ALGORITHMS[algo].policies)}, got {short_repr(policy)}"
+        )
+    check_kwargs(hp.get("policy_kwargs", {}), where)
     for key in ("residual_scale", "observe_base", "normalize"):
         if key not in hp:
-            raise TrainError(f"{where} {key} is required (set it in hyperparams/{algo}.yml or --hyperparams)")
+            raise TrainError(
+                f"{where} {key} is required (set it in edt_lab/training/hyperparams/{algo}.yml or --hyperparams)"
+            )
     check_algorithm_values(algo, hp, where)
     return hp
+
+
+def check_kwargs(kwargs: dict[str, Any], where: str) -> None:
+    """``policy_kwargs`` against :data:`edt_lab.agents.bundle.POLICY_KWARGS` (what a bundle may carry), with a
+    short echo of the offending key or value (:class:`TrainError`)."""
+    try:
+        check_policy_kwargs(kwargs, f"{where} policy_kwargs")
+    except ValueError as e:
+        for key, value in kwargs.items():
+            if key not in POLICY_KWARGS:
+                allowed = ", ".join(POLICY_KWARGS)
+                raise TrainError(
+                    f"{where} policy_kwargs key {short_repr(key, 40)} is not allowed; allowed: {allowed}"
+                ) from None
+            what, ok = POLICY_KWARGS[key]
+            if not ok(value):
+                raise TrainError(f"{where} policy_kwargs.{key} must be {what}, got {short_repr(value)}") from None
+        raise TrainError(first_line(e)) from None  # not one key or value: bundle's own message, cut
 
 
 def check_algorithm_values(algo: str, hp: dict[str, Any], where: str = "hyperparameter") -> None:
@@ -283,6 +354,12 @@ def check_buildable(algo: str, hp: dict[str, Any], n_envs: int, obs_dim: int) ->
         buffer = hp.get("n_steps", 2048) * n_envs * per_step
         what = "n_steps * n_envs"
     params = network_parameters(algo, {"use_sde": bool(hp.get("use_sde", False)), **kwargs}, obs_dim, n_act)
+    if params > MAX_PARAMETERS or 4 * params > MAX_WEIGHTS_BYTES:
+        raise TrainError(
+            f"hyperparameter policy_kwargs.net_arch {short_repr(kwargs.get('net_arch', 'default'))} makes "
+            f"{params:,} parameters ({4 * params / 2**20:,.0f} MiB of float32 weights): edt-eval loads at most "
+            f"{MAX_PARAMETERS:,} parameters and {MAX_WEIGHTS_BYTES / 2**20:.0f} MiB (edt_lab.agents.bundle)"
+        )
     need = 4 * (buffer + 4 * params)  # bytes; the networks: weights, gradients, Adam's 2 moments
     try:
         memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
@@ -311,14 +388,18 @@ def read_recipe(algo: str) -> dict[str, Any]:
         raise TrainError(f"recipe {str(path)!r} is not UTF-8 text") from None
     except yaml.YAMLError as e:
         first = " ".join(str(e).split())
-        raise TrainError(f"recipe {str(path)!r} is not plain YAML: {first}") from None
+        raise TrainError(f"recipe {str(path)!r} is not plain YAML: {first_line(ValueError(first))}") from None
+    except ValueError as e:  # an integer literal past Python's conversion limit
+        raise TrainError(f"recipe {str(path)!r}: not a usable value ({first_line(e)})") from None
     if table is None:
         table = {}
     if not isinstance(table, dict):
         raise TrainError(f"recipe {str(path)!r} must be a mapping of sections, got {type(table).__name__}")
     for section, values in table.items():
         if values is not None and not isinstance(values, dict):
-            raise TrainError(f"recipe {str(path)!r}: section {section!r} must be a mapping, got {values!r}")
+            raise TrainError(
+                f"recipe {str(path)!r}: section {short_repr(section, 40)} must be a mapping, got {short_repr(values)}"
+            )
     return table
 
 

@@ -32,7 +32,7 @@ from edt_lab.agents.bundle import (
 )
 from edt_lab.seeds import EVAL_SEED_OFFSET
 from edt_lab.training.algorithms import ALGORITHMS, zero_last_layer
-from edt_lab.training.callbacks import CheckpointWithConfig, EvalWithMetrics, SaveBestCallback
+from edt_lab.training.callbacks import CheckpointWithConfig, EvalWithMetrics, SaveBestCallback, verdict
 from edt_lab.training.envs import build_vec_envs, close_envs
 from edt_lab.training.folders import check_out, checkpoint_folder, clear_run, make_out, remove_created, resume_home
 from edt_lab.training.recipe import (
@@ -56,6 +56,7 @@ __all__ = [
     "DEFAULT_REWARD_SCALE",
     "RunPlan",
     "TrainRequest",
+    "base_label",
     "plan_run",
     "planned_steps",
     "run_frequencies",
@@ -345,6 +346,8 @@ def train(request: TrainRequest) -> tuple[Path, bool]:
         eval_venv,
         task=plan.scenario.task,
         quiet=request.quiet,
+        eval_seed=plan.seed + EVAL_SEED_OFFSET,  # as build_vec_envs seeds it: every evaluation, the same episodes
+        base_label=base_label(plan.residual),
         best_model_save_path=None,  # SaveBestCallback saves best_model.zip together with its config
         callback_on_new_best=SaveBestCallback(out, config),
         log_path=str(out / "eval"),
@@ -373,7 +376,7 @@ def train(request: TrainRequest) -> tuple[Path, bool]:
     interrupted = False
     try:
         model.learn(
-            total_timesteps=plan.timesteps,
+            total_timesteps=plan.steps,  # what SB3 will train (whole rollouts): the progress bar's honest total
             callback=callbacks,
             progress_bar=not request.no_progress,
             tb_log_name=f"{plan.algo}",
@@ -406,7 +409,15 @@ def train(request: TrainRequest) -> tuple[Path, bool]:
             f"trained {plan.algo} ({plan.residual} base) on {plan.scenario.name} for {steps_text} in {wall:.0f} s "
             f"-> {out}"
         )
+        if evaluation.last_score is not None and evaluation.base_score is not None:
+            print(verdict(evaluation.last_score, evaluation.base_score, evaluation.base_label), flush=True)
     return out, interrupted
+
+
+def base_label(residual: str) -> str:
+    """What a zero action is on a run residual on ``residual`` ("none": a pure agent): the printed name of the
+    base the training log compares the agent with."""
+    return "zero current, action 0" if residual == "none" else f"{residual} law alone, residual 0"
 
 
 def build(plan: RunPlan):
