@@ -1,11 +1,16 @@
 """pygame rendering of the EDT environments (imported lazily by ``render``).
 
 Left: Earth, the osculating orbit of the centre of mass and the system on it.
-Right: a close-up of the tethers around the mother satellite, in the local
+Right: the pitch view, a close-up of the tethers around the mother satellite, in the local
 frame (radial up), with the tether length drawn exaggerated so the libration
-is visible; in "track" the reference tethers are drawn as blue lines.
+is visible; in "track" the reference tethers are drawn as blue lines.  With out_of_plane the orbit view is
+smaller and the roll view (the tethers seen along the track) sits beside the pitch view.
 Bottom: the two currents as signed bars (red positive, blue negative) on a scale of
 +-max_current, and the time.  Top right: the key (:data:`KEY_RECT`) to the markers, lines and bars.
+
+Every view has its own box (:func:`view_rects`; the boxes do not overlap) and is drawn clipped to it; the pitch
+and roll views keep the whole system inside their box: the tethers are drawn at a fixed length per tether while
+they fit, shorter (and the mother satellite moved off its usual place) when a pose would leave the box.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import numpy as np
 from edt_gym.physics import layout
 from edt_gym.physics.model import EDTModel
 
-__all__ = ["HEIGHT", "KEY_RECT", "WIDTH", "Renderer"]
+__all__ = ["HEIGHT", "KEY_RECT", "WIDTH", "Renderer", "fit_view", "view_rects"]
 
 WIDTH, HEIGHT = 720, 420  # px
 KEY_RECT = (330, 2, 388, 66)  # px: left, top, width, height of the key (top right, above the close-up)
@@ -36,7 +41,54 @@ _BAR_TRACK = (230, 230, 230)
 _ORBIT_PERIOD = 7457.5  # s, the paper's orbit (for the time in orbits)
 _ROLL = (150, 40, 150)  # the tethers in the roll view (out_of_plane)
 _ROLL_BOUND = math.pi / 3.0  # rad, edt_gym.transition.ROLL_TUMBLE_ANGLE (marked in the roll view)
-ROLL_VIEW_ORIGIN = (668, 96)  # px: the mother satellite in the roll view (right edge, beside the close-up)
+_VIEW_FRAME = (225, 225, 225)  # the outline of the pitch and roll views (out_of_plane)
+_MARGIN = 10  # px between a view's box and the system in it (the mother satellite's radius is 8)
+Rect = tuple[int, int, int, int]  # px: left, top, width, height
+#: px: the boxes of the planar frame (the orbit view's circle, the pitch view, the current bars with their labels)
+_PLANAR_VIEWS: dict[str, Rect] = {
+    "orbit": (12, 70, 320, 320),
+    "pitch": (402, 70, 318, 242),
+    "bars": (352, 312, 368, 70),
+}
+#: px: the boxes of the out-of-plane frame (a smaller orbit view; the pitch and roll views side by side)
+_OOP_VIEWS: dict[str, Rect] = {
+    "orbit": (10, 55, 280, 280),
+    "pitch": (296, 70, 210, 242),
+    "roll": (510, 70, 208, 242),
+    "bars": (352, 312, 368, 70),
+}
+#: px: where the mother satellite is drawn in each view while the system fits (then moved as needed), and the
+#: length of one tether there (px per tether; shorter when a pose would leave the view)
+_PLANAR_ORIGIN, _PLANAR_LENGTH = (540, 90), 110.0
+_OOP_ORIGINS, _OOP_LENGTH = {"pitch": (401, 90), "roll": (614, 90)}, 100.0
+
+
+def view_rects(out_of_plane: bool) -> dict[str, Rect]:
+    """The box (left, top, width, height; px) of each view of the frame: "orbit", "pitch", "bars" and with
+    ``out_of_plane`` "roll"; and "key" (:data:`KEY_RECT`).  No two overlap."""
+    return {**(_OOP_VIEWS if out_of_plane else _PLANAR_VIEWS), "key": KEY_RECT}
+
+
+def fit_view(
+    rect: Rect, origin: tuple[float, float], length: float, offsets: list[tuple[float, float]]
+) -> tuple[float, float, float]:
+    """Where and how large to draw a system in ``rect``: (ox, oy, px per unit).
+
+    ``offsets``: the points (dx, dy) relative to the mother satellite in units of one tether (x to the right,
+    y down on the screen).  The mother satellite is drawn at ``origin`` with ``length`` px per unit while every
+    point stays :data:`_MARGIN` px inside the box; otherwise the scale shrinks until the points' extent fits and
+    the origin moves (as little as possible) to bring them inside.
+    """
+    left, top, width, height = rect
+    xs, ys = [0.0, *(o[0] for o in offsets)], [0.0, *(o[1] for o in offsets)]
+    scale = float(length)
+    if max(xs) > min(xs):
+        scale = min(scale, (width - 2 * _MARGIN) / (max(xs) - min(xs)))
+    if max(ys) > min(ys):
+        scale = min(scale, (height - 2 * _MARGIN) / (max(ys) - min(ys)))
+    ox = min(max(origin[0], left + _MARGIN - min(xs) * scale), left + width - _MARGIN - max(xs) * scale)
+    oy = min(max(origin[1], top + _MARGIN - min(ys) * scale), top + height - _MARGIN - max(ys) * scale)
+    return ox, oy, scale
 
 
 class Renderer:
@@ -81,7 +133,10 @@ class Renderer:
         p = model.params
 
         # --- orbit view (left half), 1 px = scale m
-        cx, cy, half = 210, 200, 190
+        views = view_rects(rolls is not None)
+        left, top, side, _ = views["orbit"]
+        half = side // 2
+        cx, cy = left + half, top + half
         mu = p.mu
         rc, eta, drc, deta = x[layout.RC], x[layout.ETA], x[layout.DRC], x[layout.DETA]
         h = rc * rc * deta
@@ -104,32 +159,45 @@ class Renderer:
         c = (cx + rc * math.cos(eta) / scale, cy - rc * math.sin(eta) / scale)
         pg.draw.circle(s, _CENTRE, (int(c[0]), int(c[1])), 4)
 
-        # --- close-up (right half): local frame, radial up, tether lengths exaggerated
-        ox, oy, length = 540, 90, 110.0  # px per tether
+        # --- pitch view (right): local frame, radial up, tether lengths exaggerated
         ltot = p.l1 + p.l2
+        fracs = (2.0 * p.l1 / ltot, 2.0 * p.l2 / ltot)  # each tether's drawn length in units
 
-        def local_points(th1: float, th2: float) -> list[tuple[float, float]]:
+        def local_offsets(th1: float, th2: float) -> list[tuple[float, float]]:
             # local x (radial) up on screen, local y (along-track) to the left, so z (orbit normal)
-            # points out of the screen as in the orbit view
-            pts_local = [(0.0, 0.0)]
-            for ang, lk in ((th1, p.l1), (th1 + th2, p.l2)):
-                lx, ly = pts_local[-1]
-                frac = 2.0 * lk / ltot
-                pts_local.append((lx + frac * math.cos(ang), ly + frac * math.sin(ang)))
-            return [(ox - length * py, oy - length * px) for px, py in pts_local]
+            # points out of the screen as in the orbit view; (dx, dy) in units, y down
+            pts, lx, ly = [], 0.0, 0.0
+            for ang, frac in ((th1, fracs[0]), (th1 + th2, fracs[1])):
+                lx, ly = lx + frac * math.cos(ang), ly + frac * math.sin(ang)
+                pts.append((-ly, -lx))
+            return pts
 
-        if xm is not None:
-            pg.draw.lines(s, _REF, False, local_points(xm[layout.THETAM1], xm[layout.THETAM2]), 2)
-        sat = local_points(x[layout.THETA1], x[layout.THETA2])
+        pitch = views["pitch"]
+        offsets = local_offsets(x[layout.THETA1], x[layout.THETA2])
+        ref = None if xm is None else local_offsets(xm[layout.THETAM1], xm[layout.THETAM2])
+        origin, length = (_OOP_ORIGINS["pitch"], _OOP_LENGTH) if rolls is not None else (_PLANAR_ORIGIN, _PLANAR_LENGTH)
+        ox, oy, scale = fit_view(pitch, origin, length, offsets + (ref or []))
+
+        def screen(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+            return [(ox, oy), *((ox + scale * dx, oy + scale * dy) for dx, dy in points)]
+
+        s.set_clip(pg.Rect(pitch))
+        title = "pitch view, <- along-track" if rolls is not None else "<- along-track"
+        s.blit(self.small.render(title, True, _GREY_TEXT), (pitch[0] + 4, pitch[1] + 3))  # first: the system over it
+        pg.draw.line(s, (220, 220, 220), (ox, oy + 10), (ox, oy + 2.1 * scale), 1)
+        if ref is not None:
+            pg.draw.lines(s, _REF, False, screen(ref), 2)
+        sat = screen(offsets)
         pg.draw.lines(s, _TETHER, False, sat, 2)
         for pt, colour, radius in zip(sat, _SATS, _SAT_RADII, strict=False):
             pg.draw.circle(s, colour, (int(pt[0]), int(pt[1])), radius)
-        pg.draw.line(s, (220, 220, 220), (ox, oy + 10), (ox, oy + 2.1 * length), 1)
-        s.blit(self.font.render("<- along-track", True, _GREY_TEXT), (ox - 150, oy - 5))
+        if rolls is not None:
+            pg.draw.rect(s, _VIEW_FRAME, pitch, 1)
+        s.set_clip(None)
         s.blit(self.font.render("local vertical (Earth below), tethers not to scale", True, _GREY_TEXT), (400, 395))
 
         if rolls is not None:
-            self._draw_rolls(x[layout.THETA1], x[layout.THETA2], rolls)
+            self._draw_rolls(x[layout.THETA1], x[layout.THETA2], rolls, fracs, views["roll"])
 
         # --- currents: signed bars on a scale of +-max_current
         bx, bw = 470, 100
@@ -156,25 +224,34 @@ class Renderer:
             return None
         return np.transpose(np.array(pg.surfarray.pixels3d(s)), axes=(1, 0, 2))
 
-    def _draw_rolls(self, th1: float, th2: float, rolls: tuple[float, float]) -> None:
-        """The roll view (out_of_plane): the tethers seen along the track, radial up, the orbit normal to the
-        right (tether lengths exaggerated as in the close-up), the roll bound pi/3 in light red, the rolls in text."""
+    def _draw_rolls(
+        self, th1: float, th2: float, rolls: tuple[float, float], fracs: tuple[float, float], rect: Rect
+    ) -> None:
+        """The roll view (out_of_plane) in ``rect``: the tethers seen along the track, radial up, the orbit normal
+        to the right (tether lengths exaggerated as in the pitch view, ``fracs`` units each), the roll bound pi/3
+        in light red, the rolls in text."""
         pg, s = self._pg, self.screen
-        ox, oy, length = ROLL_VIEW_ORIGIN[0], ROLL_VIEW_ORIGIN[1], 80.0  # px per tether
-        for sign in (-1.0, 1.0):  # the tumbling bound |phi| = pi/3 of a radial tether
-            end = (ox + sign * 1.2 * length * math.sin(_ROLL_BOUND), oy + 1.2 * length * math.cos(_ROLL_BOUND))
-            pg.draw.line(s, (225, 200, 200), (ox, oy), end, 1)
-        pg.draw.line(s, (220, 220, 220), (ox, oy + 10), (ox, oy + 2.1 * length), 1)
-        pts = [(float(ox), float(oy))]
-        for ang, phi in ((th1, rolls[0]), (th1 + th2, rolls[1])):
+        offsets, dx, dy = [], 0.0, 0.0
+        for (ang, phi), frac in zip(((th1, rolls[0]), (th1 + th2, rolls[1])), fracs, strict=True):
             radial, normal = math.cos(phi) * math.cos(ang), math.sin(phi)
-            pts.append((pts[-1][0] + length * normal, pts[-1][1] - length * radial))
+            dx, dy = dx + frac * normal, dy - frac * radial
+            offsets.append((dx, dy))
+        ox, oy, scale = fit_view(rect, _OOP_ORIGINS["roll"], _OOP_LENGTH, offsets)
+        s.set_clip(pg.Rect(rect))
+        s.blit(self.small.render("roll view, normal ->", True, _GREY_TEXT), (rect[0] + 4, rect[1] + 3))
+        for k, phi in enumerate(rolls):  # the text first: the system is drawn over it
+            s.blit(self.small.render(f"phi{k + 1} = {phi:+.3f} rad", True, _TEXT), (rect[0] + 4, rect[1] + 17 + 13 * k))
+        for sign in (-1.0, 1.0):  # the tumbling bound |phi| = pi/3 of a radial tether
+            reach = 2.4 * scale
+            end = (ox + sign * reach * math.sin(_ROLL_BOUND), oy + reach * math.cos(_ROLL_BOUND))
+            pg.draw.line(s, (225, 200, 200), (ox, oy), end, 1)
+        pg.draw.line(s, (220, 220, 220), (ox, oy + 10), (ox, oy + 2.1 * scale), 1)
+        pts = [(ox, oy), *((ox + scale * px, oy + scale * py) for px, py in offsets)]
         pg.draw.lines(s, _ROLL, False, pts, 2)
         for pt, colour, radius in zip(pts, _SATS, _SAT_RADII, strict=False):
             pg.draw.circle(s, colour, (int(pt[0]), int(pt[1])), radius)
-        s.blit(self.small.render("roll view, normal ->", True, _GREY_TEXT), (ox - 75, oy - 22))
-        for k, phi in enumerate(rolls):
-            s.blit(self.small.render(f"phi{k + 1} = {phi:+.3f} rad", True, _TEXT), (ox - 40, oy + 176 + 14 * k))
+        pg.draw.rect(s, _VIEW_FRAME, rect, 1)
+        s.set_clip(None)
 
     def _draw_key(self, tracking: bool, max_current: float) -> None:
         """The key, in :data:`KEY_RECT` on a white box (drawn last, so over a tether swung up into it)."""
