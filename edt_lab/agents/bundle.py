@@ -471,6 +471,8 @@ def check_run_fields(config: dict[str, Any], cfg_file: str | Path) -> None:
     if not _is_count(labels):
         raise ValueError(f"{where}: 'distilled.labels' must be an int >= 0, got {_short(labels)}")
     for key, hp_key in _RUN_HYPERPARAMS.items():
+        if key == "timesteps" and "distilled" in config and config[key] == 0 and not isinstance(config[key], bool):
+            continue  # distill.py --critic-warmup 0: the distilled student, not trained by PPO at all
         if key in config:
             what, ok, _ = HYPERPARAMS[hp_key]
             if not ok(config[key]):
