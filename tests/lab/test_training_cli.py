@@ -92,7 +92,8 @@ def test_quiet_prints_no_evaluation_lines(tmp_path):
     proc = run_train("--quiet", "--timesteps", "40", "--out", str(out), *TINY_SAC, "eval_freq=20")
     assert proc.returncode == 0, proc.stderr
     assert "eval at" not in proc.stdout and "TensorBoard" not in proc.stdout
-    assert proc.stdout.splitlines()[-1].startswith("trained sac (decoupling base) on saturated for 40 steps")
+    assert proc.stdout.splitlines()[-2].startswith("trained sac (decoupling base) on saturated for 40 steps")
+    assert proc.stdout.splitlines()[-1].startswith("verdict: model.zip ")  # the verdict is printed even so
     with np.load(out / "eval" / "evaluations.npz") as ev:  # still evaluated, only not printed
         assert list(ev["timesteps"]) == [20, 40]
 
@@ -108,6 +109,126 @@ def test_a_run_without_normalisation_records_it_and_loads(tmp_path):
     cfg = json.loads((out / "model.json").read_text())
     assert cfg["hyperparams"]["normalize"] is False and cfg.get("vecnormalize") is None
     load_agent(out / "model.zip")
+
+
+# ------------------------------------------------------------------ the base, the steps, the throughput, the verdict
+@pytest.fixture(scope="module")
+def logged_ppo_run(tmp_path_factory):
+    """A tiny residual PPO run in this interpreter, asked for 40 steps (two rollouts of 2 x 16 = 64 run), with
+    the total_timesteps each ``learn`` call received."""
+    from stable_baselines3 import PPO
+
+    out = tmp_path_factory.mktemp("logged") / "run"
+    totals: list[int] = []
+    learn = PPO.learn
+
+    def recording_learn(self, total_timesteps, *args, **kwargs):
+        totals.append(int(total_timesteps))
+        return learn(self, total_timesteps, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(PPO, "learn", recording_learn)
+        code, stdout, stderr = run_main(["--timesteps", "40", "--out", str(out), *TINY_PPO, "eval_episodes=3"])
+    assert code == 0, stderr
+    return out, stdout, totals
+
+
+@pytest.mark.slow
+def test_the_log_shows_the_base_on_the_same_episodes_at_the_start_and_beside_every_evaluation(logged_ppo_run):
+    out, stdout, _ = logged_ppo_run
+    lines = stdout.splitlines()
+    base = [ln for ln in lines if ln.startswith("base (")]
+    evals = [ln for ln in lines if ln.startswith("eval at ")]
+    assert len(base) == 1 and lines.index(base[0]) < lines.index(evals[0])
+    assert base[0].startswith("base (decoupling law alone, residual 0) at step 0, on the 3 validation episodes")
+    base_return = base[0].split("return ")[1].split(" ")[0]
+    assert all(f"(base: {base_return}, " in ln for ln in evals)
+    # the first evaluation falls before the first update: the untrained residual agent is its base, on the same
+    # episodes, so it scores exactly the base's score
+    with np.load(out / "eval" / "evaluations.npz") as ev:
+        assert list(ev["timesteps"]) == [32, 64]
+        assert f"{ev['results'][0].mean():.1f}" == base_return
+
+
+@pytest.mark.slow
+def test_the_progress_bar_total_is_the_steps_that_run(logged_ppo_run):
+    """Asked 40, PPO runs whole rollouts of 32: learn's total (the progress bar's) is 64, the steps trained."""
+    out, stdout, totals = logged_ppo_run
+    assert totals == [64]
+    assert json.loads((out / "model.json").read_text())["timesteps_done"] == 64
+    assert "ppo trains whole rollouts of n_steps * n_envs: 64 steps (asked 40)" in stdout
+    assert " for 64 steps in " in stdout
+
+
+@pytest.mark.slow
+def test_the_last_line_is_the_verdict_against_the_base(logged_ppo_run):
+    out, stdout, _ = logged_ppo_run
+    last = stdout.splitlines()[-1]
+    with np.load(out / "eval" / "evaluations.npz") as ev:
+        agent_return = f"{ev['results'][-1].mean():.1f}"
+    assert last.startswith("verdict: model.zip ") and "its base (decoupling law alone, residual 0)" in last
+    assert "on the 3 validation episodes" in last and f"return {agent_return} vs " in last
+    assert " final error " in last and last.endswith(" rad")
+
+
+def test_verdict_wording():
+    from edt_lab.training.callbacks import Score, verdict
+
+    base = Score(-6787.0, 100.0, 0.052, 0.2, 20)
+    assert verdict(Score(-4012.0, 50.0, 0.031, 0.6, 20), base, "decoupling law") == (
+        "verdict: model.zip beats its base (decoupling law) on the 20 validation episodes: return -4012.0 vs "
+        "-6787.0, final error 0.0310 vs 0.0520 rad"
+    )
+    worse = verdict(Score(-4012.0, 50.0, 0.060, 0.1, 20), base, "decoupling law")
+    assert (
+        worse.startswith("verdict: model.zip does NOT beat its base (decoupling law)") and "(final error not" in worse
+    )
+    both = verdict(Score(-9000.0, 50.0, 0.060, 0.1, 20), base, "decoupling law")
+    assert "(return and final error not better)" in both
+    untracked = verdict(Score(-4012.0, 50.0, float("nan"), float("nan"), 20), base, "zero current, action 0")
+    assert untracked.startswith("verdict: model.zip beats its base") and "final error n/a" in untracked
+    assert training_run.base_label("none") == "zero current, action 0"
+    assert training_run.base_label("model-following") == "model-following law alone, residual 0"
+
+
+def test_throughput_counts_training_since_the_start_not_the_last_short_interval(monkeypatch, tmp_path, capsys):
+    """The last evaluation line of a 300k-step PPO run said 3 037 env-steps/s against 15-30k: it divided the few
+    steps after the previous evaluation by a time holding a whole PPO update.  The figure is now the training's
+    since the start of learn, the evaluations' time excluded."""
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from edt_lab.training import callbacks
+
+    clock = [0.0]
+    monkeypatch.setattr(callbacks.time, "perf_counter", lambda: clock[0])
+
+    def fake_evaluation(self):  # SB3's evaluation, taking 10 s of the clock
+        clock[0] += 10.0
+        self.evaluations_timesteps.append(self.num_timesteps)
+        self.evaluations_results.append([-1.0])
+        self.evaluations_length.append([1])
+        return True
+
+    monkeypatch.setattr(EvalCallback, "_on_step", fake_evaluation)
+    env = scenarios.make("saturated")
+    (tmp_path / "ev").mkdir()
+    cb = callbacks.EvalWithMetrics(
+        DummyVecEnv([lambda: env]), task="stabilize", quiet=False, eval_freq=1, log_path=str(tmp_path / "ev")
+    )
+
+    class Model:
+        num_timesteps = 0
+
+    cb.model = Model()
+    cb._on_training_start()
+    for clock_now, steps in ((1.0, 1000), (12.0, 1010)):  # 1000 steps in 1 s; then 10 steps and an update in 1 s
+        clock[0] = clock_now
+        cb.model.num_timesteps = cb.num_timesteps = steps
+        cb.n_calls += 1
+        cb._on_step()
+    rates = [ln.rsplit(", ", 1)[1] for ln in capsys.readouterr().out.splitlines() if ln.startswith("eval at")]
+    assert rates == ["1000 env-steps/s", "505 env-steps/s"]  # 1010 steps in 2 s of training
 
 
 def test_run_frequencies_rule():
