@@ -728,6 +728,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="episodes one by one through gymnasium.make (default: batched rollouts of the native vector env)",
     )
     e.add_argument("--debug", **debug)
+    from edt_lab.suite.cli import add_benchmark_parser
+
+    add_benchmark_parser(sub, _Formatter, debug)
     return parser
 
 
@@ -745,6 +748,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         prefer_sleeping_threads()  # trained agents run torch in this process
         if args.command == "paper":
             command_paper(args.out, args.orbits, console, overwrite=args.overwrite)
+        elif args.command == "benchmark":
+            from edt_lab.suite.cli import command_benchmark
+
+            command_benchmark(args, argv)
         else:
             command_env(args, console)
         return 0

@@ -175,6 +175,16 @@ def run_benchmark(
 
     say = progress or (lambda text: None)
     references = references or {}
+    loaded: dict[str, dict[str, list[tuple[Path, Any]]]] = {}  # every bundle loaded (checked) before any episode
+    for method in methods:
+        if method.kind == "agents":
+            loaded[method.label] = {}
+            for scenario in suite.scenarios:
+                paths = _bundles_for(method, scenario)
+                if paths:
+                    loaded[method.label][scenario.name] = [(p, load_agent(p)) for p in paths]
+            if not loaded[method.label]:
+                raise ValueError(f"--policy {method.label!r}: no bundle flies a scenario of this suite run")
     out: dict[str, Any] = {"suite": suite.version, "scenarios": {}, "aggregate": {}}
     for scenario in suite.scenarios:
         say(f"{scenario.name}: {scenario.baseline} (baseline)")
@@ -216,13 +226,13 @@ def run_benchmark(
                 say(f"{scenario.name}: reference (replayed)")
                 runs = [_episodes(scenario, ReplayPolicy(ref.actions[ref.index(scenario.seeds)]), episodes)]
             else:
-                bundles = _bundles_for(method, scenario)
-                if not bundles:
+                agents = loaded[method.label].get(scenario.name, [])
+                if not agents:
                     continue
                 runs = []
-                for path in bundles:
+                for path, agent in agents:
                     say(f"{scenario.name}: {method.label} ({path.name})")
-                    runs.append(_episodes(scenario, load_agent(path), episodes))
+                    runs.append(_episodes(scenario, agent, episodes))
             scores = None
             if ref_returns is not None:
                 n = len(runs[0]["returns"])
