@@ -31,6 +31,7 @@ __all__ = [
     "SUITE_VERSION",
     "Suite",
     "SuiteScenario",
+    "baselines_table",
     "candidate_laws",
     "load_suite",
     "suite_versions",
@@ -170,3 +171,20 @@ def load_suite(version: int = SUITE_VERSION) -> Suite:
     if suite.version != version:
         raise ValueError(f"suite {name} says version {suite.version}")
     return suite
+
+
+def baselines_table(suite: Suite, record: dict[str, Any]) -> str:
+    """The Markdown table of the suite's scenarios and baselines from ``benchmarks/suite_baselines.py``'s record
+    (``docs/results/suite-baselines.json``): the chosen law's and the other candidates' mean validation returns."""
+    lines = [
+        "| scenario | Gymnasium id | tier | baseline | its validation return | the other laws |",
+        "|---|---|---|---|---:|---|",
+    ]
+    for s in suite.scenarios:
+        laws = record["results"][s.name]["laws"]
+        others = ", ".join(f"{n} {v['mean_return']:.0f}" for n, v in laws.items() if n != s.baseline)
+        lines.append(
+            f"| `{s.name}` | `{s.env_id}` | {s.tier} | **{s.baseline}** | {laws[s.baseline]['mean_return']:.0f} "
+            f"| {others} |"
+        )
+    return "\n".join(lines)

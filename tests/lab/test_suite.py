@@ -194,3 +194,13 @@ def test_a_stale_reference_file_is_refused(toy):
 def test_bad_policies_are_refused_before_any_episode(items, needle):
     with pytest.raises(ValueError, match=needle):
         parse_methods(items)
+
+
+def test_the_docs_table_of_baselines_is_generated_from_the_record():
+    from edt_lab.suite import baselines_table
+
+    record = json.loads((ROOT / "docs" / "results" / "suite-baselines.json").read_text())
+    page = (ROOT / "docs" / "benchmark.md").read_text()
+    start = page.index("<!-- suite-baselines:")
+    block = page[page.index("\n", start) + 1 : page.index("<!-- /suite-baselines -->")].strip()
+    assert block == baselines_table(load_suite(), record)
