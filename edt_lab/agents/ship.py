@@ -112,9 +112,9 @@ def ship_model(src: str | Path, dst: str | Path, note: str = "", overwrite: bool
     src, dst = Path(src), Path(dst)
     if dst.suffix != ".zip":
         raise ValueError(f"dst must be a .zip path, got {str(dst)!r}")
-    check_inside_folder(dst, "dst")
     if _same_file(src, dst):
         raise ValueError(f"dst {str(dst)!r} is the source model itself")
+    check_inside_folder(dst, "dst")
     check_destination(dst, overwrite=True, what="dst")  # its folder, before loading anything
     load_agent(src)  # a model that does not load is not shipped
     src_cfg = config_path(src)
