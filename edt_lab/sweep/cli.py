@@ -28,6 +28,10 @@ base, seed, ``--timesteps``, a ``--hyperparams`` value) is an error, never silen
 to ``OUT/partial/<run>-<time>`` (nothing is deleted) and the trial trains into the fresh folder, so every run's
 result depends only on its seed, whether or not the sweep was interrupted.  Ctrl-C stops the sweep (Ray ends
 the running trials' train.py processes, whose folders are then incomplete); rerun the same command to continue.
+SIGTERM acts as Ctrl-C.  One sweep at a time per ``--out``: the folder is locked (:func:`edt_lab._io.lock_folder`),
+and a second sweep into it fails at once.  A local Ray gets a small object store sized to the machine (its memory
+and ``ulimit -v``); a trial whose Ray worker dies, or trials that Ray cannot start, stop the sweep with one line
+(:mod:`edt_lab.sweep.runs`), and Ray's temporary folder is removed.
 
 **Seeds** (the plan of :mod:`edt_lab.seeds`).  Trial seed s trains on episode generators seeded with s + rank and
 train.py's evaluation callback uses seeds from s + 1_000_000; model selection (validation) uses seeds from
@@ -76,6 +80,7 @@ from dataclasses import fields
 from pathlib import Path
 
 from edt_lab._cli import ArgumentParser, parse_key_values, positive_int, run_command
+from edt_lab._io import check_output_folder, lock_folder
 from edt_lab.agents.bundle import RESIDUAL_BASES
 from edt_lab.seeds import EVAL_SEED_OFFSET, HELD_OUT_SEED, VALIDATION_SEED, is_held_out
 from edt_lab.sweep.evaluate import evaluate_sweep, make_baseline, select_models, write_json
@@ -164,6 +169,10 @@ def settings_from_args(args: argparse.Namespace) -> tuple[SweepSettings, list[Ru
     residuals = tuple(dict.fromkeys(args.residual))
     if not str(args.out).strip() or args.out == Path():
         raise SweepError("--out must name the sweep folder, got an empty path")  # Path("") is the current folder
+    try:
+        check_output_folder(args.out, "--out")  # a system folder, a file or a path under one
+    except ValueError as e:
+        raise SweepError(str(e)) from None
     if args.address is not None and not args.address.strip():
         raise SweepError("--address is empty; leave it out for a local Ray")
     if args.bootstrap < MIN_BOOTSTRAP:
@@ -233,6 +242,15 @@ def sweep(settings: SweepSettings, runs: list[Run]) -> int:
         raise SweepError(f"cannot create --out {str(settings.out)!r}{where}: {e.strerror}") from None
     if not os.access(out, os.W_OK):
         raise SweepError(f"--out {str(settings.out)!r} is not writable")
+    try:
+        lock = lock_folder(out, "--out")  # a second sweep into this folder fails here, at once
+    except ValueError as e:
+        raise SweepError(str(e)) from None
+    with lock:
+        return _sweep(settings, runs, out)
+
+
+def _sweep(settings: SweepSettings, runs: list[Run], out: Path) -> int:
     states = {run: _state(out, run, settings) for run in runs}
     check_summary(out, settings)  # before anything is trained, moved or written
     complete = [r for r in runs if states[r][0] == "complete"]

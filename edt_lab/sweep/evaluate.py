@@ -13,7 +13,6 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
-import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, is_dataclass
@@ -62,12 +61,12 @@ def _episode_values(results: list[Any]) -> dict[str, list[float]]:
 
 
 def write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically (temporary file + os.replace); SweepError naming the path if it cannot."""
+    """Write JSON atomically (:func:`edt_lab._io.write_json_atomic`); SweepError naming the path if it cannot."""
+    from edt_lab._io import write_json_atomic
+
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(json.dumps(data, indent=2))
-        os.replace(tmp, path)
+        write_json_atomic(path, data, default=None)
     except OSError as e:
         raise SweepError(f"cannot write {path}: {e.strerror or e}") from None
 

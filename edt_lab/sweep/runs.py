@@ -4,10 +4,19 @@ finished run of the recipe, and the Ray Tune trials that train the others with `
 A trial runs the training package's command in a subprocess of the Ray worker (a fresh interpreter per run:
 its own torch threads and signal handling, and Ctrl-C saves an interrupted model as for any edt-train run),
 with this package's source root on ``PYTHONPATH`` so that it runs the same ``edt_lab`` as the sweep.
+
+A local Ray instance is sized to the machine: its object store (the trials pass a run name in and a wall time
+out, nothing more) is :func:`object_store_bytes`, small and within the available memory and the address-space
+limit (``ulimit -v``), where Ray's default (30 % of the memory) cannot be mapped and its workers die.  The sweep
+stops with one line (:class:`TrialWatch`) when a Ray worker dies under a trial, or when trials wait and none
+runs for :data:`STALL_TIMEOUT_S` (Ray cannot start its workers), instead of waiting silently; and it removes
+its temporary Ray folder (``/tmp/ray-sweep-PID-*``) on exit, Ctrl-C and SIGTERM (and those of sweeps that were
+killed, at the next start).
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import datetime as dt
 import json
@@ -28,22 +37,31 @@ from typing import Any
 import yaml
 
 from edt_lab._cli import UserError
+from edt_lab._io import holds_files
 
 __all__ = [
     "ADDRESS_TIMEOUT_S",
+    "OBJECT_STORE_BYTES",
     "RAY_CLIENT_PORT",
+    "RAY_INIT_TIMEOUT_S",
     "SOURCE_ROOT",
+    "STALL_TIMEOUT_S",
     "TRAIN_MODULE",
     "Run",
     "SweepError",
     "SweepSettings",
+    "TrialWatch",
     "build_grid",
     "check_address",
     "check_recipes",
+    "object_store_bytes",
+    "ray_init_kwargs",
+    "remove_stale_temp_dirs",
     "run_state",
     "run_trials",
     "thread_env",
     "train_command",
+    "worker_death",
 ]
 
 #: The folder that holds the ``edt_lab`` package the sweep runs (the checkout, or site-packages): the trials
@@ -52,6 +70,15 @@ SOURCE_ROOT = Path(__file__).resolve().parents[2]
 TRAIN_MODULE = "edt_lab.training"  # a trial runs ``python -m edt_lab.training ...`` (edt-train)
 ADDRESS_TIMEOUT_S = 5.0  # --address must answer (TCP) within this; ray.init retries an unreachable one for minutes
 RAY_CLIENT_PORT = 10001  # ray://HOST without a port
+#: A local Ray's object store (bytes) when memory allows: the sweep passes little data through it.
+OBJECT_STORE_BYTES = 256 * 1024 * 1024
+#: Ray's smallest object store (``ray_constants.OBJECT_STORE_MINIMUM_MEMORY_BYTES``, bytes).
+RAY_MIN_OBJECT_STORE_BYTES = 75 * 1024 * 1024
+#: Trials waiting (pending) while none runs for this long (s): Ray cannot start its workers; the sweep stops.
+STALL_TIMEOUT_S = 240.0
+#: A local ``ray.init`` must return within this (s); under a memory limit it can wait forever.
+RAY_INIT_TIMEOUT_S = 180.0
+TEMP_PREFIX = "ray-sweep-"  # the local Ray's temporary folder: /tmp/ray-sweep-PID-XXXX (short: socket paths)
 
 
 class SweepError(UserError):
@@ -218,7 +245,7 @@ def run_state(folder: Path, run: Run, timesteps: int | None, hyperparams: dict[s
     SweepError if the folder holds a complete run that contradicts ``run``, ``timesteps`` or ``hyperparams``
     (the run's checked recipe, :func:`check_recipes`).
     """
-    if not folder.exists() or (folder.is_dir() and not any(folder.iterdir())):
+    if not folder.exists() or (folder.is_dir() and not holds_files(folder)):  # a killed run's lock file is no run
         return "missing", "no run yet"
     if not folder.is_dir():
         raise SweepError(f"run folder {str(folder)!r} is a file")
@@ -344,42 +371,302 @@ def train_trial(config: dict[str, Any], specs: dict[str, dict[str, Any]]) -> Non
     tune.report({"wall_s": time.perf_counter() - t0, "returncode": rc})
 
 
-def _progress_callback(total: int, specs: dict[str, dict[str, Any]]):
-    """A Tune callback printing one line per finished or failed trial."""
+def _available_memory() -> int | None:
+    """The memory available to new processes (bytes; ``MemAvailable`` of /proc/meminfo), None if unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _address_space_limit() -> int | None:
+    """The soft ``RLIMIT_AS`` (``ulimit -v``, bytes), None if unlimited or unknown."""
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    except (ImportError, OSError, ValueError):
+        return None
+    return None if soft == resource.RLIM_INFINITY or soft < 0 else int(soft)
+
+
+def object_store_bytes(available: int | None = None, address_space: int | None = None) -> int:
+    """The object store of a local Ray (bytes): :data:`OBJECT_STORE_BYTES`, at most a tenth of the ``available``
+    memory and a sixteenth of the ``address_space`` limit (every Ray worker maps the whole store).
+
+    ``available`` / ``address_space`` default to this machine's (:func:`_available_memory`, ``RLIMIT_AS``).
+    SweepError (one line) if that leaves less than Ray's minimum (:data:`RAY_MIN_OBJECT_STORE_BYTES`).
+    """
+    available = _available_memory() if available is None else available
+    address_space = _address_space_limit() if address_space is None else address_space
+    size = OBJECT_STORE_BYTES
+    if available:
+        size = min(size, available // 10)
+    if address_space:
+        size = min(size, address_space // 16)
+    if size < RAY_MIN_OBJECT_STORE_BYTES:
+        mib = 1024 * 1024
+        parts = [f"{available / mib:,.0f} MiB available" if available else None]
+        parts.append(f"an address-space limit (ulimit -v) of {address_space / mib:,.0f} MiB" if address_space else None)
+        raise SweepError(
+            f"too little memory for a local Ray ({', '.join(p for p in parts if p)}): its object store needs "
+            f"{RAY_MIN_OBJECT_STORE_BYTES // mib} MiB, at most a tenth of the memory and a sixteenth of the limit"
+        )
+    return int(size)
+
+
+class TrialWatch:
+    """What the sweep knows of its trials while Tune runs them, and whether it must stop (:meth:`check`).
+
+    Fed by the Tune callback (:meth:`started`, :meth:`finished`, :meth:`failed`); read by a Tune stopper every
+    step of Tune's loop.  Fatal (``fatal`` set, the sweep stops with that one line): a trial's Ray worker died
+    (an error that is not train.py's own exit status), or trials pending while none runs for ``stall_s``
+    seconds (Ray cannot start its workers: memory, a lost node, a cluster without the CPUs).
+    """
+
+    def __init__(self, total: int, stall_s: float = STALL_TIMEOUT_S, clock: Callable[[], float] = time.monotonic):
+        self.total, self.stall_s, self.clock = total, stall_s, clock
+        self.running: set[str] = set()
+        self.trained: list[str] = []
+        self.failed_runs: list[str] = []
+        self.fatal: str | None = None
+        self.last_change = clock()
+
+    @property
+    def ended(self) -> int:
+        """Trials that ended (trained or failed)."""
+        return len(self.trained) + len(self.failed_runs)
+
+    def started(self, name: str) -> None:
+        self.running.add(name)
+        self.last_change = self.clock()
+
+    def finished(self, name: str) -> None:
+        self.running.discard(name)
+        self.trained.append(name)
+        self.last_change = self.clock()
+
+    def failed(self, name: str, worker_died: str | None = None) -> None:
+        """Trial ``name`` failed; ``worker_died``: the description of its Ray worker's death, if it was that."""
+        self.running.discard(name)
+        self.failed_runs.append(name)
+        self.last_change = self.clock()
+        if worker_died and self.fatal is None:
+            self.fatal = (
+                f"the Ray worker of trial {name} died ({worker_died}); stopping the sweep -- under a memory limit "
+                "(ulimit -v) give the trials more memory or fewer at once (--max-concurrent)"
+            )
+
+    def check(self) -> str | None:
+        """The fatal reason to stop now, or None."""
+        if self.fatal is None and not self.running and self.ended < self.total:
+            waited = self.clock() - self.last_change
+            if waited > self.stall_s:
+                self.fatal = (
+                    f"no trial ran for {waited:.0f} s while {self.total - self.ended} waited: Ray could not start "
+                    "its workers (too little memory, ulimit -v?, or a cluster without free CPUs); stopping the sweep"
+                )
+        return self.fatal
+
+
+def worker_death(error: BaseException | str | None) -> str | None:
+    """A one-line description if ``error`` (a failed trial's exception, or the text Tune wrote of it) is its Ray
+    worker's death rather than train.py's exit status (which :func:`train_trial` raises as
+    ``RuntimeError("train.py exited ...")``), else None.  An unknown error (None) counts as the worker's."""
+    if error is None:
+        return "the trial ended without a result or an error from train.py"
+    if isinstance(error, str):
+        if "train.py exited with" in error:
+            return None
+        lines = [ln.strip() for ln in error.splitlines() if ln.strip() and not ln.startswith("Failure #")]
+        text = " ".join(" ".join(lines).split())
+        return text[:200] or "an error without a message"
+    cause: BaseException = error
+    as_cause = getattr(error, "as_instanceof_cause", None)
+    if callable(as_cause):
+        with contextlib.suppress(Exception):
+            cause = as_cause()
+    if "train.py exited with" in str(cause):
+        return None
+    text = " ".join(str(cause).split())
+    return f"{type(cause).__name__}: {text[:200]}" if text else type(cause).__name__
+
+
+def _trial_error(trial: Any) -> BaseException | str | None:
+    """A failed Tune trial's error: the exception Tune pickled, else the text it wrote (both in the trial's local
+    folder, written before the callbacks run), else None."""
+    import ray.cloudpickle
+
+    for attr in ("pickled_error_file", "error_file"):
+        path = getattr(trial, attr, None)
+        if not path or not Path(path).is_file():
+            continue
+        try:
+            if attr == "pickled_error_file":
+                with open(path, "rb") as fh:
+                    return ray.cloudpickle.load(fh)  # Tune's own file of this run, not a user's
+            return Path(path).read_text(errors="replace")
+        except Exception:  # unreadable: try the next form
+            continue
+    try:
+        return trial.get_pickled_error() or trial.get_error()
+    except Exception:
+        return None
+
+
+def _progress_callback(total: int, specs: dict[str, dict[str, Any]], watch: TrialWatch):
+    """A Tune callback printing one line per finished or failed trial, and feeding ``watch``."""
     from ray import tune
 
     class Progress(tune.Callback):
-        def __init__(self) -> None:
-            self.done = 0
-            self.failed: list[str] = []
+        def on_trial_start(self, iteration, trials, trial, **info) -> None:
+            watch.started(trial.config["run"])
 
         def on_trial_complete(self, iteration, trials, trial, **info) -> None:
-            self.done += 1
             wall = (trial.last_result or {}).get("wall_s")
-            took = f" in {wall:.0f} s" if wall is not None else ""
-            print(f"[{self.done}/{total}] {trial.config['run']}: trained{took}", flush=True)
+            if wall is None:  # stopped (the sweep ends), not trained
+                watch.running.discard(trial.config["run"])
+                return
+            watch.finished(trial.config["run"])
+            print(f"[{watch.ended}/{total}] {trial.config['run']}: trained in {wall:.0f} s", flush=True)
 
         def on_trial_error(self, iteration, trials, trial, **info) -> None:
-            self.done += 1
             name = trial.config["run"]
-            self.failed.append(name)
-            why = _last_line(Path(specs[name]["log"])) or "see the log"
-            print(f"[{self.done}/{total}] {name}: FAILED ({why}); log {specs[name]['log']}", flush=True)
+            died = worker_death(_trial_error(trial))
+            watch.failed(name, died)
+            why = died or _last_line(Path(specs[name]["log"])) or "see the log"
+            print(f"[{watch.ended}/{total}] {name}: FAILED ({why}); log {specs[name]['log']}", flush=True)
 
     return Progress()
+
+
+def _stopper(watch: TrialWatch):
+    """A Tune stopper that ends the whole experiment once ``watch`` is fatal (checked every step of Tune's loop)."""
+    from ray import tune
+
+    class Watchdog(tune.Stopper):
+        def __call__(self, trial_id, result) -> bool:
+            return False
+
+        def stop_all(self) -> bool:
+            return watch.check() is not None
+
+    return Watchdog()
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's process
+        return True
+    return True
+
+
+def remove_stale_temp_dirs(root: Path = Path("/tmp")) -> list[Path]:
+    """Remove the temporary Ray folders (``ray-sweep-PID-*``) of sweeps whose process is gone (killed);
+    returns them."""
+    removed = []
+    for folder in root.glob(f"{TEMP_PREFIX}*"):
+        pid_text = folder.name[len(TEMP_PREFIX) :].split("-", 1)[0]
+        if not pid_text.isdigit() or _pid_alive(int(pid_text)) or not folder.is_dir() or folder.is_symlink():
+            continue
+        try:
+            if folder.stat().st_uid != os.getuid():
+                continue
+        except OSError:
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(folder)
+    return removed
+
+
+@contextlib.contextmanager
+def _sigterm_as_sigint():
+    """While the block runs (in the main thread), SIGTERM acts as Ctrl-C: Tune stops the trials and every
+    ``finally`` runs (the temporary Ray folder is removed) instead of the process dying at once."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def as_sigint(signum, frame) -> None:
+        handler = signal.getsignal(signal.SIGINT)  # Tune's own while it runs (it stops the trials), else Ctrl-C's
+        if callable(handler):
+            handler(signal.SIGINT, frame)
+        else:
+            raise KeyboardInterrupt
+
+    previous = signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGTERM, as_sigint)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@contextlib.contextmanager
+def _deadline(seconds: float):
+    """Interrupt the main thread (a real SIGINT, which also wakes a blocking call) if the block runs longer than
+    ``seconds``; yields a dict whose ``"expired"`` says whether it did."""
+    import threading
+
+    state = {"expired": False}
+    main = threading.main_thread().ident
+
+    def expire() -> None:
+        state["expired"] = True
+        signal.pthread_kill(main, signal.SIGINT)
+
+    timer = threading.Timer(seconds, expire)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield state
+    finally:
+        timer.cancel()
+
+
+def ray_init_kwargs(settings: SweepSettings, temp_dir: str | None) -> dict[str, Any]:
+    """The keyword arguments of ``ray.init`` for the sweep: a cluster's address, or a local instance on
+    ``settings.cpus`` CPUs over the loopback interface, in ``temp_dir``, with :func:`object_store_bytes`."""
+    quiet = {"log_to_driver": False, "logging_level": "ERROR"}
+    if settings.address:
+        return {"address": settings.address, **quiet}
+    return {
+        "num_cpus": settings.cpus,
+        "include_dashboard": False,
+        "object_store_memory": object_store_bytes(),
+        "_temp_dir": temp_dir,
+        "_node_ip_address": "127.0.0.1",
+        **quiet,
+    }
 
 
 def run_trials(pending: list[Run], settings: SweepSettings, out: Path) -> list[str]:
     """Train ``pending`` on Ray Tune; the names of the failed runs.
 
-    KeyboardInterrupt if the sweep was interrupted (Ray kills the running trials' train.py processes; their
-    folders are incomplete and are restarted by the next call).
+    KeyboardInterrupt if the sweep was interrupted (Ctrl-C or SIGTERM: Ray stops the running trials' train.py
+    processes; their folders are incomplete and are restarted by the next call); SweepError (one line) if a
+    Ray worker died or Ray could not start its workers (:class:`TrialWatch`), or a local Ray did not start
+    within :data:`RAY_INIT_TIMEOUT_S`.  The local Ray's temporary folder is removed in every case.
     """
+    return _run_trials(pending, settings, out)
+
+
+def _run_trials(pending: list[Run], settings: SweepSettings, out: Path) -> list[str]:
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # no live tables: one line per trial instead
     import ray
-    import ray.cloudpickle
     import ray.exceptions
-    from ray import tune
 
     specs = {
         run.name: {
@@ -392,29 +679,41 @@ def run_trials(pending: list[Run], settings: SweepSettings, out: Path) -> list[s
     }
     owner = not ray.is_initialized()
     temp_dir = None
-    if owner:
-        quiet = {"log_to_driver": False, "logging_level": "ERROR"}
-        try:
-            if settings.address:
-                ray.init(address=settings.address, **quiet)
-            else:
-                temp_dir = tempfile.mkdtemp(prefix="ray-sweep-", dir="/tmp")  # short: Ray's socket paths are limited
-                # a local instance talks over the loopback interface only
-                ray.init(
-                    num_cpus=settings.cpus,
-                    include_dashboard=False,
-                    _temp_dir=temp_dir,
-                    _node_ip_address="127.0.0.1",
-                    **quiet,
-                )
-        except (ConnectionError, TimeoutError, RuntimeError, ValueError, ray.exceptions.RayError) as e:
-            if temp_dir is not None:
-                shutil.rmtree(temp_dir, ignore_errors=True)
+    try:
+        if owner:
+            if not settings.address:
+                remove_stale_temp_dirs()
+                temp_dir = tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-", dir="/tmp")
+            kwargs = ray_init_kwargs(settings, temp_dir)
             where = f"--address {settings.address}" if settings.address else "local Ray"
-            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            raise SweepError(f"{where}: ray.init failed: {first}") from None
+            try:
+                with _sigterm_as_sigint(), _deadline(RAY_INIT_TIMEOUT_S) as deadline:
+                    ray.init(**kwargs)
+            except KeyboardInterrupt:
+                if deadline["expired"]:
+                    raise SweepError(
+                        f"{where} did not start within {RAY_INIT_TIMEOUT_S:g} s (too little memory, ulimit -v?)"
+                    ) from None
+                raise
+            except (ConnectionError, TimeoutError, RuntimeError, ValueError, ray.exceptions.RayError) as e:
+                first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                raise SweepError(f"{where}: ray.init failed: {first}") from None
+        with _sigterm_as_sigint():  # again: ray.init replaced the process's SIGTERM handler with its own (abort)
+            return _tune(pending, settings, out, specs)
+    finally:
+        if owner:
+            with contextlib.suppress(Exception):
+                ray.shutdown()
+        if temp_dir is not None:
+            shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+def _tune(pending: list[Run], settings: SweepSettings, out: Path, specs: dict[str, dict[str, Any]]) -> list[str]:
+    import ray.cloudpickle
+    from ray import tune
+
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers need not import this file
-    progress = _progress_callback(len(pending), specs)
+    watch = TrialWatch(len(pending))
     try:
         tuner = tune.Tuner(
             tune.with_resources(tune.with_parameters(train_trial, specs=specs), {"cpu": settings.cpus_per_trial}),
@@ -428,7 +727,8 @@ def run_trials(pending: list[Run], settings: SweepSettings, out: Path) -> list[s
                 name=f"tune-{dt.datetime.now(dt.timezone.utc):%Y%m%dT%H%M%S}",
                 storage_path=str(out / "tune"),
                 verbose=0,
-                callbacks=[progress],
+                callbacks=[_progress_callback(len(pending), specs, watch)],
+                stop=_stopper(watch),
                 failure_config=tune.FailureConfig(max_failures=0),
             ),
         )
@@ -441,10 +741,8 @@ def run_trials(pending: list[Run], settings: SweepSettings, out: Path) -> list[s
             tune_log.setLevel(level)
     finally:
         ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
-        if owner:
-            ray.shutdown()
-            if temp_dir is not None:
-                shutil.rmtree(temp_dir, ignore_errors=True)
-    if progress.done < len(pending):  # Tune stops on Ctrl-C (SIGINT) and returns: the rest did not finish
+    if watch.fatal is not None:
+        raise SweepError(watch.fatal)
+    if watch.ended < len(pending):  # Tune stops on Ctrl-C (SIGINT) and returns: the rest did not finish
         raise KeyboardInterrupt
-    return progress.failed
+    return watch.failed_runs

@@ -3,11 +3,13 @@
 status 2 with nothing overwritten.  No test here starts Ray: a guard fails the test if the sweep gets that far."""
 
 import contextlib
+import dataclasses
 import io
 import json
 import os
 import shutil
 import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -89,12 +91,19 @@ def _scale_statistics(folder: Path) -> None:
     path = folder / "model_vecnormalize.npz"
     with np.load(path) as data:
         stats = dict(data)
-    stats["var"] = stats["var"] * 4.0
+    stats["var"] = stats["var"] * 0.25  # statistics training can still write (var above the range is refused)
     np.savez(path, **stats)
 
 
+def _halve_residual_scale(cfg: dict) -> None:
+    """A consistent edit (train.py records the scale in both places; a bundle must agree with itself)."""
+    cfg["residual_scale"] = 0.25
+    if "residual_scale" in (cfg.get("hyperparams") or {}):
+        cfg["hyperparams"]["residual_scale"] = 0.25
+
+
 EDITS = {
-    "residual_scale": lambda f: _edit_config(f, lambda c: c.update(residual_scale=0.25)),
+    "residual_scale": lambda f: _edit_config(f, _halve_residual_scale),
     "vecnormalize": _scale_statistics,
 }
 
@@ -350,3 +359,241 @@ def test_trials_run_the_training_package_not_a_script(tmp_path, monkeypatch, no_
 
     assert Path(edt_lab.__file__).resolve().parents[1] == sweep_runs.SOURCE_ROOT
     assert not out.exists()  # checking the settings writes nothing
+
+
+# ------------------------------------------------- (e) issue 27: one sweep per folder, Ray under a memory limit
+MiB = 1024 * 1024
+
+
+def test_a_second_sweep_into_a_busy_folder_fails_at_once(tmp_path, no_ray):
+    import fcntl
+
+    out = tmp_path / "sweep"
+    out.mkdir()
+    fd = os.open(out / ".lock", os.O_RDWR | os.O_CREAT)  # what a running sweep holds
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        rc, _, err = run_main([*QUICK, "--out", str(out)])
+    finally:
+        os.close(fd)
+    one_line_error(rc, err, "is in use: another run")
+    assert str(out) in err and list((out / "runs").iterdir()) == []  # nothing trained, moved or written
+
+
+@pytest.mark.parametrize(
+    ("out", "message"), [("/proc/edt-sweep", "system folder '/proc'"), ("/dev/null/x", "system folder '/dev'")]
+)
+def test_an_out_in_a_system_folder_is_one_line(out, message, no_ray):
+    rc, _, err = run_main([*QUICK, "--out", out])
+    one_line_error(rc, err, message)
+
+
+def test_an_out_under_a_file_is_one_line(tmp_path, no_ray):
+    (tmp_path / "f").write_text("x")
+    rc, _, err = run_main([*QUICK, "--out", str(tmp_path / "f" / "sweep")])
+    one_line_error(rc, err, "lies under the file")
+
+
+def test_the_object_store_is_sized_to_the_machine():
+    size = sweep_runs.object_store_bytes
+    assert size(available=20_000 * MiB, address_space=None) == sweep_runs.OBJECT_STORE_BYTES  # small: little data
+    # ulimit -v 8000000 (kB): Ray's default (30 % of the memory, ~7 GB here) cannot be mapped; this can
+    assert size(available=22_000 * MiB, address_space=8_000_000 * 1024) <= 8_000_000 * 1024 // 16
+    assert size(available=1_000 * MiB, address_space=None) == 100 * MiB  # a tenth of what is available
+    with pytest.raises(sweep_runs.SweepError, match=r"too little memory for a local Ray .*ulimit -v\) of 1,000 MiB"):
+        size(available=20_000 * MiB, address_space=1_000 * MiB)
+    with pytest.raises(sweep_runs.SweepError, match="600 MiB available"):
+        size(available=600 * MiB, address_space=None)
+    assert size() >= sweep_runs.RAY_MIN_OBJECT_STORE_BYTES  # this machine
+
+
+def _settings(tmp_path, **over):
+    settings, _ = sweep.settings_from_args(sweep.build_parser().parse_args([*QUICK, "--out", str(tmp_path / "s")]))
+    return dataclasses.replace(settings, **over) if over else settings
+
+
+def test_a_local_ray_gets_the_sized_object_store_and_its_folder_is_removed(tmp_path, monkeypatch):
+    ray = pytest.importorskip("ray", reason="the sweep extra (pip install -e '.[sweep]') is not installed")
+    seen = {}
+
+    def refuse(**kwargs):
+        seen.update(kwargs)
+        assert Path(kwargs["_temp_dir"]).is_dir()
+        raise ConnectionError("raylet died")
+
+    monkeypatch.setattr(ray, "init", refuse)
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    settings = _settings(tmp_path)
+    with pytest.raises(sweep_runs.SweepError, match=r"local Ray: ray\.init failed: raylet died"):
+        sweep_runs.run_trials([sweep_runs.Run("nominal", "none", "ppo", 0)], settings, tmp_path / "s")
+    assert seen["object_store_memory"] == sweep_runs.object_store_bytes()
+    assert Path(seen["_temp_dir"]).name.startswith(f"ray-sweep-{os.getpid()}-")
+    assert not Path(seen["_temp_dir"]).exists()
+    assert "object_store_memory" not in sweep_runs.ray_init_kwargs(_settings(tmp_path, address="auto"), None)
+
+
+def test_a_ray_init_that_hangs_is_one_line_after_its_deadline(tmp_path, monkeypatch):
+    ray = pytest.importorskip("ray", reason="the sweep extra (pip install -e '.[sweep]') is not installed")
+    temp = {}
+
+    def hang(**kwargs):
+        temp["dir"] = kwargs["_temp_dir"]
+        time.sleep(30)
+
+    monkeypatch.setattr(ray, "init", hang)
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(sweep_runs, "RAY_INIT_TIMEOUT_S", 0.5)
+    settings = _settings(tmp_path)
+    t0 = time.monotonic()
+    with pytest.raises(sweep_runs.SweepError, match=r"local Ray did not start within 0.5 s"):
+        sweep_runs.run_trials([sweep_runs.Run("nominal", "none", "ppo", 0)], settings, tmp_path / "s")
+    assert time.monotonic() - t0 < 15 and not Path(temp["dir"]).exists()  # not the 30 s of the hang
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_trials_that_never_start_stop_the_sweep_in_one_line():
+    clock = FakeClock()
+    watch = sweep_runs.TrialWatch(3, stall_s=240.0, clock=clock)
+    clock.t = 200.0
+    assert watch.check() is None  # Ray may take a while to start its workers
+    clock.t = 241.0
+    reason = watch.check()
+    assert reason and "no trial ran for 241 s while 3 waited" in reason and "\n" not in reason
+
+
+def test_trials_waiting_behind_running_ones_do_not_stop_the_sweep():
+    clock = FakeClock()
+    watch = sweep_runs.TrialWatch(3, stall_s=240.0, clock=clock)
+    watch.started("a")
+    clock.t = 10_000.0  # a long training run: the others wait for its CPU
+    assert watch.check() is None
+    watch.finished("a")
+    watch.started("b")
+    clock.t = 20_000.0
+    assert watch.check() is None
+    watch.finished("b")
+    clock.t = 20_100.0
+    assert watch.check() is None
+    clock.t = 20_500.0  # the last one never started
+    assert watch.check() is not None
+
+
+def test_a_dead_worker_stops_the_sweep_but_a_failed_train_run_does_not():
+    class RayActorError(Exception):
+        pass
+
+    class RayTaskError(Exception):
+        def __init__(self, cause):
+            super().__init__(f"ray::train_trial() failed\n{cause}")
+            self.cause = cause
+
+        def as_instanceof_cause(self):
+            return self.cause
+
+    watch = sweep_runs.TrialWatch(3)
+    failed = RayTaskError(RuntimeError("train.py exited with 2: train.py: error: bad"))
+    assert sweep_runs.worker_death(failed) is None
+    watch.failed("a", sweep_runs.worker_death(failed))
+    assert watch.check() is None and watch.failed_runs == ["a"]
+    died = RayActorError("The actor died unexpectedly before finishing this task.\n\tclass_name: ...")
+    why = sweep_runs.worker_death(died)
+    assert why and why.startswith("RayActorError: The actor died unexpectedly") and "\n" not in why
+    watch.failed("b", why)
+    assert "the Ray worker of trial b died (RayActorError" in watch.check()
+    assert sweep_runs.worker_death(RayTaskError(died)).startswith("RayActorError")  # wrapped in a task error
+
+
+def test_the_temporary_ray_folders_of_killed_sweeps_are_removed(tmp_path):
+    import subprocess
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    dead = tmp_path / f"ray-sweep-{gone.pid}-abc"
+    alive = tmp_path / f"ray-sweep-{os.getpid()}-abc"
+    other = tmp_path / "ray-sweep-xyz"  # not named by this code: never touched
+    for d in (dead, alive, other):
+        (d / "session").mkdir(parents=True)
+    assert sweep_runs.remove_stale_temp_dirs(tmp_path) == [dead]
+    assert not dead.exists() and alive.is_dir() and other.is_dir()
+
+
+RAY_SCRIPT = r"""
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+from edt_lab.sweep import runs
+
+mode, out = sys.argv[1], Path(sys.argv[2])
+if mode == "die":  # the trial's process kills the Ray worker it runs under
+    cmd = [sys.executable, "-c", "import os, signal; os.kill(os.getppid(), signal.SIGKILL)"]
+else:
+    cmd = [sys.executable, "-c", "import time; print('training', flush=True); time.sleep(600)"]
+runs.train_command = lambda run, folder, settings: cmd
+settings = SimpleNamespace(address=None, cpus=1, cpus_per_trial=1, max_concurrent=None)
+try:
+    runs.run_trials([runs.Run("nominal", "none", "ppo", 0)], settings, out)
+except runs.SweepError as e:
+    print(f"sweep.py: error: {e}", file=sys.stderr)
+    sys.exit(2)
+except KeyboardInterrupt:
+    print("sweep.py: interrupted", file=sys.stderr)
+    sys.exit(130)
+"""
+
+
+def _ray_script(mode: str, out: Path, limit_kb: int = 8_000_000):
+    import subprocess
+
+    pytest.importorskip("ray", reason="the sweep extra (pip install -e '.[sweep]') is not installed")
+    return subprocess.Popen(
+        ["bash", "-c", f'ulimit -v {limit_kb} && exec "$0" -c "$1" "$2" "$3"', sys.executable, RAY_SCRIPT, mode, out],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+
+
+@pytest.mark.slow
+def test_under_ulimit_v_a_dead_worker_is_one_line_and_ray_is_cleaned_up(tmp_path):
+    """ulimit -v 8000000: the sized object store lets Ray start; a trial whose Ray worker dies stops the sweep
+    with one line (was: a silent wait); the temporary Ray folder is gone."""
+    proc = _ray_script("die", tmp_path / "s")
+    try:
+        _, err = proc.communicate(timeout=170)
+    except subprocess.TimeoutExpired:  # the old code: Ray's default object store cannot start under the limit
+        proc.kill()
+        proc.communicate()
+        pytest.fail("the sweep waited silently (no line within 170 s)")
+    assert proc.returncode == 2, err[-3000:]
+    lines = [ln for ln in err.splitlines() if ln.startswith("sweep.py:")]
+    assert len(lines) == 1 and "the Ray worker of trial nominal-none-ppo-s0 died" in lines[0], err[-3000:]
+    assert not list(Path("/tmp").glob(f"ray-sweep-{proc.pid}-*"))
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_trials_and_removes_the_ray_folder(tmp_path):
+    proc = _ray_script("sleep", tmp_path / "s")
+    log = tmp_path / "s" / "logs" / "nominal-none-ppo-s0.log"
+    deadline = time.monotonic() + 150
+    while time.monotonic() < deadline and not (log.is_file() and "training" in log.read_text()):
+        assert proc.poll() is None, proc.communicate()[1][-3000:]
+        time.sleep(0.5)
+    assert list(Path("/tmp").glob(f"ray-sweep-{proc.pid}-*"))  # Ray runs in its folder
+    proc.terminate()  # SIGTERM
+    try:
+        _, err = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        pytest.fail("SIGTERM did not stop the sweep within 120 s")
+    assert proc.returncode == 130, err[-3000:]
+    assert not list(Path("/tmp").glob(f"ray-sweep-{proc.pid}-*"))
