@@ -34,11 +34,14 @@ all ``n_envs`` environments at once and PPO collects whole rollouts, so the run
 trains the next multiple of ``n_envs`` (SAC/TD3/TQC/CrossQ: ``n_envs * train_freq``; PPO/RecurrentPPO:
 ``n_envs * n_steps``) at or above it; a note says so when that differs.
 
-**Evaluation and checkpoints.**  Every ``eval_freq`` steps the policy is evaluated
-on ``eval_episodes`` episodes and, unless ``--quiet``, one line is printed: the step
-count, the mean return (environment units) with its standard deviation, the mean
-final angle error (rad), the success rate (not terminated and within 0.02 rad at
-the end) and the training throughput (env-steps/s, evaluation time excluded).  A
+**Evaluation and checkpoints.**  Before training, the base (the residual base law alone, a zero residual; for
+``--residual none`` the zero current) is scored once on the evaluation episodes.  Every ``eval_freq`` steps the
+policy is evaluated on the same ``eval_episodes`` episodes (the evaluation env seeded again each time) and, unless
+``--quiet``, one line is printed: the step count, the mean return (environment units) with its standard
+deviation, the mean final angle error (rad), the success rate (not terminated and within 0.02 rad at the end),
+the base's three beside them and the training throughput since the start (env-steps/s, evaluation time
+excluded).  The last line of a finished run is its verdict: whether ``model.zip`` beats its base on those
+episodes (higher mean return and lower mean final error).  A
 checkpoint is written every ``checkpoint_freq`` steps.  The frequencies scale to the
 run: unless given with ``--hyperparams``, ``eval_freq`` is min(recipe's, T / 10) and
 ``checkpoint_freq`` min(recipe's, T / 2), T the steps this run trains (recipe
