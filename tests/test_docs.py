@@ -232,8 +232,9 @@ _TRACKER_WORDS = re.compile(r"\bissues? #?\d+|\(#\d+\)|\bthe issue's\b|\bsession
 
 
 def _published_texts() -> list[Path]:
-    """README.md and every text file under docs/ (pages, committed results), the build folder aside."""
-    files = [ROOT / "README.md"]
+    """README.md, every text file under docs/ (pages, committed results; the build folder aside) and the shipped
+    models' configs (models/*.json: their commands and origins are records a reader reruns)."""
+    files = [ROOT / "README.md", *sorted((ROOT / "models").glob("*.json"))]
     for path in sorted(DOCS.rglob("*")):
         if path.is_file() and "_build" not in path.parts and path.suffix in {".md", ".json", ".csv", ".txt", ".py"}:
             files.append(path)
