@@ -4,9 +4,11 @@ Every policy has SB3's ``predict(observation, state=None, episode_start=None, de
 the ``state`` it returned back into the next call (a recurrent policy's hidden state, e.g. RecurrentPPO's LSTM;
 None for the others) with ``episode_start`` true at an episode's first step, as SB3's own evaluation does.
 The metrics (:mod:`edt_lab.evaluation.metrics`) are computed step by step by one :class:`StepMetrics`, shared by the
-sequential and the batched loop, so for a deterministic policy both give the same figures bit for bit, and
-the batched loop needs no memory per step: ``evaluate_batched`` runs at most ``chunk`` episodes at a time and
-keeps the trace of the first episode only.
+sequential and the batched loop, so for a deterministic policy whose decision for an observation does not
+depend on the batch around it (the laws: numpy float64 row by row) both give the same figures bit for bit; a
+trained agent's float32 network rounds a row differently in a batch of n rows than alone, so its figures agree
+to about 1e-7 relative (docs/speed.md).  The batched loop needs no memory per step: ``evaluate_batched`` runs at
+most ``chunk`` episodes at a time and keeps the trace of the first episode only.
 """
 
 from __future__ import annotations
@@ -198,8 +200,9 @@ def evaluate_batched(
 
     Episode k runs with seed ``seed + k`` (the vector env's seeding rule), at most ``chunk`` episodes per
     rollout (and at most ``policy.max_batch`` if the policy has one, e.g. :class:`baselines.mppi.MPPIPolicy`),
-    so memory does not grow with ``episodes`` (<= :data:`MAX_EPISODES`).  For a deterministic policy
-    the figures equal the sequential ones exactly.  Returns the summary and the episodes' metrics: all of them
+    so memory does not grow with ``episodes`` (<= :data:`MAX_EPISODES`).  For a law the figures equal the
+    sequential ones exactly, for a trained agent to float32 rounding (about 1e-7 relative; module docstring).
+    Returns the summary and the episodes' metrics: all of them
     (``keep_results``) or only the first; only the first episode carries its trace.
     """
     from gymnasium.vector import AutoresetMode

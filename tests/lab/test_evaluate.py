@@ -429,3 +429,46 @@ def test_a_policy_keeps_its_colour_whatever_the_order_and_the_text_of_the_docs_h
     laws = colours(["zero", "random", "decoupling", "model-following", "mppi"])
     assert len(set(laws.values())) == 5 and laws["decoupling"] == docs["decoupling"]
     assert docs[agent] not in laws.values()  # an agent's red is no law's colour
+
+
+# --------------------------------------- issue 27: what batched and --sequential evaluation share (docs/speed.md)
+AGENT_LOOPS_RTOL = 1e-6  # docs/speed.md: trained agents' figures agree to about 1e-7 relative between the loops
+
+
+def test_a_trained_agents_batched_and_sequential_figures_agree_to_float32_rounding():
+    """The laws give identical figures (test_batched_chunks_equal_one_rollout_and_the_sequential_loop); a trained
+    agent's float32 network rounds a row differently in a batch of n rows than alone, so its two loops agree to
+    about 1e-7 relative, not bit for bit (the claim docs/speed.md makes)."""
+    from pathlib import Path
+
+    import gymnasium as gym
+
+    from edt_gym.vector_env import EDTDoublePendulumVectorEnv
+    from edt_lab.agents.bundle import env_kwargs_from_json, load_agent
+    from edt_lab.evaluation import evaluate_batched, evaluate_policy_metrics
+
+    agent = load_agent(Path(__file__).parents[2] / "models" / "residual-decoupling-saturated.zip")
+    kwargs = env_kwargs_from_json(agent.config["env_kwargs"], "config")
+    obs, _ = EDTDoublePendulumVectorEnv(64, **kwargs).reset(seed=0)
+    batch = agent.predict(obs)[0]
+    rows = np.array([agent.predict(o)[0] for o in obs])
+    np.testing.assert_allclose(batch, rows, rtol=0, atol=1e-5)  # a few float32 roundings of actions in [-1, 1]
+    batched, b_runs = evaluate_batched(kwargs, agent, 3, 90000)
+    sequential, s_runs = evaluate_policy_metrics(lambda: gym.make("EDTDoublePendulum-v0", **kwargs), agent, 3, 90000)
+    for key in ("mean_return", "mean_final_error", "mean_peak_current", "mean_current_sq_integral", "success_rate"):
+        assert batched[key] == pytest.approx(sequential[key], rel=AGENT_LOOPS_RTOL), key
+    for a, b in zip(b_runs, s_runs, strict=True):
+        assert a.ret == pytest.approx(b.ret, rel=AGENT_LOOPS_RTOL)
+        assert a.final_error == pytest.approx(b.final_error, rel=AGENT_LOOPS_RTOL)
+
+
+def test_the_docs_claim_what_the_evaluation_loops_keep():
+    """docs/speed.md said batched and --sequential evaluation are identical; five agents differed in the 9th
+    digit.  It now says identical for the laws and about 1e-7 relative for agents, at the tolerance tested here."""
+    from pathlib import Path
+
+    text = " ".join((Path(__file__).parents[2] / "docs" / "speed.md").read_text().split())
+    assert "give identical results for deterministic policies" not in text
+    assert "the laws (numpy float64, row by row the same arithmetic) give **identical** figures" in text
+    assert "trained agents agree to **about 1e-7 relative**" in text and "tested to 1e-6" in text
+    assert AGENT_LOOPS_RTOL == 1e-6
