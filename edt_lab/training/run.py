@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from baselines.registry import residual_base_mismatch
+from edt_gym.physics.validation import short_repr
 from edt_lab.agents.bundle import (
     config_path,
     env_config_of,
@@ -168,24 +169,32 @@ def resume_settings(request: TrainRequest) -> _Resumed:
     for key in ("algo", "scenario", "residual", "seed"):
         given = getattr(request, key)
         if key in request.explicit and given != cfg.get(key):
-            raise TrainError(f"--{key} {given} cannot apply to the resumed model (trained with {key} {cfg.get(key)})")
+            raise TrainError(
+                f"--{key} {short_repr(given)} cannot apply to the resumed model "
+                f"(trained with {key} {short_repr(cfg.get(key))})"
+            )
         run[key] = cfg.get(key, given)
     if not (_int(cfg.get("seed")) and cfg["seed"] >= 0):
-        raise TrainError(f"config {str(cfg_file)!r}: 'seed' must be an int >= 0, got {cfg.get('seed')!r}")
+        raise TrainError(f"config {str(cfg_file)!r}: 'seed' must be an int >= 0, got {short_repr(cfg.get('seed'))}")
     for key, flag, ok in (
         ("n_envs", "--n-envs", lambda v: _int(v) and 1 <= v <= MAX_N_ENVS),
         ("vec", "--vec", lambda v: v in VEC_KINDS),
     ):
         recorded = cfg.get(key)
         if not ok(recorded):
-            raise TrainError(f"config {str(cfg_file)!r}: {key!r} must be {HYPERPARAMS[key][0]}, got {recorded!r}")
+            raise TrainError(
+                f"config {str(cfg_file)!r}: {key!r} must be {HYPERPARAMS[key][0]}, got {short_repr(recorded)}"
+            )
         given = getattr(request, key)
         if given is not None and given != recorded:
-            raise TrainError(f"{flag} {given} cannot apply to the resumed run (trained with {key} {recorded})")
+            raise TrainError(
+                f"{flag} {given} cannot apply to the resumed run (trained with {key} {short_repr(recorded)})"
+            )
         run[key] = recorded
     if request.timesteps is None:
         raise TrainError(
-            f"--resume needs --timesteps, the steps to train beyond the checkpoint's {cfg.get('timesteps_done')}"
+            "--resume needs --timesteps, the steps to train beyond the checkpoint's "
+            f"{short_repr(cfg.get('timesteps_done'))}"
         )
     hp = dict(cfg["hyperparams"])
     validate_hyperparams(cfg["algo"], hp, f"config {str(cfg_file)!r}: hyperparameter")
@@ -193,7 +202,7 @@ def resume_settings(request: TrainRequest) -> _Resumed:
     for key, value in overrides.items():
         if key not in RESUME_OVERRIDES and value != hp.get(key):
             raise TrainError(
-                f"hyperparameter {key} cannot change on --resume (the model has {key}={hp.get(key)!r}); "
+                f"hyperparameter {key} cannot change on --resume (the model has {key}={short_repr(hp.get(key))}); "
                 f"changeable: {', '.join(sorted(RESUME_OVERRIDES))}"
             )
     hp.update(overrides)
