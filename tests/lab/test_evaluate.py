@@ -67,8 +67,18 @@ def test_env_subcommand_json_schema_and_same_seeds(tmp_path):
         "mean_supply_energy",
         "mean_final_roll_error",
         "success_rate",
+        # the IQM and bootstrap CIs (issue 27)
+        "iqm_return",
+        "mean_return_ci",
+        "iqm_return_ci",
+        "std_final_error",
+        "iqm_final_error",
+        "mean_final_error_ci",
+        "iqm_final_error_ci",
+        "bootstrap_resamples",
     }
     assert set(report["policies"]) == {"zero", "model-following"}
+    assert report["plant"] == "planar" and set(report["units"]) == keys
     for summary in report["policies"].values():
         assert set(summary) == keys
         assert summary["mean_supply_energy"] is None  # the paper's model has no supply to charge
@@ -89,7 +99,7 @@ def test_env_subcommand_json_schema_and_same_seeds(tmp_path):
         (["env", "--policy", "zero", "--episodes", "-3"], "must be in [1, 1000000]"),
         (["env", "--policy", "model-following", "--task", "stabilize"], "needs --task track"),
         (["env", "--policy", "zero", "--out", "/proc/edt-eval-cannot-write"], "cannot create directory"),
-        (["env", "--policy", "zero", "--json", "/nonexistent-dir/x.json"], "cannot write --json"),
+        (["env", "--policy", "zero", "--json", "/proc/edt-eval-missing/x.json"], "cannot create directory"),
         (["paper", "--orbits", "zero"], "expected a number"),
         (["fly"], "invalid choice"),
     ],
