@@ -7,8 +7,8 @@ run (:func:`clear_run`) only once the new one is ready to train.
 
 :func:`make_out` also takes the folder's lock (:func:`edt_lab._io.lock_folder`): a second run into the same
 folder fails at once (one line) instead of mixing its checkpoints and configs with the first run's.  The lock
-is held until :func:`release_out`, :func:`remove_created`, the next :func:`make_out` of the process (a process
-trains one run at a time) or the end of the process.
+is held until :func:`release_out`, :func:`remove_created` (a failed setup), the next :func:`make_out` of the
+process (a process trains one run at a time) or the end of the process (its lock file is then removed).
 """
 
 from __future__ import annotations
@@ -107,11 +107,10 @@ atexit.register(release_out)
 
 
 def remove_created(created: Path | None) -> None:
-    """Remove a folder this run created (a failed setup leaves nothing behind), releasing its lock first."""
+    """After a failed setup: release the run's lock (:func:`make_out`) and remove the folder it created, if any
+    (a failed setup leaves nothing behind)."""
+    release_out()
     if created is not None and created.is_dir():
-        for folder in list(_LOCKS):
-            if folder.is_relative_to(created.resolve()):
-                release_out(folder)
         shutil.rmtree(created, ignore_errors=True)
 
 

@@ -168,7 +168,7 @@ def test_the_evaluation_key_has_the_env_settings():
 @pytest.mark.parametrize(
     ("override", "message"),
     [
-        ("foo=1", "--hyperparams: unknown hyperparameter(s) ['foo'] for ppo"),
+        ("foo=1", "--hyperparams: unknown hyperparameter(s) 'foo' for ppo"),
         ("n_steps=-5", "--hyperparams: hyperparameter n_steps must be a positive int, got -5"),
         ("gamma=abc", "--hyperparams: hyperparameter gamma must be a number in (0, 1], got 'abc'"),
         ("policy_kwargs={net_arch: bogus}", "--hyperparams: "),
