@@ -52,7 +52,7 @@ MAX_JSON_INT_DIGITS = 100
 _MAX_ECHO = 60
 
 
-def _echo(text: str) -> str:
+def echo(text: str) -> str:
     """``repr(text)``, cut to :data:`_MAX_ECHO` characters (a message is one short line)."""
     return repr(text) if len(text) <= _MAX_ECHO else f"{text[:_MAX_ECHO]!r}... ({len(text):,} characters)"
 
@@ -64,7 +64,7 @@ def _int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {_echo(text)}") from None
+        raise argparse.ArgumentTypeError(f"must be an integer, got {echo(text)}") from None
     if abs(value) > MAX_INT:
         raise argparse.ArgumentTypeError(f"must be an integer of at most {MAX_INT:,} in magnitude, got {value}")
     return value
@@ -74,9 +74,9 @@ def _float(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {_echo(text)}") from None
+        raise argparse.ArgumentTypeError(f"must be a number, got {echo(text)}") from None
     if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be finite, got {_echo(text)}")
+        raise argparse.ArgumentTypeError(f"must be finite, got {echo(text)}")
     return value
 
 
@@ -174,17 +174,17 @@ def parse_key_values(items: Sequence[str], flag: str) -> dict[str, Any]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise UserError(f"{flag} takes KEY=VALUE, got {_echo(item)}")
+            raise UserError(f"{flag} takes KEY=VALUE, got {echo(item)}")
         name = key.strip()
         try:
             parsed = yaml_value(value)
         except yaml.YAMLError as e:
-            raise UserError(f"{flag} {_echo(name)}: not a YAML value: {str(e).splitlines()[0][:200]}") from None
+            raise UserError(f"{flag} {echo(name)}: not a YAML value: {str(e).splitlines()[0][:200]}") from None
         except ValueError:  # an integer beyond Python's 4300 digits
-            raise UserError(f"{flag} {_echo(name)}: an integer of more than 4300 digits") from None
+            raise UserError(f"{flag} {echo(name)}: an integer of more than 4300 digits") from None
         where = _huge_int(parsed, MAX_INT)
         if where is not None:
-            raise UserError(f"{flag} {_echo(name + where)}: an integer beyond +-{MAX_INT:,} (2**63 - 1)")
+            raise UserError(f"{flag} {echo(name + where)}: an integer beyond +-{MAX_INT:,} (2**63 - 1)")
         out[name] = parsed
     return out
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from baselines.registry import POLICIES, get_policy_spec, make_policy, policy_options
 from edt_gym.config import EnvConfig
-from edt_lab._cli import ArgumentParser, UserError, json_loads, run_command, yaml_value
+from edt_lab._cli import ArgumentParser, UserError, echo, json_loads, parse_key_values, run_command
 from edt_lab.evaluation.metrics import INTERVAL_KEYS, SUMMARY_KEYS
 from edt_lab.evaluation.paper import (
     MAX_ORBITS,
@@ -399,27 +399,26 @@ def resolve_environment(
 
 
 def parse_policy_options(items: Sequence[str], policies: Sequence[str]) -> dict[str, dict[str, Any]]:
-    """``NAME.KEY=VALUE`` items (VALUE parsed as YAML, never evaluated) -> {NAME: {KEY: value}}."""
-    import yaml
+    """``NAME.KEY=VALUE`` items (VALUE parsed as YAML, never evaluated) -> {NAME: {KEY: value}}.
 
+    The values go through :func:`edt_lab._cli.parse_key_values` (YAML, integers within +-2**63); every message
+    echoes an item cut to a short line; the option's range is the law's constructor's to check.
+    """
     out: dict[str, dict[str, Any]] = {}
     for item in items:
-        head, sep, text = item.partition("=")
+        head, sep, _ = item.partition("=")
         name, dot, key = head.rpartition(".")
         if not sep or not dot or not name or not key:
-            raise CLIError(f"--policy-option {item!r}: expected NAME.KEY=VALUE, e.g. decoupling.kp=3e-6")
+            raise CLIError(f"--policy-option {echo(item)}: expected NAME.KEY=VALUE, e.g. decoupling.kp=3e-6")
         if name not in policies:
-            raise CLIError(f"--policy-option {item!r}: policy {name!r} is not among the --policy given")
+            raise CLIError(f"--policy-option {echo(item)}: policy {echo(name)} is not among the --policy given")
         if name not in POLICIES:
-            raise CLIError(f"--policy-option {item!r}: a trained model takes no options")
+            raise CLIError(f"--policy-option {echo(item)}: a trained model takes no options")
         options = policy_options(name)
         if key not in options:
             listing = ", ".join(options) or "none"
-            raise CLIError(f"policy {name!r} has no option {key!r}; its options: {listing}")
-        try:
-            value = yaml_value(text)  # YAML 1.1 reads 1e-5 (no dot) as a string: taken as the number it is
-        except yaml.YAMLError as e:
-            raise CLIError(f"--policy-option {item!r}: value is not valid YAML ({type(e).__name__})") from None
+            raise CLIError(f"policy {name!r} has no option {echo(key)}; its options: {listing}")
+        value = parse_key_values([item], "--policy-option")[head]
         default = options[key]
         if isinstance(value, float) and value.is_integer() and type(default) is int:
             value = int(value)  # samples=1e4 for an integer option: the whole number it writes

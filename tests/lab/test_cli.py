@@ -192,7 +192,7 @@ def test_policy_options_are_yaml_values_checked_against_the_constructor(tmp_path
     marker = tmp_path / "ran"
     evil = f"decoupling.kp=!!python/object/apply:os.system ['touch {marker}']"
     assert main([*argv, "--policy-option", evil]) == 2
-    _one_line_error(capsys, "not valid YAML")
+    _one_line_error(capsys, "not a YAML value")
     assert not marker.exists()
     assert main([*argv, "--policy-option", "decoupling.kp=abc"]) == 2
     _one_line_error(capsys, "policy 'decoupling':")
@@ -411,3 +411,18 @@ def test_one_episode_has_an_iqm_but_no_interval(tmp_path, capsys):
     assert main(argv) == 0
     s = json.loads((tmp_path / "r.json").read_text())["policies"]["zero"]
     assert s["iqm_return"] == s["mean_return"] and s["iqm_return_ci"] is None and s["mean_final_error_ci"] is None
+
+
+@pytest.mark.parametrize(
+    "option",
+    [
+        "decoupling.kp=" + "9" * 5000,  # beyond Python's 4300 digits
+        "decoupling.kp=" + "9" * 30,  # beyond 2**63
+        "decoupling.kp=[" + ", ".join(["1"] * 20000) + "]",  # a huge value, echoed in full before
+        "decoupling." + "k" * 20000 + "=1",  # a huge key
+    ],
+)
+def test_policy_options_of_huge_values_or_keys_are_one_short_line(option, capsys, no_simulation):
+    code = main(["env", "--policy", "decoupling", "--policy-option", option, "--episodes", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and len(err) < 600, err[:300]
