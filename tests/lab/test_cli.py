@@ -273,16 +273,14 @@ def test_mppi_options_beyond_their_bounds_are_one_line_errors(capsys, no_simulat
         (["mppi.horizon=1e8"], "horizon must be an integer in [1, 10,000]"),
         (["mppi.iterations=1e9"], "iterations must be an integer in [1, 100]"),
         (["mppi.sigma=1e300"], "sigma must be in [1e-06, 10]"),
-        (["mppi.sigma=" + "9" * 400], "sigma must be finite"),  # an int beyond the floats: no OverflowError
+        (["mppi.sigma=" + "9" * 400], "'mppi.sigma': an integer beyond"),  # beyond 2**63: refused as it is read
         (["mppi.samples=100000", "mppi.horizon=1000"], "100,000,000 rollout rows per decision"),
     ]:
         argv = ["env", "--policy", "mppi"] + [a for o in options for a in ("--policy-option", o)]
         assert main(argv) == 2
         _one_line_error(capsys, needle)
     assert main(["env", "--policy", "decoupling", "--policy-option", "decoupling.kp=" + "9" * 400]) == 2
-    _one_line_error(
-        capsys, "policy 'decoupling': kp must be a number or a pair of numbers, got an integer of about 401 digits"
-    )
+    _one_line_error(capsys, "--policy-option 'decoupling.kp': an integer beyond")
 
 
 def _run_env(tmp_path, monkeypatch, scenario: str):
