@@ -306,6 +306,10 @@ def resolve_config(config: EnvConfig | None, kwargs: dict[str, Any], owner: str)
         TypeError: both given, or ``config`` not an ``EnvConfig`` (e.g. a positional task string).
     """
     if config is None:
+        if any(isinstance(kwargs.get(k), dict) for k in ("random_ranges", "field", "circuit")):
+            # a Gymnasium EnvSpec read back from JSON (EnvSpec.to_json writes these dataclasses as objects; Minari's
+            # recover_environment makes its env from that): the config's JSON form
+            return EnvConfig.from_json(kwargs, where=owner)
         return EnvConfig(**kwargs)
     if not isinstance(config, EnvConfig):
         raise TypeError(

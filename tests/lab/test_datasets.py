@@ -279,3 +279,16 @@ def test_without_a_reference_the_max_score_is_mppi_and_the_expert_dataset_replay
     again = datasets.replay_episode("edt_gym/Coarse-v0", 10000, episode.actions)
     assert np.array_equal(again["observations"], episode.observations)
     assert np.array_equal(again["rewards"], episode.rewards)
+
+
+@pytest.mark.parametrize("name", list(scenarios.ENV_IDS))
+def test_every_scenarios_gymnasium_spec_read_back_from_json_makes_the_scenario(name):
+    """What a dataset stores (``EnvSpec.to_json``: the field, ranges, ... as JSON objects) makes the same env again:
+    ``MinariDataset.recover_environment`` of ``saturated`` or the 3-D scenarios was a TypeError."""
+    import gymnasium as gym
+    from gymnasium.envs.registration import EnvSpec
+
+    spec = EnvSpec.from_json(gym.spec(scenarios.ENV_IDS[name]).to_json())
+    env = gym.make(spec)
+    assert env.unwrapped.config == scenarios.get(name).config
+    env.close()
