@@ -62,3 +62,41 @@ def test_video_block_writes_the_episode_it_names(tmp_path):
     assert proc.returncode == 0, proc.stderr
     video = tmp_path / "videos" / "edt-episode-0.mp4"
     assert video.is_file() and video.stat().st_size > 1000
+
+
+def _pytest_collect(*args: str) -> str:
+    """The output of `python -m pytest -q --collect-only` on this file with these arguments (a second or so)."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "--collect-only", "-p", "no:cacheprovider", *args, __file__],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc.stdout
+
+
+def test_the_readme_test_command_is_the_quick_loop_and_says_how_long():
+    """`python -m pytest -q` leaves the slow tests out (and says so), `--runslow` runs them; the README states the
+    quick loop's time and the whole-suite command with its time; .ci/run runs the slow ones after the README's
+    command, and .ci/portability runs its exact-equality tests with the slow ones."""
+    from conftest import WHOLE_SUITE
+
+    slow = "test_video_block_writes_the_episode_it_names"
+    quick = _pytest_collect()
+    assert slow not in quick and "1 deselected" in quick and f"the whole suite: {WHOLE_SUITE}" in quick, quick
+    assert slow in _pytest_collect("--runslow") and slow in _pytest_collect("-m", "slow")
+
+    section = _section((ROOT / "README.md").read_text(), "The two commands")
+    commands = re.search(r"```bash\n(.*?)```", section, re.S)
+    assert commands and "python -m pytest -q " in commands.group(1)
+    text = " ".join(section[commands.end() :].split())
+    assert re.search(r"`python -m pytest -q` is the quick loop \([^)]*about \d+ min on 2 cores", text), text
+    assert re.search(rf"`{re.escape(WHOLE_SUITE)}` \([^)]*about \d+ min", text), text
+
+    ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert ci.index("python -m pytest -q --runslow -m slow || slow_rc=$?") > ci.index("python -m pytest -q")
+    portability = (ROOT / ".ci" / "portability").read_text()
+    assert 'python -m pytest -q -p no:cacheprovider --runslow "${TESTS[@]}"' in portability
