@@ -229,9 +229,8 @@ def validate_hyperparams(algo: str, hp: dict[str, Any], where: str = "hyperparam
     allowed = allowed_hyperparams(algo)
     unknown = sorted((k for k in hp if k not in allowed), key=str)
     if unknown:
-        shown = ", ".join(short_repr(k, 40) for k in unknown[:5]) + (
-            f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
-        )
+        more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
+        shown = ", ".join(short_repr(k, 40) for k in unknown[:5]) + more
         raise TrainError(f"unknown hyperparameter(s) {shown} for {algo}; known: {', '.join(sorted(allowed))}")
     for key, value in hp.items():
         what, ok, _ = HYPERPARAMS[key]
@@ -266,11 +265,13 @@ def check_kwargs(kwargs: dict[str, Any], where: str) -> None:
             if key not in POLICY_KWARGS:
                 allowed = ", ".join(POLICY_KWARGS)
                 raise TrainError(
-                    f"{where} policy_kwargs key {short_repr(key, 40)} is not allowed; allowed: {allowed}"
+                    f"{where} policy_kwargs: policy_kwargs key {short_repr(key, 40)} is not allowed; allowed: {allowed}"
                 ) from None
             what, ok = POLICY_KWARGS[key]
             if not ok(value):
-                raise TrainError(f"{where} policy_kwargs.{key} must be {what}, got {short_repr(value)}") from None
+                raise TrainError(
+                    f"{where} policy_kwargs: policy_kwargs[{key!r}] must be {what}, got {short_repr(value)}"
+                ) from None
         raise TrainError(first_line(e)) from None  # not one key or value: bundle's own message, cut
 
 

@@ -448,7 +448,7 @@ REFUSED = [
     ),
     (["--algo", "tqc", "--hyperparams", "policy_kwargs={n_quantiles: 0}"], "n_quantiles"),
     (["--algo", "tqc", "--hyperparams", "buffer_size=100000000000"], "need ~"),
-    (["--algo", "crossq", "--hyperparams", "tau=0.01"], "unknown hyperparameter(s) ['tau'] for crossq"),
+    (["--algo", "crossq", "--hyperparams", "tau=0.01"], "unknown hyperparameter(s) 'tau' for crossq"),
     (
         ["--algo", "crossq", "--hyperparams", "policy_kwargs={n_quantiles: 5}"],
         "not an argument of crossq's CrossQPolicy",
@@ -459,7 +459,7 @@ REFUSED = [
     ),
     (
         ["--algo", "sac", "--hyperparams", "top_quantiles_to_drop_per_net=1"],
-        "unknown hyperparameter(s) ['top_quantiles_to_drop_per_net'] for sac",
+        "unknown hyperparameter(s) 'top_quantiles_to_drop_per_net' for sac",
     ),
 ]
 
@@ -491,7 +491,7 @@ RECIPES = [
     ("default: !!python/object/apply:os.system ['touch {pwned}']\n", "sac.yml' is not plain YAML"),
     ("- 1\n- 2\n", "sac.yml' must be a mapping of sections, got list"),
     ("default: 3\n", "sac.yml': section 'default' must be a mapping"),
-    ("default: {1: 2, lr: 3}\n", "unknown hyperparameter(s) [1, 'lr']"),
+    ("default: {1: 2, lr: 3}\n", "unknown hyperparameter(s) 1, 'lr'"),
     (
         "default: {policy_kwargs: {log_std_init: 1000}, residual_scale: 1, observe_base: false, normalize: false}\n",
         "log_std_init must be in [-20, 2]",

@@ -53,11 +53,11 @@ def assert_one_short_line(code: int, out: str, err: str, *needles: str) -> None:
 @pytest.mark.parametrize(
     "override, needles",
     [
-        ("policy_kwargs={net_arch: [" + ", ".join(["64"] * 20_000) + "]}", ["policy_kwargs.net_arch must be"]),
-        ("policy_kwargs={net_arch: {pi: [" + ", ".join(["8"] * 10_000) + "]}}", ["policy_kwargs.net_arch must be"]),
+        ("policy_kwargs={net_arch: [" + ", ".join(["64"] * 20_000) + "]}", ["policy_kwargs['net_arch'] must be"]),
+        ("policy_kwargs={net_arch: {pi: [" + ", ".join(["8"] * 10_000) + "]}}", ["policy_kwargs['net_arch'] must be"]),
         ("policy_kwargs={" + "k" * 1000 + ": 1}", ["policy_kwargs key", "is not allowed"]),
         ("policy_kwargs={n_critics: 1" + "0" * 4000 + "}", ["n_critics"]),
-        ("policy_kwargs={n_critics: 1" + "0" * 15 + "}", ["policy_kwargs.n_critics must be"]),
+        ("policy_kwargs={n_critics: 1" + "0" * 15 + "}", ["policy_kwargs['n_critics'] must be"]),
         ("k" * 100_000 + "=1", ["unknown hyperparameter"]),
         ("clip_range=" + "x" * 100_000, ["clip_range must be"]),
         ("policy=" + "y" * 100_000, ["policy must be"]),
