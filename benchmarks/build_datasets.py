@@ -7,8 +7,9 @@ shipped agent, random = uniform random currents), ``--episodes`` episodes on the
 complete dataset of the same settings is skipped, a partial one (an interrupted build) rebuilt, one of other
 settings refused unless ``--overwrite``; every argument, agent and the reference file are checked before the
 first episode, and an error is one line (exit status 2).  The reference scores of a scenario (its baseline law
-and its reference on the held-out episodes, or MPPI on the first ``--ref-mppi-episodes`` of them where the
-reference file does not cover it; default all 20) are computed once and kept under ``DIR/.edt-gym-ref-scores``.
+and its reference on the held-out episodes; where the reference file does not cover it, the law and the best of
+MPPI and the shipped agent on the first ``--ref-mppi-episodes`` of them, default all 20) are computed once and
+kept under ``DIR/.edt-gym-ref-scores``.
 
     python benchmarks/build_datasets.py --out RUNS/datasets [--scenarios saturated track-saturated inclined-3d] \
         [--policies expert medium random] [--episodes 100] [--references edt_lab/suite/v1-references.npz]
@@ -17,7 +18,8 @@ Expected time on the 2-core machine (shared, measured 2026-12-22 under load): pe
 medium 1-2 s (``saturated``, ``track-saturated``) and 6 s (``inclined-3d``), expert (MPPI, one decision 0.12 s,
 0.17 s on ``inclined-3d``) about 1 min (``saturated``, ``track-saturated``, 498 steps) and 3 min
 (``inclined-3d``, 995 steps); plus, once per scenario that the reference file does not cover, MPPI on its 20
-held-out episodes (batched: about 12 min on ``saturated``, 35 s an episode; ``--ref-mppi-episodes`` fewer).
+held-out episodes (batched, about 50 s an episode of ``saturated``, 25 s of ``track-saturated``, 2.5 min of
+``inclined-3d``: 15-50 min; ``--ref-mppi-episodes N`` takes the first N only, a rougher normalisation).
 So 100 episodes of random and medium on the three core scenarios take about 15 min; 100 expert episodes of
 them about 8 hours (run it in pieces: ``--policies expert --scenarios saturated``, ...).
 """
@@ -79,7 +81,7 @@ def parser() -> argparse.ArgumentParser:
         "--ref-mppi-episodes",
         type=ref_mppi,
         default=None,
-        help="where no reference covers a scenario, MPPI on its first N held-out episodes (default: all 20)",
+        help="where no reference covers a scenario, its ref scores on its first N held-out episodes (default: all 20)",
     )
     add("--models", type=Path, default=ROOT / "models", help="folder of the shipped agents (medium)")
     add("--overwrite", action="store_true", help="rebuild a dataset built with other settings")
@@ -102,10 +104,10 @@ def main(argv: list[str] | None = None) -> int:
             refs = load_references(ref_file, suite.version)
         except ValueError as e:
             p.error(f"--references: {e}")
+    if not args.models.is_dir():
+        p.error(f"--models {str(args.models)!r} is not a folder")
     agents = {}
     if "medium" in policies:
-        if not args.models.is_dir():
-            p.error(f"--models {str(args.models)!r} is not a folder")
         for s in scenarios:
             try:
                 agents[s.name] = datasets.medium_agent(s.name, args.models)
@@ -113,10 +115,10 @@ def main(argv: list[str] | None = None) -> int:
                 p.error(f"--scenarios {s.name}: {e} (leave medium out of --policies for it)")
     # every dataset's state before the first episode: one of other settings is never replaced silently
     for s in scenarios:
-        skey = datasets.score_key(s, refs.get(s.name), args.ref_mppi_episodes)
         for policy in policies:
             did = datasets.dataset_id(s.name, policy)
             try:
+                skey = datasets.score_key(s, refs.get(s.name), args.ref_mppi_episodes, args.models)
                 key = datasets.build_key(s, policy, args.episodes, agents.get(s.name) if policy == "medium" else None)
                 status = datasets.dataset_status(args.out, did, key, skey)
             except ValueError as e:
@@ -132,7 +134,9 @@ def main(argv: list[str] | None = None) -> int:
         ref = refs.get(s.name)
 
         def scores(s=s, ref=ref):
-            return datasets.cached_ref_scores(args.out, s, ref, mppi_episodes=args.ref_mppi_episodes, progress=say)
+            return datasets.cached_ref_scores(
+                args.out, s, ref, mppi_episodes=args.ref_mppi_episodes, models=args.models, progress=say
+            )
 
         for policy in policies:
             t0 = time.perf_counter()

@@ -21,8 +21,8 @@ episode's seed is in its metadata (:func:`episode_seeds`), so that stepping its 
 observations and rewards exactly (:func:`replay_episode`).  ``eval_env`` is the scenario's Gymnasium id; the
 reference scores (:func:`ref_scores`, normalised returns ``minari.get_normalized_score``) are those of the suite:
 ``ref_min_score`` the scenario's baseline law's mean return on the held-out episodes, ``ref_max_score`` the
-reference's there where the suite's reference file covers the scenario, else MPPI's there (on the first few
-of them with the law's mean added: :class:`RefScores`), written in the dataset's description.
+reference's there where the suite's reference file covers the scenario, else the best of MPPI's and the
+shipped agent's there (:class:`RefScores`), the choice written in the dataset's description.
 
 :func:`build_dataset` writes one dataset under a ``MINARI_DATASETS_PATH`` root, skips a complete one of the same
 settings (a build record, :data:`BUILD_RECORD`, beside its ``data`` folder is written last), rebuilds a partial
@@ -181,11 +181,10 @@ class RefScores:
     """A scenario's reference scores (module docstring) and where they come from.
 
     ``min_score``: the baseline law ``law``'s mean return on the held-out episodes ``seeds`` (first, last);
-    ``max_score``, by ``max_source``: "reference", the reference's mean return on the same episodes; "mppi" (no
-    reference covers the scenario), MPPI's: ``min_score`` plus MPPI's mean gain over the law on the first
-    ``mppi_episodes`` held-out episodes (on all of them: MPPI's mean return there), ``mppi_mean`` and
-    ``law_mean_mppi_episodes`` its and the law's mean returns on those episodes.  A max not above the min (the
-    law better than MPPI: no headroom to normalise) is refused.
+    ``max_score``: by ``max_source``, the suite's reference's mean return on the same episodes ("reference"), or,
+    where no reference covers the scenario, the best of MPPI's ("mppi") and the shipped agent's ("agent", the
+    medium policy, where the scenario has one) there; ``candidates`` their mean returns (and the law's).  A max not
+    above the min (no candidate beats the law: no headroom to normalise) is refused.
     """
 
     scenario: str
@@ -194,13 +193,11 @@ class RefScores:
     min_score: float
     max_score: float
     max_source: str
-    mppi_episodes: int | None = None
-    mppi_mean: float | None = None
-    law_mean_mppi_episodes: float | None = None
+    candidates: dict[str, float] | None = None
 
     def __post_init__(self) -> None:
-        if self.max_source not in ("reference", "mppi"):
-            raise ValueError(f"max_source must be reference or mppi, got {self.max_source!r}")
+        if self.max_source not in ("reference", "mppi", "agent"):
+            raise ValueError(f"max_source must be reference, mppi or agent, got {self.max_source!r}")
         for key in ("min_score", "max_score"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -208,7 +205,7 @@ class RefScores:
         if not self.max_score > self.min_score:
             raise ValueError(
                 f"{self.scenario}: ref_max_score {self.max_score:.6g} is not above ref_min_score {self.min_score:.6g} "
-                "(no headroom over the baseline law: normalised scores would divide by zero)"
+                f"(no headroom over the baseline law: normalised scores would divide by zero; {self.candidates})"
             )
 
     def sentence(self) -> str:
@@ -216,24 +213,18 @@ class RefScores:
         first, last = self.seeds
         text = (
             f"ref_min_score = {self.min_score:.10g}: the suite's baseline law of the scenario ({self.law}), its mean "
-            f"return on the suite's held-out episodes (seeds {first}-{last}). ref_max_score = {self.max_score:.10g}: "
+            f"return on the suite's held-out episodes {first}-{last}. ref_max_score = {self.max_score:.10g}: "
         )
         if self.max_source == "reference":
             return text + (
                 "the suite's reference (an oracle open-loop current sequence per episode, "
                 "edt_lab.suite.reference), its mean return on the same held-out episodes."
             )
-        n = self.mppi_episodes
-        last = first + n - 1
-        how = (
-            "its mean return there"
-            if last == self.seeds[1]
-            else f"the law's mean above plus MPPI's mean gain over the law on those {n} episodes"
-        )
+        means = ", ".join(f"{k} {v:.10g}" for k, v in (self.candidates or {}).items())
         return text + (
-            f"no reference file covered this scenario, so MPPI (registry defaults, seed 0), the better of it and "
-            f"the law: on the held-out episodes {first}-{last} its mean return {self.mppi_mean:.10g}, the law's "
-            f"{self.law_mean_mppi_episodes:.10g}; ref_max_score is {how}."
+            "no reference file covered this scenario, so the best of MPPI (registry defaults, seed 0) and the "
+            f"shipped agent (the medium policy) on the same episodes, their mean returns there ({means}); "
+            f"chosen: {self.max_source}."
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -274,9 +265,19 @@ def _check_mppi_episodes(mppi_episodes: Any, scenario: SuiteScenario) -> int:
     return int(mppi_episodes)
 
 
-def score_key(scenario: SuiteScenario, reference: ScenarioReference | None, mppi_episodes: int | None = None) -> str:
+def _candidate_agent(scenario: SuiteScenario, models: str | Path) -> Path | None:
+    return medium_agent(scenario.name, models) if scenario.name in MEDIUM_AGENTS else None
+
+
+def score_key(
+    scenario: SuiteScenario,
+    reference: ScenarioReference | None,
+    mppi_episodes: int | None = None,
+    models: str | Path = "models",
+) -> str:
     """Digest of everything :func:`ref_scores` depends on (no episode is run)."""
     n = None if reference is not None else _check_mppi_episodes(mppi_episodes, scenario)
+    agent = None if reference is not None else _candidate_agent(scenario, models)
     return _digest(
         {
             "scenario": scenario.name,
@@ -285,6 +286,7 @@ def score_key(scenario: SuiteScenario, reference: ScenarioReference | None, mppi
             "seeds": [scenario.first_seed, scenario.episodes],
             "reference": _reference_digest(reference),
             "mppi": None if n is None else {"episodes": n, "defaults": _mppi_defaults()},
+            "agent": None if agent is None else _sha256(agent),
             "versions": _versions(),
         }
     )
@@ -304,21 +306,24 @@ def ref_scores(
     reference: ScenarioReference | None,
     *,
     mppi_episodes: int | None = None,
+    models: str | Path = "models",
     progress: Callable[[str], None] | None = None,
 ) -> RefScores:
-    """The reference scores of ``scenario`` (module docstring): the baseline law on its held-out episodes, and the
-    reference there (``reference``: the suite's reference of the scenario, its law returns checked against a fresh
-    run of the law), else MPPI on the first ``mppi_episodes`` of them (1-20, None: all; ~25 s per episode of
-    ``coarse``, 0.5-3 min of the others on the 2-core machine)."""
+    """The reference scores of ``scenario`` (:class:`RefScores`): the baseline law on its held-out episodes and
+    ``reference`` there (the suite's reference of the scenario, its law returns checked against a fresh run of
+    the law); without one, the law, MPPI and the shipped agent of ``models`` on the first ``mppi_episodes`` of
+    them (1-20, None: all; MPPI ~25 s an episode of ``coarse``, 0.5-3 min of the others on the 2-core machine)."""
     from baselines.registry import make_policy
 
     say = progress or (lambda text: None)
     if reference is not None and reference.name != scenario.name:
         raise ValueError(f"the reference of {reference.name!r} is not scenario {scenario.name!r}'s")
-    n = None if reference is not None else _check_mppi_episodes(mppi_episodes, scenario)
-    say(f"{scenario.name}: {scenario.baseline} (baseline) on the held-out episodes")
-    law = _returns(scenario, make_policy(scenario.baseline, scenario.config), scenario.episodes)
-    seeds = (scenario.first_seed, scenario.first_seed + scenario.episodes - 1)
+    n = scenario.episodes if reference is not None else _check_mppi_episodes(mppi_episodes, scenario)
+    agent = None if reference is not None else _candidate_agent(scenario, models)
+    say(f"{scenario.name}: {scenario.baseline} (baseline) on {n} held-out episodes")
+    law = _returns(scenario, make_policy(scenario.baseline, scenario.config), n)
+    seeds = (scenario.first_seed, scenario.first_seed + n - 1)
+    low = float(np.mean(law))
     if reference is not None:
         idx = reference.index(scenario.seeds)
         if not np.allclose(reference.law_returns[idx], law, rtol=1e-9, atol=1e-9):
@@ -327,13 +332,17 @@ def ref_scores(
                 "held-out episodes (a stale reference file, or another suite)"
             )
         best = float(np.mean(reference.returns[idx]))
-        return RefScores(scenario.name, scenario.baseline, seeds, float(np.mean(law)), best, "reference")
-    say(f"{scenario.name}: MPPI on the first {n} held-out episodes")
-    mppi = float(np.mean(_returns(scenario, make_policy("mppi", scenario.config, seed=0), n)))
-    law_n = float(np.mean(law[:n]))
-    low = float(np.mean(law))
-    high = mppi if n == scenario.episodes else low + (mppi - law_n)
-    return RefScores(scenario.name, scenario.baseline, seeds, low, high, "mppi", n, mppi, law_n)
+        return RefScores(scenario.name, scenario.baseline, seeds, low, best, "reference")
+    candidates = {"law": low}
+    if agent is not None:
+        from edt_lab.agents.bundle import load_agent
+
+        say(f"{scenario.name}: the shipped agent {agent.name} on {n} held-out episodes")
+        candidates["agent"] = float(np.mean(_returns(scenario, load_agent(agent), n)))
+    say(f"{scenario.name}: MPPI on {n} held-out episodes")
+    candidates["mppi"] = float(np.mean(_returns(scenario, make_policy("mppi", scenario.config, seed=0), n)))
+    source = max(("mppi", "agent"), key=lambda k: candidates.get(k, -math.inf))
+    return RefScores(scenario.name, scenario.baseline, seeds, low, candidates[source], source, candidates)
 
 
 #: The folder of a root's cached reference scores (hidden: Minari lists no dataset there).
@@ -346,12 +355,14 @@ def cached_ref_scores(
     reference: ScenarioReference | None,
     *,
     mppi_episodes: int | None = None,
+    models: str | Path = "models",
     progress: Callable[[str], None] | None = None,
 ) -> RefScores:
     """:func:`ref_scores`, kept in ``root/.edt-gym-ref-scores/<scenario>-<score_key>.json`` (data) so that the
-    datasets of one scenario, and a resumed build, run the law and MPPI once; a file that cannot be read is
-    recomputed."""
-    path = Path(root) / REF_SCORES_DIR / f"{scenario.name}-{score_key(scenario, reference, mppi_episodes)}.json"
+    datasets of one scenario, and a resumed build, run the law, MPPI and the agent once; a file that cannot be
+    read is recomputed."""
+    key = score_key(scenario, reference, mppi_episodes, models)
+    path = Path(root) / REF_SCORES_DIR / f"{scenario.name}-{key}.json"
     if path.is_file() and path.stat().st_size < 2**16:
         try:
             scores = RefScores.from_json(json.loads(path.read_text()), str(path))
@@ -359,7 +370,7 @@ def cached_ref_scores(
                 return scores
         except (OSError, ValueError, RecursionError):
             pass
-    scores = ref_scores(scenario, reference, mppi_episodes=mppi_episodes, progress=progress)
+    scores = ref_scores(scenario, reference, mppi_episodes=mppi_episodes, models=models, progress=progress)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(scores.to_json(), indent=2) + "\n")
@@ -557,7 +568,7 @@ def build_dataset(
     root = Path(root)
     agent_path = medium_agent(scenario.name, models) if policy == "medium" else None
     key = build_key(scenario, policy, episodes, agent_path)
-    skey = score_key(scenario, reference, mppi_episodes)
+    skey = score_key(scenario, reference, mppi_episodes, models)
     status = dataset_status(root, did, key, skey)
     if status == "complete":
         say(f"{did}: complete, skipped")

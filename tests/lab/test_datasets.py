@@ -103,7 +103,7 @@ def test_the_reference_scores_are_the_law_and_the_reference_on_the_held_out_epis
     with pytest.raises(ValueError, match="stale reference file"):
         datasets.ref_scores(scenario, stale)
     with pytest.raises(ValueError, match="no headroom"):
-        datasets.RefScores("coarse", "decoupling", (90000, 90019), -10.0, -10.0, "mppi", 20, -10.0, -10.0)
+        datasets.RefScores("coarse", "decoupling", (90000, 90019), -10.0, -10.0, "mppi", {"law": -10.0, "mppi": -10.0})
     with pytest.raises(ValueError, match=r"mppi_episodes must be a whole number in 1\.\.2"):
         datasets.ref_scores(scenario, None, mppi_episodes=3)
 
@@ -262,19 +262,21 @@ def test_the_builder_refuses_bad_input_in_one_line_as_a_user_runs_it(tmp_path):
     assert run.stderr.count("\n") == 1 and "--episodes" in run.stderr and "Traceback" not in run.stderr
 
 
-@pytest.mark.slow  # MPPI on one held-out and one dataset episode of coarse: ~1 min
-def test_without_a_reference_the_max_score_is_mppi_and_the_expert_dataset_replays_exactly(toy, tmp_path, monkeypatch):
-    scenario, _ = toy
-    scores = datasets.ref_scores(scenario, None, mppi_episodes=1)
-    gain = scores.mppi_mean - scores.law_mean_mppi_episodes  # on the first held-out episode
-    assert scores.max_source == "mppi" and scores.mppi_episodes == 1 and gain > 0
-    assert scores.max_score == scores.min_score + gain  # the law's mean on both episodes plus MPPI's gain
-    assert datasets.build_dataset(scenario, "expert", 1, tmp_path, scores, mppi_episodes=1) == "built"
+@pytest.mark.slow  # MPPI on two held-out and one dataset episode of coarse: ~1-2 min
+def test_without_a_reference_the_max_score_is_the_best_of_mppi_and_the_agent_and_the_expert_replays_exactly(
+    toy, tmp_path, monkeypatch
+):
+    scenario, reference = toy
+    scores = datasets.ref_scores(scenario, None, models=ROOT / "models")
+    assert scores.min_score == pytest.approx(float(np.mean(reference.law_returns)), rel=1e-12)  # the law, 2 episodes
+    assert set(scores.candidates) == {"law", "mppi", "agent"} and scores.candidates["law"] == scores.min_score
+    assert scores.max_source == max(("mppi", "agent"), key=scores.candidates.get)
+    assert scores.max_score == scores.candidates[scores.max_source] > scores.min_score
+    assert datasets.build_dataset(scenario, "expert", 1, tmp_path, scores) == "built"
     ds = _load(tmp_path, "edt-gym/coarse/expert-v0", monkeypatch)
-    assert (
-        "MPPI" in ds.storage.metadata["algorithm_name"]
-        and "no reference file covered" in ds.storage.metadata["description"]
-    )
+    meta = ds.storage.metadata
+    assert "MPPI" in meta["algorithm_name"] and "no reference file covered" in meta["description"]
+    assert f"chosen: {scores.max_source}" in meta["description"]
     (episode,) = list(ds.iterate_episodes())
     again = datasets.replay_episode("edt_gym/Coarse-v0", 10000, episode.actions)
     assert np.array_equal(again["observations"], episode.observations)
