@@ -41,7 +41,7 @@ import os
 import shutil
 import warnings
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -249,8 +249,10 @@ def _reference_digest(reference: ScenarioReference | None) -> str | None:
     if reference is None:
         return None
     h = hashlib.sha256()
-    for key in ("seeds", "actions", "returns", "law_returns"):
-        h.update(np.ascontiguousarray(getattr(reference, key)).tobytes())
+    for f in fields(reference):  # every array of the reference (its episodes, actions and returns)
+        value = getattr(reference, f.name)
+        if isinstance(value, np.ndarray):
+            h.update(f.name.encode() + np.ascontiguousarray(value).tobytes())
     return h.hexdigest()[:16]
 
 

@@ -39,7 +39,17 @@ def _fake_reference(scenario: SuiteScenario, gain: float = 1.0) -> ScenarioRefer
         [policy_actions(scenario.config, int(s), make_policy(scenario.baseline, scenario.config)) for s in seeds]
     )
     law = replay_returns(scenario.config, seeds, actions)
-    return ScenarioReference(scenario.name, seeds, actions, law + gain, law)
+    return _reference(scenario.name, seeds, actions, law + gain, law)
+
+
+def _reference(name, seeds, actions, returns, law_returns) -> ScenarioReference:
+    """A ScenarioReference by keyword (with MPPI's returns not run, nan, where the class records them)."""
+    extra = (
+        {"mppi_returns": np.full(len(seeds), np.nan)}
+        if "mppi_returns" in ScenarioReference.__dataclass_fields__
+        else {}
+    )
+    return ScenarioReference(name=name, seeds=seeds, actions=actions, returns=returns, law_returns=law_returns, **extra)
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +107,7 @@ def test_the_reference_scores_are_the_law_and_the_reference_on_the_held_out_epis
     assert scores.max_score == pytest.approx(float(np.mean(law)) + 1.0, rel=1e-12)
     assert scores.max_source == "reference" and scores.law == scenario.baseline == "constrained-decoupling"
     assert scores.seeds == (HELD_OUT_SEED, HELD_OUT_SEED + 1)
-    stale = ScenarioReference(
+    stale = _reference(
         reference.name, reference.seeds, reference.actions, reference.returns + 1, reference.law_returns + 0.5
     )
     with pytest.raises(ValueError, match="stale reference file"):
