@@ -149,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
             np.stack([r["actions"] for r in rows]),
             np.array([float(r["ret"]) for r in rows]),
             np.array([float(r["law_ret"]) for r in rows]),
+            np.array([float(r["mppi_ret"]) for r in rows]),
         )
         save_references(out, suite.version, done)
         print(f"wrote {out} ({', '.join(done)})", file=sys.stderr, flush=True)

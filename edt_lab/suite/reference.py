@@ -10,7 +10,8 @@ open-loop sequence's return.
 A reference file is data (``numpy.load(..., allow_pickle=False)``, never code): for each scenario ``NAME``
 of its ``scenarios`` array, ``NAME.seeds`` (E,) int64, ``NAME.actions`` (E, T, 2) float64 (the normalised
 currents of each of the episode's T steps), ``NAME.returns`` (E,) the reference's returns and
-``NAME.law_returns`` (E,) the baseline law's, both float64; ``suite`` the suite version.  :func:`load_references`
+``NAME.law_returns`` (E,) the baseline law's and ``NAME.mppi_returns`` (E,) MPPI's (planned around the paper's
+law; nan where it was not run), all float64; ``suite`` the suite version.  :func:`load_references`
 checks every array (names, shapes, dtypes, finite values, actions in [-1, 1], the reference above the law on
 every episode) and :func:`replay_returns` steps the actions through the environment again.
 """
@@ -28,7 +29,7 @@ __all__ = ["ScenarioReference", "load_references", "policy_actions", "replay_ret
 
 #: The largest reference file read (bytes): a suite of 20 scenarios x 100 episodes x 1000 steps is ~32 MB.
 MAX_REFERENCE_BYTES = 64 * 2**20
-_ARRAYS = ("seeds", "actions", "returns", "law_returns")  # per scenario, in ScenarioReference's order
+_ARRAYS = ("seeds", "actions", "returns", "law_returns", "mppi_returns")  # per scenario, ScenarioReference's order
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,7 @@ class ScenarioReference:
     actions: np.ndarray
     returns: np.ndarray
     law_returns: np.ndarray
+    mppi_returns: np.ndarray
 
     def __post_init__(self) -> None:
         where = f"reference of {self.name!r}"
@@ -54,6 +56,11 @@ class ScenarioReference:
             a = getattr(self, key)
             if a.dtype != np.float64 or a.shape != (e,) or not np.all(np.isfinite(a)):
                 raise ValueError(f"{where}: {key} must be (E,) finite float64")
+        m = self.mppi_returns
+        if m.dtype != np.float64 or m.shape != (e,) or np.any(np.isinf(m)):
+            raise ValueError(f"{where}: mppi_returns must be (E,) float64, finite or nan (not run)")
+        if np.any(self.returns < np.where(np.isnan(m), -np.inf, m)):
+            raise ValueError(f"{where}: the reference must be at least MPPI's return on every episode")
         if not np.all(self.returns > self.law_returns):
             k = int(np.argmin(self.returns - self.law_returns))
             raise ValueError(
@@ -100,14 +107,14 @@ def load_references(path: str | Path, suite_version: int) -> dict[str, ScenarioR
         raise ValueError(f"{path.name}: made for suite v{arrays['suite']}, not v{suite_version}: versions never mix")
     names = [str(n) for n in arrays["scenarios"].ravel()]
     expected = {"suite", "scenarios"} | {
-        f"{n}.{k}" for n in names for k in ("seeds", "actions", "returns", "law_returns")
+        f"{n}.{k}" for n in names for k in _ARRAYS
     }
     if set(arrays) != expected:
         raise ValueError(f"{path.name}: unexpected or missing arrays {sorted(set(arrays) ^ expected)[:4]}")
     out = {}
     for n in names:
         try:
-            out[n] = ScenarioReference(n, *(arrays[f"{n}.{k}"] for k in ("seeds", "actions", "returns", "law_returns")))
+            out[n] = ScenarioReference(n, *(arrays[f"{n}.{k}"] for k in _ARRAYS))
         except ValueError as e:
             raise ValueError(f"{path.name}: {e}") from None
     return out

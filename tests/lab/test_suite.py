@@ -95,9 +95,8 @@ def _toy_reference(scenario: SuiteScenario) -> ScenarioReference:
         [optimise_episode(scenario.config, int(s), a, iterations=2).actions for s, a in zip(seeds, starts, strict=True)]
     )
     actions = best.astype(np.float32).astype(np.float64)  # what the environment receives from a policy
-    return ScenarioReference(
-        scenario.name, seeds, actions, replay_returns(scenario.config, seeds, actions), law_returns
-    )
+    returns = replay_returns(scenario.config, seeds, actions)
+    return ScenarioReference(scenario.name, seeds, actions, returns, law_returns, np.full(len(seeds), np.nan))
 
 
 @pytest.fixture(scope="module")
@@ -138,6 +137,9 @@ def test_a_tampered_reference_file_is_refused(toy, tmp_path):
     np.savez(tmp_path / "below.npz", **bad)
     with pytest.raises(ValueError, match="beat the baseline law"):
         load_references(tmp_path / "below.npz", 1)
+    np.savez(tmp_path / "mppi.npz", **dict(arrays, **{"coarse.mppi_returns": arrays["coarse.returns"] + 1.0}))
+    with pytest.raises(ValueError, match="at least MPPI"):
+        load_references(tmp_path / "mppi.npz", 1)
     np.savez(tmp_path / "obj.npz", **dict(arrays, **{"coarse.seeds": np.array([object()], dtype=object)}))
     with pytest.raises(ValueError, match="not a readable reference file"):
         load_references(tmp_path / "obj.npz", 1)  # an object array would need pickle: refused, nothing runs
@@ -175,7 +177,12 @@ def test_a_stale_reference_file_is_refused(toy):
         1, "toy", tuple(SuiteScenario(s.name, s.env_id, s.tier, s.baseline, 90000, 2) for s in suite.scenarios)
     )
     refs["coarse"] = ScenarioReference(
-        "coarse", refs["coarse"].seeds, refs["coarse"].actions, refs["coarse"].returns, refs["coarse"].law_returns - 1.0
+        "coarse",
+        refs["coarse"].seeds,
+        refs["coarse"].actions,
+        refs["coarse"].returns,
+        refs["coarse"].law_returns - 1.0,
+        refs["coarse"].mppi_returns,
     )
     with pytest.raises(ValueError, match="stale reference file"):
         run_benchmark(other, parse_methods(["baseline"]), refs)
@@ -204,3 +211,26 @@ def test_the_docs_table_of_baselines_is_generated_from_the_record():
     start = page.index("<!-- suite-baselines:")
     block = page[page.index("\n", start) + 1 : page.index("<!-- /suite-baselines -->")].strip()
     assert block == baselines_table(load_suite(), record)
+
+
+@pytest.mark.slow  # the baseline law on every covered scenario's 20 episodes, two replays each: ~1 min
+def test_the_shipped_reference_file_holds_for_every_scenario_it_covers():
+    """Its episodes are the suite's; the reference beats the baseline law and MPPI on each (checked on load); its
+    law returns are the law's own on those episodes; its actions replayed give its returns exactly."""
+    from edt_lab.evaluation.rollout import evaluate_batched
+    from edt_lab.suite.cli import default_references
+
+    suite = load_suite()
+    path = default_references(suite.version)
+    assert path is not None, "edt_lab/suite/v1-references.npz is not shipped"
+    refs = load_references(path, suite.version)
+    assert refs and set(refs) <= set(suite.names)
+    for name, ref in refs.items():
+        scenario = suite.get(name)
+        assert list(ref.seeds) == list(scenario.seeds), name
+        assert np.all(np.isfinite(ref.mppi_returns)) and np.all(ref.returns >= ref.mppi_returns), name
+        _, results = evaluate_batched(
+            {"config": scenario.config}, make_policy(scenario.baseline, scenario.config), 20, scenario.first_seed
+        )
+        np.testing.assert_allclose([r.ret for r in results], ref.law_returns, rtol=1e-9)
+        np.testing.assert_array_equal(replay_returns(scenario.config, ref.seeds[:2], ref.actions[:2]), ref.returns[:2])
