@@ -336,7 +336,8 @@ BAD_ARGS = [
     (["--torch-threads", "-3"], "--torch-threads must be in [1, 256]"),
     (["--timesteps", "0"], "--timesteps must be positive"),
     (["--n-envs", "0"], "--n-envs must be in [1, 4096]"),
-    (["--resume", "x.zip"], "--trust-checkpoint"),
+    (["--resume", "x.zip"], "does not exist"),  # said "add --trust-checkpoint" for a file that is not there
+    (["--resume", str(ROOT / "train.py")], "--trust-checkpoint"),  # an existing file: trusted or not
     (["--resume", "x.zip", "--trust-checkpoint"], "does not exist"),
     (["--out", str(ROOT / "pyproject.toml")], "is a file"),
 ]
