@@ -81,7 +81,9 @@ In its own folder, the evaluations continue ``eval/evaluations.npz`` and
 only) at most 1e3, ``target_entropy`` at most 2 log 2, noise scales at most 10, ``train_freq`` <= 1e5,
 ``gradient_steps`` and ``n_epochs`` <= 1000, ``eval_episodes`` <= 1e4, ``policy_kwargs.log_std_init``
 in [-20, 2], ``--timesteps`` <= 1e12, ``--n-envs`` <= 4096, ``--torch-threads`` <= 256;
-the replay or rollout buffer and the networks must fit in half of this machine's memory; off-policy
+every integer at most 1e12 (:data:`~edt_lab.training.recipe.MAX_INT`); the networks at most the parameters
+``edt-eval`` loads (:data:`edt_lab.agents.bundle.MAX_PARAMETERS`, counted before anything is built); the replay
+or rollout buffer and the networks must fit in half of this machine's memory; off-policy
 ``batch_size`` and ``warmup_steps`` at most ``buffer_size``; PPO and RecurrentPPO need ``batch_size`` > 1 and
 ``n_steps * n_envs`` > 1 (advantage normalisation); TQC's ``top_quantiles_to_drop_per_net`` below
 ``policy_kwargs.n_quantiles``; ``policy_kwargs`` keys must be arguments of the
