@@ -304,3 +304,17 @@ def test_every_scenarios_gymnasium_spec_read_back_from_json_makes_the_scenario(n
     env = gym.make(spec)
     assert env.unwrapped.config == scenarios.get(name).config
     env.close()
+
+
+def test_where_the_shipped_reference_file_covers_a_scenario_its_mean_is_the_max_score():
+    from edt_lab.suite.reference import load_references
+
+    path = ROOT / "edt_lab" / "suite" / "v1-references.npz"
+    refs = load_references(path, 1) if path.is_file() else {}
+    if "coarse" not in refs:
+        pytest.skip("the shipped reference file does not cover coarse")
+    scenario = load_suite().get("coarse")
+    scores = datasets.ref_scores(scenario, refs["coarse"])
+    assert scores.max_source == "reference" and scores.seeds == (90000, 90019)
+    assert scores.min_score == pytest.approx(float(np.mean(refs["coarse"].law_returns)), rel=1e-9)
+    assert scores.max_score == float(np.mean(refs["coarse"].returns))
