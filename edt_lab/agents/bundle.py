@@ -364,9 +364,9 @@ def save_bundle(model: Any, folder: Path, stem: str, config: dict[str, Any], **e
 
 # ------------------------------------------------------------ reading bundles
 _CONFIG_SCHEMA: dict[str, tuple[str, Any]] = {
-    "algo": (f"one of {', '.join(POLICY_CLASSES)}", lambda v: v in POLICY_CLASSES),
+    "algo": (f"one of {', '.join(POLICY_CLASSES)}", lambda v: isinstance(v, str) and v in POLICY_CLASSES),
     "scenario": ("a string", lambda v: isinstance(v, str)),
-    "residual": (f"one of {', '.join(RESIDUAL_BASES)}", lambda v: v in RESIDUAL_BASES),
+    "residual": (f"one of {', '.join(RESIDUAL_BASES)}", lambda v: isinstance(v, str) and v in RESIDUAL_BASES),
     "residual_scale": ("a positive number", lambda v: _is_real(v) and v > 0),
     "observe_base": ("a bool", lambda v: isinstance(v, bool)),
     "env_kwargs": ("a mapping", lambda v: isinstance(v, dict)),
@@ -395,7 +395,7 @@ def read_config(cfg_file: str | Path) -> dict[str, Any]:
         if key not in config:
             raise ValueError(f"config {str(cfg_file)!r} lacks the key {key!r}")
         if not ok(config[key]):
-            raise ValueError(f"config {str(cfg_file)!r}: {key!r} must be {what}, got {config[key]!r}")
+            raise ValueError(f"config {str(cfg_file)!r}: {key!r} must be {what}, got {_short(config[key])}")
     env = config["env_kwargs"]
     if env.get("task") not in ("stabilize", "track"):
         raise ValueError(f"config {str(cfg_file)!r}: 'env_kwargs.task' must be 'stabilize' or 'track'")

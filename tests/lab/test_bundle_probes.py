@@ -312,3 +312,23 @@ def test_ship_refuses_a_destination_symlinked_out_of_its_folder(tmp_path):
     with pytest.raises(ValueError, match=r"outside its folder .* \(a symlink\?\)"):
         ship_model(RESIDUAL.with_suffix(".zip"), tmp_path / "models" / "x.zip", overwrite=True)
     assert not outside.exists()
+
+
+@pytest.mark.parametrize("key", ["algo", "residual"])
+def test_a_config_field_of_a_huge_wrong_value_is_refused_in_one_short_line(tmp_path, key):
+    """read_config's type errors echo the value cut short (a 100 kB 'algo' used to come back whole; a list was a
+    TypeError traceback: unhashable)."""
+    import json
+    import shutil
+
+    from edt_lab.agents.bundle import load_agent
+
+    src = Path(__file__).parents[2] / "models"
+    for name in ("residual-decoupling-saturated.zip", "residual-decoupling-saturated_vecnormalize.npz"):
+        shutil.copy(src / name, tmp_path / name)
+    cfg = json.loads((src / "residual-decoupling-saturated.json").read_text())
+    cfg[key] = ["x" * 100] * 1000
+    (tmp_path / "residual-decoupling-saturated.json").write_text(json.dumps(cfg))
+    with pytest.raises(ValueError) as e:
+        load_agent(tmp_path / "residual-decoupling-saturated.zip")
+    assert f"'{key}'" in str(e.value) and len(str(e.value)) < 400 and "\n" not in str(e.value)
