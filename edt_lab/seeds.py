@@ -4,6 +4,7 @@
 training                               ``seed + rank`` per training environment (sweeps: seeds 0 .. N-1)
 model selection (validation)           :data:`VALIDATION_EPISODES` episodes from :data:`VALIDATION_SEED`
 planner distillation (distill.py)      from :data:`DISTILL_SEED` + s x :data:`DISTILL_SEED_BLOCK` (seed s)
+offline-RL datasets                    from :data:`DATASET_SEED` (episode k: ``DATASET_SEED + k``)
 held-out results (edt-eval, sweeps)    from :data:`HELD_OUT_SEED`, below :data:`EVAL_SEED_OFFSET`
 train.py's evaluation callback         ``seed +`` :data:`EVAL_SEED_OFFSET` on
 =====================================  ==========================================================================
@@ -15,6 +16,7 @@ of the benchmark scripts that report on these seeds are in ``benchmarks/_cli.py`
 from __future__ import annotations
 
 __all__ = [
+    "DATASET_SEED",
     "DISTILL_SEED",
     "DISTILL_SEED_BLOCK",
     "EVAL_SEED_OFFSET",
@@ -24,6 +26,7 @@ __all__ = [
     "is_held_out",
 ]
 
+DATASET_SEED = 10_000  # first episode seed of the offline-RL datasets (training-range seeds)
 DISTILL_SEED = 20_000  # first episode seed of the distillation's labelling rounds (training episodes)
 DISTILL_SEED_BLOCK = 10_000  # distillation episode seeds per training seed
 VALIDATION_SEED = 50_000  # first model-selection (validation) episode seed

@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from edt_lab.seeds import DISTILL_SEED, HELD_OUT_SEED, VALIDATION_SEED
+from edt_lab.seeds import DATASET_SEED, DISTILL_SEED, HELD_OUT_SEED, VALIDATION_SEED
 from edt_lab.suite import SuiteScenario
 from edt_lab.suite.reference import ScenarioReference
 
@@ -82,8 +82,6 @@ NAMESPACE = "edt-gym"
 DATASET_VERSION = 0
 #: The policies a dataset is recorded with (module docstring).
 POLICIES = ("expert", "medium", "random")
-#: Seed of a dataset's first episode; episode k runs on ``DATASET_SEED + k``.
-DATASET_SEED = 10_000
 #: Most episodes of one dataset: its seeds stay below the distillation's (:data:`edt_lab.seeds.DISTILL_SEED`).
 MAX_EPISODES = 1_000
 #: Most held-out episodes MPPI flies for ``ref_max_score`` where no reference covers a scenario (the suite's 20).
