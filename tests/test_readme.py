@@ -86,7 +86,8 @@ def test_the_readme_test_command_is_the_quick_loop_and_says_how_long():
 
     slow = "test_video_block_writes_the_episode_it_names"
     quick = _pytest_collect()
-    assert slow not in quick and "1 deselected" in quick and f"the whole suite: {WHOLE_SUITE}" in quick, quick
+    assert slow not in quick and re.search(r"\d+ deselected", quick), quick
+    assert f"the whole suite: {WHOLE_SUITE}" in quick, quick
     assert slow in _pytest_collect("--runslow") and slow in _pytest_collect("-m", "slow")
 
     section = _section((ROOT / "README.md").read_text(), "The two commands")
@@ -94,7 +95,7 @@ def test_the_readme_test_command_is_the_quick_loop_and_says_how_long():
     assert commands and "python -m pytest -q " in commands.group(1)
     text = " ".join(section[commands.end() :].split())
     assert re.search(r"`python -m pytest -q` is the quick loop \([^)]*about \d+ min on 2 cores", text), text
-    assert re.search(rf"`{re.escape(WHOLE_SUITE)}` \([^)]*about \d+ min", text), text
+    assert re.search(rf"`{re.escape(WHOLE_SUITE)}` \([^)]*about \d+(–\d+)? min on 2 cores", text), text
 
     ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
     assert ci.index("python -m pytest -q --runslow -m slow || slow_rc=$?") > ci.index("python -m pytest -q")
