@@ -186,10 +186,17 @@ def test_pole_phase_is_drawn_per_episode_and_seeded():
 
 
 def test_bad_field_and_circuit_arguments():
+    """Objects, or their JSON form (a Gymnasium EnvSpec read back from JSON: EnvSpec.to_json writes the dataclasses
+    as objects), checked key by key; anything else is refused naming the argument."""
     with pytest.raises(TypeError, match="field"):
         gym.make(ENV_ID, field="tilted")
     with pytest.raises(TypeError, match="circuit"):
-        gym.make(ENV_ID, circuit={"max_power": 5000.0})
+        gym.make(ENV_ID, circuit="5 kW")
+    assert gym.make(ENV_ID, circuit={"max_power": 5000.0}).unwrapped.config.circuit == Circuit(max_power=5000.0)
+    with pytest.raises(ValueError, match=r"circuit\.bogus"):
+        gym.make(ENV_ID, circuit={"bogus": 1.0})
+    with pytest.raises(ValueError, match=r"circuit\.max_power"):
+        gym.make(ENV_ID, circuit={"max_power": "5 kW"})
     with pytest.raises(TypeError, match="random_pole_phase"):
         gym.make(ENV_ID, random_pole_phase=1)
 
