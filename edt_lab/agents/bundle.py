@@ -884,7 +884,8 @@ def load_obs_normalizer(
             raise ValueError(
                 f"{where}: {key!r} must be VecNormalize's {default:g} (what training writes), got {value:g}"
             )
-    if not count >= 1:
+    untouched = count == _PRIOR_SQUARES and np.all(mean == 0.0) and np.all(var == 1.0)  # saved before any step
+    if not (count >= 1 or untouched):
         raise ValueError(f"{where}: 'count' must be >= 1 (the observations behind the statistics), got {count:g}")
     if max_count is not None and count > max_count:
         raise ValueError(

@@ -205,7 +205,7 @@ def test_residual_run_starts_at_the_base_law(algo, tmp_path):
             residual_cost=0.0,
             policy=policy_config(model),
             seed=0,
-            timesteps=0,
+            timesteps=1,  # a run's budget as train.py accepts it (>= 1); nothing was learned, as asserted below
             n_envs=1,
             vec="dummy",
             reward_scale=reward_scale,
