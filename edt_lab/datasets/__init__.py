@@ -325,13 +325,7 @@ def ref_scores(
     seeds = (scenario.first_seed, scenario.first_seed + n - 1)
     low = float(np.mean(law))
     if reference is not None:
-        idx = reference.index(scenario.seeds)
-        if not np.allclose(reference.law_returns[idx], law, rtol=1e-9, atol=1e-9):
-            raise ValueError(
-                f"{scenario.name}: the reference file's baseline returns are not {scenario.baseline}'s on the "
-                "held-out episodes (a stale reference file, or another suite)"
-            )
-        best = float(np.mean(reference.returns[idx]))
+        best = float(np.mean(reference.check_law_returns(scenario.seeds, law, scenario.baseline)))
         return RefScores(scenario.name, scenario.baseline, seeds, low, best, "reference")
     candidates = {"law": low}
     if agent is not None:

@@ -555,27 +555,19 @@ def command_env(args, console) -> dict[str, Any]:
             def factory():
                 return gym.make("EDTDoublePendulum-v0", **env_kwargs)
 
-            summary, results = evaluate_policy_metrics(
-                factory,
-                policy,
-                args.episodes,
-                args.seed,
-                progress=not args.quiet,
-                label=name,
-                keep_results=False,
-                intervals=True,
-            )
+            evaluate, source = evaluate_policy_metrics, factory
         else:
-            summary, results = evaluate_batched(
-                env_kwargs,
-                policy,
-                args.episodes,
-                args.seed,
-                progress=not args.quiet,
-                label=name,
-                keep_results=False,
-                intervals=True,
-            )
+            evaluate, source = evaluate_batched, env_kwargs
+        summary, results = evaluate(
+            source,
+            policy,
+            args.episodes,
+            args.seed,
+            progress=not args.quiet,
+            label=name,
+            keep_results=False,
+            intervals=True,
+        )
         report["policies"][name] = summary
         firsts[name] = results[0].trace
     table = Table(title=f"{where}: {args.episodes} episodes, seeds {args.seed}…{args.seed + args.episodes - 1}")

@@ -192,13 +192,7 @@ def run_benchmark(
         ref = references.get(scenario.name)
         ref_returns = None
         if ref is not None:
-            idx = ref.index(scenario.seeds)
-            if not np.allclose(ref.law_returns[idx], law["returns"], rtol=1e-9, atol=1e-9):
-                raise ValueError(
-                    f"{scenario.name}: the reference file's baseline returns are not {scenario.baseline}'s on "
-                    "these episodes (a stale reference file, or another suite)"
-                )
-            ref_returns = ref.returns[idx]
+            ref_returns = ref.check_law_returns(scenario.seeds, law["returns"], scenario.baseline)
         block: dict[str, Any] = {
             "env_id": scenario.env_id,
             "baseline": scenario.baseline,

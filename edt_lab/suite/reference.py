@@ -68,6 +68,17 @@ class ScenarioReference:
                 f"{self.returns[k]:.6g} <= {self.law_returns[k]:.6g}"
             )
 
+    def check_law_returns(self, seeds: np.ndarray | range, law_returns: np.ndarray, baseline: str) -> np.ndarray:
+        """The reference's returns on ``seeds``, after checking that its baseline returns there are ``law_returns``
+        (a fresh run of the scenario's ``baseline`` law; ``ValueError`` for a stale file or another suite's)."""
+        idx = self.index(seeds)
+        if not np.allclose(self.law_returns[idx], law_returns, rtol=1e-9, atol=1e-9):
+            raise ValueError(
+                f"{self.name}: the reference file's baseline returns are not {baseline}'s on these episodes "
+                "(a stale reference file, or another suite)"
+            )
+        return self.returns[idx]
+
     def index(self, seeds: np.ndarray | range) -> np.ndarray:
         """Positions of ``seeds`` in the reference (``ValueError`` naming a seed it does not have)."""
         where = {int(s): k for k, s in enumerate(self.seeds)}
@@ -106,9 +117,7 @@ def load_references(path: str | Path, suite_version: int) -> dict[str, ScenarioR
     if arrays["suite"].shape != () or int(arrays["suite"]) != suite_version:
         raise ValueError(f"{path.name}: made for suite v{arrays['suite']}, not v{suite_version}: versions never mix")
     names = [str(n) for n in arrays["scenarios"].ravel()]
-    expected = {"suite", "scenarios"} | {
-        f"{n}.{k}" for n in names for k in _ARRAYS
-    }
+    expected = {"suite", "scenarios"} | {f"{n}.{k}" for n in names for k in _ARRAYS}
     if set(arrays) != expected:
         raise ValueError(f"{path.name}: unexpected or missing arrays {sorted(set(arrays) ^ expected)[:4]}")
     out = {}
