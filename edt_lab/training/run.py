@@ -170,7 +170,7 @@ def resume_settings(request: TrainRequest) -> _Resumed:
         given = getattr(request, key)
         if key in request.explicit and given != cfg.get(key):
             raise TrainError(
-                f"--{key} {short_repr(given)} cannot apply to the resumed model "
+                f"--{key} {str(given)[:80]} cannot apply to the resumed model "  # as typed (cut: one short line)
                 f"(trained with {key} {short_repr(cfg.get(key))})"
             )
         run[key] = cfg.get(key, given)
