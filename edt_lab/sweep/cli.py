@@ -212,7 +212,8 @@ def settings_from_args(args: argparse.Namespace) -> tuple[SweepSettings, list[Ru
     for note in notes:
         print(f"note: {note}")
     if not runs:
-        raise SweepError("no valid (scenario, residual) pair: model-following needs a tracking scenario (track-*)")
+        reasons = "; ".join(note.removeprefix("skipping ") for note in notes)[:300]
+        raise SweepError(f"no valid (scenario, residual) pair: {reasons}")
     if args.address is not None and not args.eval_only:
         check_address(args.address)
     computed = {

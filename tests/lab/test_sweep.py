@@ -133,6 +133,10 @@ def test_grid_skips_invalid_pairs_with_a_note():
     [
         (["--scenario", "bogus"], "unknown scenario 'bogus'"),
         (["--scenario", "nominal", "--residual", "model-following"], "no valid (scenario, residual) pair"),
+        (
+            ["--scenario", "noisy", "--residual", "allocation-3d"],
+            "no valid (scenario, residual) pair: noisy x allocation-3d: that base needs an out-of-plane scenario",
+        ),
         (["--seeds", "0"], "--seeds: must be a positive integer, got 0"),
         (["--episodes", "1"], "--episodes must be at least 2"),
         (["--episodes", "4", "--mppi-episodes", "5"], "--mppi-episodes must be in [2, --episodes = 4]"),
