@@ -42,6 +42,7 @@ __all__ = [
     "check_work_folder",
     "fail",
     "finite_float",
+    "load_agents",
     "nonnegative_int",
     "positive_float",
     "positive_int",
@@ -199,6 +200,20 @@ def agent_bundles(parser: argparse.ArgumentParser, paths: list[Path], scenarios:
             parser.error(f"--agent {str(path)!r}: a second bundle named {name!r}")
         agents[name] = (scenario, path)
     return agents
+
+
+def load_agents(parser: argparse.ArgumentParser, agents: dict[str, tuple[str, Path]]) -> dict[str, Any]:
+    """Every bundle of :func:`agent_bundles` loaded (:func:`edt_lab.agents.bundle.load_agent`) before any long
+    work, so a bad one costs no run: ``{name: agent}``, or ``parser.error`` (one line) naming the file."""
+    from edt_lab.agents.bundle import load_agent
+
+    loaded: dict[str, Any] = {}
+    for name, (_, path) in agents.items():
+        try:
+            loaded[name] = load_agent(path)
+        except (OSError, ValueError, TypeError) as exc:
+            parser.error(f"--agent {str(path)!r}: {exc}")
+    return loaded
 
 
 def fail(prog: str, message: str) -> NoReturn:

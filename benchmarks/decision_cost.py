@@ -29,7 +29,6 @@ import numpy as np
 
 from baselines.registry import make_policy, paper_law_name
 from edt_gym import scenarios
-from edt_lab.agents.bundle import load_agent
 from edt_lab.seeds import HELD_OUT_SEED, is_held_out
 
 try:  # python -m benchmarks.decision_cost
@@ -118,12 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is not None:
         inputs = [("--agent's file", f) for _, path in agents.values() for f in _cli.bundle_files(path)]
         _cli.check_not_inputs(parser, [("--out", args.out)], inputs)
-    loaded: dict[str, Any] = {}  # every agent loaded before the first measurement: a bad bundle costs no run
-    for stem, (_, path) in agents.items():
-        try:
-            loaded[stem] = load_agent(path)
-        except (OSError, ValueError, TypeError) as exc:
-            parser.error(f"--agent {str(path)!r}: {exc}")
+    loaded = _cli.load_agents(parser, agents)  # before the first measurement: a bad bundle costs no run
 
     import torch
 

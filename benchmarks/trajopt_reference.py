@@ -44,7 +44,6 @@ import numpy as np
 
 from baselines.registry import make_policy, paper_law_name
 from edt_gym import scenarios
-from edt_lab.agents.bundle import load_agent
 from edt_lab.evaluation.trajopt import check_deterministic, optimise_episode
 from edt_lab.seeds import HELD_OUT_SEED, is_held_out
 from edt_lab.sweep.evaluate import settings_digest
@@ -194,12 +193,7 @@ def main(argv: list[str] | None = None) -> int:
             check_deterministic(scenarios.get(name).config)
         except ValueError as exc:
             parser.error(f"--scenario {name}: {exc}")
-    loaded: dict[str, Any] = {}  # every agent loaded before the first episode: a bad bundle costs no run
-    for stem, (_, path) in agents.items():
-        try:
-            loaded[stem] = load_agent(path)
-        except (OSError, ValueError, TypeError) as exc:
-            parser.error(f"--agent {str(path)!r}: {exc}")
+    loaded = _cli.load_agents(parser, agents)  # before the first episode: a bad bundle costs no run
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
     mppis = {name: make_policy("mppi", scenarios.get(name).config, seed=args.first_seed) for name in args.scenario}
     try:  # every cached episode checked before the first is computed
