@@ -183,6 +183,6 @@ def command_benchmark(args: argparse.Namespace, argv: list[str]) -> dict[str, An
         for m in agg["methods"]:
             cols = [np.array(result["scenarios"][n]["policies"][m]["scores"]).reshape(-1) for n in agg["scenarios"]]
             matrices[m] = np.stack(cols, axis=1)
-        plot_aggregates(matrices, out / "benchmark.png")
+        plot_aggregates(matrices, agg["methods"], out / "benchmark.png")
     print(f"wrote {out / 'benchmark.json'}, {out / 'benchmark.md'} ({meta['wall_clock_s']:.0f} s)")
     return result

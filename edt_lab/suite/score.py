@@ -110,10 +110,16 @@ def aggregate(
 
 
 def plot_aggregates(
-    scores: Mapping[str, np.ndarray], path: str | Path, *, reps: int = BOOTSTRAP_REPS, seed: int = 0
+    scores: Mapping[str, np.ndarray],
+    aggregates: Mapping[str, Mapping[str, Any]],
+    path: str | Path,
+    *,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = 0,
 ) -> list[Path]:
-    """rliable's interval estimates (IQM, mean, optimality gap; ``PATH-intervals.png``) and performance profiles
-    (``path``), each a PNG; returns the two paths."""
+    """rliable's interval estimates (IQM, mean, optimality gap; ``PATH-intervals.png``) of :func:`aggregate`'s
+    ``aggregates`` (drawn, not bootstrapped again) and the performance profiles of ``scores`` (``path``), each a
+    PNG; returns the two paths."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -124,8 +130,9 @@ def plot_aggregates(
     path = Path(path)
     intervals = path.with_name(path.stem + "-intervals.png")
     names = list(scores)
-    with _seeded(seed):
-        point, ci = rly.get_interval_estimates(dict(scores), _funcs, reps=reps)
+    keys = ("iqm", "mean", "optimality_gap")
+    point = {m: np.array([aggregates[m][k] for k in keys]) for m in names}
+    ci = {m: np.array([[aggregates[m][f"{k}_ci"][j] for k in keys] for j in (0, 1)]) for m in names}
     fig, _ = plot_utils.plot_interval_estimates(
         point, ci, metric_names=["IQM", "Mean", "Optimality gap"], algorithms=names, xlabel="normalised score"
     )

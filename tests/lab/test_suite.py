@@ -234,3 +234,15 @@ def test_the_shipped_reference_file_holds_for_every_scenario_it_covers():
         )
         np.testing.assert_allclose([r.ret for r in results], ref.law_returns, rtol=1e-9)
         np.testing.assert_array_equal(replay_returns(scenario.config, ref.seeds[:2], ref.actions[:2]), ref.returns[:2])
+
+
+def test_the_plots_draw_the_aggregates_they_are_given(tmp_path):
+    """The interval plot draws aggregate()'s figures (no second bootstrap); both PNGs are written."""
+    from edt_lab.suite.score import aggregate, plot_aggregates
+
+    rng = np.random.default_rng(0)
+    scores = {"a": rng.normal(0.5, 0.2, (20, 3)), "b": rng.normal(0.1, 0.2, (20, 3))}
+    paths = plot_aggregates(scores, aggregate(scores, reps=200), tmp_path / "b.png", reps=200)
+    assert [p.name for p in paths] == ["b.png", "b-intervals.png"] and all(p.stat().st_size > 1000 for p in paths)
+    with pytest.raises(KeyError):
+        plot_aggregates(scores, {"a": aggregate(scores, reps=200)["a"]}, tmp_path / "c.png", reps=200)
