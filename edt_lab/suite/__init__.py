@@ -100,13 +100,6 @@ class Suite:
         wanted = [self.get(n).name for n in names]
         return Suite(self.version, self.description, tuple(s for s in self.scenarios if s.name in wanted))
 
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "version": self.version,
-            "description": self.description,
-            "scenarios": [{k: getattr(s, k) for k in sorted(_KEYS)} for s in self.scenarios],
-        }
-
 
 def suite_versions() -> tuple[int, ...]:
     """The suite versions shipped with the package."""
@@ -126,8 +119,6 @@ def _whole(value: Any, key: str, where: str, low: int) -> int:
 
 def parse_suite(data: Any, where: str) -> Suite:
     """A :class:`Suite` from its JSON form, every field checked (``ValueError`` naming ``where`` and the key)."""
-    from baselines import registry
-
     if not isinstance(data, dict) or set(data) != {"version", "description", "scenarios"}:
         raise ValueError(f"{where}: a suite is an object with the keys version, description, scenarios")
     version = _whole(data["version"], "version", where, 1)
@@ -154,7 +145,6 @@ def parse_suite(data: Any, where: str) -> Suite:
         scenario = SuiteScenario(name, row["env_id"], row["tier"], row["baseline"], first, episodes)
         if row["baseline"] not in candidate_laws(scenario.config):
             raise ValueError(f"{at}: baseline {row['baseline']!r} is not a law of this scenario")
-        registry.get_policy_spec(row["baseline"])
         out.append(scenario)
     if len({s.name for s in out}) != len(out):
         raise ValueError(f"{where}: a scenario is listed twice")
