@@ -71,19 +71,20 @@ __all__ = [
     "chain_derivative",
     "chain_invariants",
     "chain_kinematics",
-    "chain_lane_derivative",
     "chain_lorentz_per_ampere",
     "chain_rk4",
     "chain_rk4_rows",
     "chain_sag",
     "chain_sizes",
     "chain_tensions",
+    "chord_values",
     "pack_chain",
     "straight_chain_state",
     "work_size",
 ]
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
+_INLINE = {**_JIT, "inline": "always"}
 
 # ------------------------------------------------------------------ the chain's packed parameters
 #: Index of L (the number of links) and of N1 (links of tether 1) in the chain's packed vector (as floats).
@@ -168,10 +169,11 @@ def work_size(links: int, three_d: bool) -> int:
     return int(_work_len(int(links), bool(three_d)))
 
 
-@nb.njit(**{**_JIT, "inline": "always"})
+@nb.njit(**_INLINE)
 def _work_offsets(nl, n, nq):
-    """Offsets in ``work`` of E, U, V, C, H (3L each), P, FG, F1, F2, FT, ACC (3(L+1) each), the mass matrix (n^2),
-    rhs and solution vectors (n each, 4), and the RK4 buffers (2 nq each, 6)."""
+    """Offsets (rows) in ``work`` of E, U, V, C, H (3L each), P, FG, F1, F2, FT, ACC (3(L+1) each), the mass
+    matrix (n^2), rhs and solution vectors (n each, 4), the RK4 buffers (2 nq each, 6) and the per-lane scratch
+    (_N_SCRATCH: running sums and the stage's time and currents, see _S_*)."""
     oe = 0
     ou = oe + 3 * nl
     ov = ou + 3 * nl
@@ -186,224 +188,295 @@ def _work_offsets(nl, n, nq):
     om = oac + 3 * (nl + 1)
     ors = om + n * n
     ork = ors + 4 * n
-    return oe, ou, ov, oc, oh, op, ofg, of1, of2, oft, oac, om, ors, ork
+    osc = ork + 6 * (2 * nq)
+    return oe, ou, ov, oc, oh, op, ofg, of1, of2, oft, oac, om, ors, ork, osc
 
 
-# ------------------------------------------------------------------ geometry and the mass matrix
-@nb.njit(**_JIT)
-def _geometry(x, prm, cp, three_d, work):
+# Per-lane scratch rows (after osc): the running sin, cos and rate of the links' in-plane angle, a force sum
+# (3), the running sum of the forces beyond a link (3), the field's strength and dipole direction (4), the
+# Cholesky pivot's inverse, the stage's time (s), the held currents (A, 2) and the substeps' running time (s).
+_S_S, _S_C, _S_W, _S_SUM, _S_G, _S_MUM, _S_M, _S_INV, _S_T, _S_I, _S_TRUN = 0, 1, 2, 3, 6, 9, 10, 13, 14, 15, 17
+_N_SCRATCH = 18
+
+#: The rigid models' packed parameters of lane ``i`` (row ``o + k``, stride ``L``) as a tuple.
+_lane_prm = kernel._tuple_builder("_lane_prm", "pa, o, L, i", "pa[(o + {k}) * L + i]", {})
+
+
+# ------------------------------------------------------------------ the equations, lane by lane
+# Every function below works on ``L`` lanes at once in a structure-of-arrays layout: entry r of lane i of a
+# region that starts at row o of array a is a[(o + r) * L + i].  Each of their loops over the links (and the
+# matrix rows) holds a loop over the lanes whose body is straight-line arithmetic, so that with L and the chain's
+# size compile-time constants LLVM could turn it into SIMD code (it does not: the offsets vary with the links;
+# a plant's SIMD block traces them into straight-line code instead, edt_gym.physics.chain_block); with
+# L = 1 the same functions are the one-row code of the public functions below (same operations, same bits: a
+# lane computes what a single row computes, whatever the other lanes hold).  x: the state (2 nq rows), pa: the
+# rigid models' packed parameters, ca: :func:`pack_chain`'s, wa: the scratch (:func:`work_size` rows).
+@nb.njit(**_INLINE)
+def _geometry_l(xa, ox, ca, oc, wa, ow, L, nl, three_d, velocity_terms):
     """Link vectors E_j, their partials U_j = dE/dPsi, V_j = dE/dphi, the velocity terms C_j = E_j'' (at zero
     second derivatives), A-weighted H_j = sum_k A_jk C_k and the masses' positions P_i (m from Earth's centre),
-    all in the local frame at C, written into ``work``.  Planar: phi = dphi = 0 (V unused)."""
-    nl, _n1, nq = chain_sizes(cp, three_d)
-    n = nq - 2
-    oe, ou, ov, oc, oh, op = _work_offsets(nl, n, nq)[:6]
+    all in the local frame at C, into the scratch (C and H only with ``velocity_terms``).  Planar: phi = dphi = 0
+    (V unused)."""
+    n = 2 * nl if three_d else nl
+    nq = 2 + n
+    oe, ou, ov, occ, oh, op = _work_offsets(nl, n, nq)[:6]
+    osc = _work_offsets(nl, n, nq)[14]
     _om, od, ob, _og, oa = _offsets(nl)
-    rc = x[0]
-    deta = x[nq + 1]
-    s_prev = 0.0
-    c_prev = 1.0
-    w = deta
+    rs, rcs, rw = (ow + osc + _S_S) * L, (ow + osc + _S_C) * L, (ow + osc + _S_W) * L
+    for i in range(L):
+        wa[rw + i] = xa[(ox + nq + 1) * L + i]  # w = deta, then deta + da_j
     for j in range(nl):
-        sps, cps = sincos(x[2 + j])
-        if j == 0:
-            s, c = sps, cps
-        else:  # angle addition: a_j = a_{j-1} + psi_j (the planar kernel's form for a2 = theta1 + theta2)
-            s = s_prev * cps + c_prev * sps
-            c = c_prev * cps - s_prev * sps
-        s_prev, c_prev = s, c
-        w += x[nq + 2 + j]
-        if three_d:
-            sf, cf = sincos(x[2 + nl + j])
-            dph = x[nq + 2 + nl + j]
-        else:
-            sf, cf = 0.0, 1.0
-            dph = 0.0
-        ex, ey, ez = cf * c, cf * s, sf
-        k = 3 * j
-        work[oe + k], work[oe + k + 1], work[oe + k + 2] = ex, ey, ez
-        work[ou + k], work[ou + k + 1], work[ou + k + 2] = -cf * s, cf * c, 0.0
-        work[ov + k], work[ov + k + 1], work[ov + k + 2] = -sf * c, -sf * s, cf
-        # c = -cos(phi) w^2 (cos a, sin a, 0) - 2 sin(phi) w dphi (-sin a, cos a, 0) - dphi^2 e
-        q = w * w + dph * dph
-        kv = 2.0 * sf * w * dph
-        work[oc + k] = -q * ex + kv * s
-        work[oc + k + 1] = -q * ey - kv * c
-        work[oc + k + 2] = -dph * dph * ez
-    for j in range(nl):
-        hx = 0.0
-        hy = 0.0
-        hz = 0.0
+        k = ow + 3 * j
+        for i in range(L):
+            sps, cps = sincos(xa[(ox + 2 + j) * L + i])
+            if j == 0:
+                s, c = sps, cps
+            else:  # angle addition: a_j = a_{j-1} + psi_j (the planar kernel's form for a2 = theta1 + theta2)
+                s_prev, c_prev = wa[rs + i], wa[rcs + i]
+                s = s_prev * cps + c_prev * sps
+                c = c_prev * cps - s_prev * sps
+            wa[rs + i] = s
+            wa[rcs + i] = c
+            w = wa[rw + i] + xa[(ox + nq + 2 + j) * L + i]
+            wa[rw + i] = w
+            if three_d:
+                sf, cf = sincos(xa[(ox + 2 + nl + j) * L + i])
+                dph = xa[(ox + nq + 2 + nl + j) * L + i]
+            else:
+                sf, cf = 0.0, 1.0
+                dph = 0.0
+            ex, ey, ez = cf * c, cf * s, sf
+            wa[(k + oe) * L + i], wa[(k + oe + 1) * L + i], wa[(k + oe + 2) * L + i] = ex, ey, ez
+            wa[(k + ou) * L + i], wa[(k + ou + 1) * L + i], wa[(k + ou + 2) * L + i] = -cf * s, cf * c, 0.0
+            wa[(k + ov) * L + i], wa[(k + ov + 1) * L + i], wa[(k + ov + 2) * L + i] = -sf * c, -sf * s, cf
+            if not velocity_terms:
+                continue
+            # c = -cos(phi) w^2 (cos a, sin a, 0) - 2 sin(phi) w dphi (-sin a, cos a, 0) - dphi^2 e
+            q = w * w + dph * dph
+            kv = 2.0 * sf * w * dph
+            wa[(k + occ) * L + i] = -q * ex + kv * s
+            wa[(k + occ + 1) * L + i] = -q * ey - kv * c
+            wa[(k + occ + 2) * L + i] = -dph * dph * ez
+    for j in range(nl if velocity_terms else 0):
+        hj = (ow + oh + 3 * j) * L
+        for i in range(L):
+            wa[hj + i], wa[hj + L + i], wa[hj + 2 * L + i] = 0.0, 0.0, 0.0
         for kk in range(nl):
-            a = cp[oa + j * nl + kk]
-            hx += a * work[oc + 3 * kk]
-            hy += a * work[oc + 3 * kk + 1]
-            hz += a * work[oc + 3 * kk + 2]
-        work[oh + 3 * j], work[oh + 3 * j + 1], work[oh + 3 * j + 2] = hx, hy, hz
+            ck = (ow + occ + 3 * kk) * L
+            ak = (oc + oa + j * nl + kk) * L
+            for i in range(L):
+                a = ca[ak + i]
+                wa[hj + i] += a * wa[ck + i]
+                wa[hj + L + i] += a * wa[ck + L + i]
+                wa[hj + 2 * L + i] += a * wa[ck + 2 * L + i]
     # positions: rho_0 = -sum_j B_j d_j e_j, rho_i = rho_{i-1} + d_i e_i
-    sx = 0.0
-    sy = 0.0
-    sz = 0.0
+    rsum = (ow + osc + _S_SUM) * L
+    for i in range(L):
+        wa[rsum + i], wa[rsum + L + i], wa[rsum + 2 * L + i] = 0.0, 0.0, 0.0
     for j in range(nl):
-        bd = cp[ob + j] * cp[od + j]
-        sx += bd * work[oe + 3 * j]
-        sy += bd * work[oe + 3 * j + 1]
-        sz += bd * work[oe + 3 * j + 2]
-    px, py, pz = rc - sx, -sy, -sz
-    work[op], work[op + 1], work[op + 2] = px, py, pz
+        ej = (ow + oe + 3 * j) * L
+        for i in range(L):
+            bd = ca[(oc + ob + j) * L + i] * ca[(oc + od + j) * L + i]
+            wa[rsum + i] += bd * wa[ej + i]
+            wa[rsum + L + i] += bd * wa[ej + L + i]
+            wa[rsum + 2 * L + i] += bd * wa[ej + 2 * L + i]
+    p0 = (ow + op) * L
+    for i in range(L):
+        wa[p0 + i] = xa[ox * L + i] - wa[rsum + i]
+        wa[p0 + L + i] = -wa[rsum + L + i]
+        wa[p0 + 2 * L + i] = -wa[rsum + 2 * L + i]
     for j in range(nl):
-        d = cp[od + j]
-        px += d * work[oe + 3 * j]
-        py += d * work[oe + 3 * j + 1]
-        pz += d * work[oe + 3 * j + 2]
-        work[op + 3 * j + 3], work[op + 3 * j + 4], work[op + 3 * j + 5] = px, py, pz
+        ej = (ow + oe + 3 * j) * L
+        pj = (ow + op + 3 * j) * L
+        for i in range(L):
+            d = ca[(oc + od + j) * L + i]
+            wa[pj + 3 * L + i] = wa[pj + i] + d * wa[ej + i]
+            wa[pj + 4 * L + i] = wa[pj + L + i] + d * wa[ej + L + i]
+            wa[pj + 5 * L + i] = wa[pj + 2 * L + i] + d * wa[ej + 2 * L + i]
 
 
-@nb.njit(**_JIT)
-def _forces(x, t, prm, cp, three_d, work):
-    """Gravity FG_i (N) and the Lorentz forces per ampere F1_i, F2_i (N/A) of tethers 1 and 2 at every mass."""
-    nl, n1, nq = chain_sizes(cp, three_d)
-    n = nq - 2
-    oe, _ou, _ov, _oc, _oh, op, ofg, of1, of2 = _work_offsets(nl, n, nq)[:9]
+@nb.njit(**_INLINE)
+def _forces_l(xa, ox, pa, opp, ca, oc, wa, ow, L, nl, n1, three_d):
+    """Gravity FG_i (N) and the Lorentz forces per ampere F1_i, F2_i (N/A) of tethers 1 and 2 at every mass, at
+    the time in the scratch's _S_T row (s), after :func:`_geometry_l`."""
+    n = 2 * nl if three_d else nl
+    nq = 2 + n
+    offs = _work_offsets(nl, n, nq)
+    oe, op, ofg, of1, of2, osc = offs[0], offs[5], offs[6], offs[7], offs[8], offs[14]
     _om, od, _ob, og, _oa = _offsets(nl)
-    for i in range(nl + 1):
-        px, py, pz = work[op + 3 * i], work[op + 3 * i + 1], work[op + 3 * i + 2]
-        d2 = px * px + py * py + pz * pz
-        kg = -cp[og + i] / (d2 * math.sqrt(d2))
-        work[ofg + 3 * i], work[ofg + 3 * i + 1], work[ofg + 3 * i + 2] = kg * px, kg * py, kg * pz
+    for m in range(nl + 1):
+        pm = (ow + op + 3 * m) * L
+        gm = (ow + ofg + 3 * m) * L
+        for i in range(L):
+            px, py, pz = wa[pm + i], wa[pm + L + i], wa[pm + 2 * L + i]
+            d2 = px * px + py * py + pz * pz
+            kg = -ca[(oc + og + m) * L + i] / (d2 * math.sqrt(d2))
+            wa[gm + i], wa[gm + L + i], wa[gm + 2 * L + i] = kg * px, kg * py, kg * pz
     for k in range(3 * (nl + 1)):
-        work[of1 + k] = 0.0
-        work[of2 + k] = 0.0
-    mum = prm[layout.P_MU_M]
-    if three_d:
-        mx, my, mz, _zx, _zy, _zz = _moment_local(x[1], t, prm)
-    else:
-        mum = mum * field_factor(t, prm)
-        mx, my, mz = 0.0, 0.0, 0.0
-    for j in range(nl):
-        of = of1 if j < n1 else of2
-        d = cp[od + j]
-        half = 0.5 * d
-        px, py, pz = work[op + 3 * j], work[op + 3 * j + 1], work[op + 3 * j + 2]
-        ex, ey, ez = work[oe + 3 * j], work[oe + 3 * j + 1], work[oe + 3 * j + 2]
+        for i in range(L):
+            wa[(ow + of1 + k) * L + i] = 0.0
+            wa[(ow + of2 + k) * L + i] = 0.0
+    rmum, rm = (ow + osc + _S_MUM) * L, (ow + osc + _S_M) * L
+    for i in range(L):
+        prm = _lane_prm(pa, opp, L, i)
+        t = wa[(ow + osc + _S_T) * L + i]
+        mum = prm[layout.P_MU_M]
         if three_d:
-            fax, fay, faz, fbx, fby, fbz = _tether_forces(px, py, pz, ex, ey, ez, mx, my, mz, half, d, mum)
+            mx, my, mz, _zx, _zy, _zz = _moment_local(xa[(ox + 1) * L + i], t, prm)
+            wa[rm + i], wa[rm + L + i], wa[rm + 2 * L + i] = mx, my, mz
         else:
-            # planar: F = kappa mu_m J n, n = e x z = (e_y, -e_x, 0); J in the planar kernel's closed form
-            b = px * ex + py * ey
-            cr = px * ey - py * ex
-            c2 = cr * cr
-            ra = math.sqrt(px * px + py * py)
-            qx, qy = work[op + 3 * j + 3], work[op + 3 * j + 4]
-            rb = math.sqrt(qx * qx + qy * qy)
-            rm = math.sqrt((half + b) * (half + b) + c2)
-            ja = mum * _half_tether_from_radii(b, c2, 0.0, half, ra, rm)
-            jb = mum * _half_tether_from_radii(b, c2, half, d, rm, rb)
-            fax, fay, faz = ja * ey, -ja * ex, 0.0
-            fbx, fby, fbz = jb * ey, -jb * ex, 0.0
-        work[of + 3 * j] += fax
-        work[of + 3 * j + 1] += fay
-        work[of + 3 * j + 2] += faz
-        work[of + 3 * j + 3] += fbx
-        work[of + 3 * j + 4] += fby
-        work[of + 3 * j + 5] += fbz
+            mum = mum * field_factor(t, prm)
+        wa[rmum + i] = mum
+    for j in range(nl):
+        of = ow + (of1 if j < n1 else of2) + 3 * j
+        pj = (ow + op + 3 * j) * L
+        ej = (ow + oe + 3 * j) * L
+        for i in range(L):
+            d = ca[(oc + od + j) * L + i]
+            half = 0.5 * d
+            mum = wa[rmum + i]
+            px, py, pz = wa[pj + i], wa[pj + L + i], wa[pj + 2 * L + i]
+            ex, ey, ez = wa[ej + i], wa[ej + L + i], wa[ej + 2 * L + i]
+            if three_d:
+                mx, my, mz = wa[rm + i], wa[rm + L + i], wa[rm + 2 * L + i]
+                fax, fay, faz, fbx, fby, fbz = _tether_forces(px, py, pz, ex, ey, ez, mx, my, mz, half, d, mum)
+            else:
+                # planar: F = kappa mu_m J n, n = e x z = (e_y, -e_x, 0); J in the planar kernel's closed form
+                b = px * ex + py * ey
+                cr = px * ey - py * ex
+                c2 = cr * cr
+                ra = math.sqrt(px * px + py * py)
+                qx, qy = wa[pj + 3 * L + i], wa[pj + 4 * L + i]
+                rb = math.sqrt(qx * qx + qy * qy)
+                rm_ = math.sqrt((half + b) * (half + b) + c2)
+                ja = mum * _half_tether_from_radii(b, c2, 0.0, half, ra, rm_)
+                jb = mum * _half_tether_from_radii(b, c2, half, d, rm_, rb)
+                fax, fay, faz = ja * ey, -ja * ex, 0.0
+                fbx, fby, fbz = jb * ey, -jb * ex, 0.0
+            wa[of * L + i] += fax
+            wa[(of + 1) * L + i] += fay
+            wa[(of + 2) * L + i] += faz
+            wa[(of + 3) * L + i] += fbx
+            wa[(of + 4) * L + i] += fby
+            wa[(of + 5) * L + i] += fbz
 
 
-@nb.njit(**_JIT)
-def _factor_mass(cp, three_d, work):
+@nb.njit(**_INLINE)
+def _factor_mass_l(ca, oc, wa, ow, L, nl, three_d):
     """The chain block's mass matrix A_jk dE_j/ds . dE_k/ds (lower triangle) and its Cholesky factor, in place."""
-    nl, _n1, nq = chain_sizes(cp, three_d)
-    n = nq - 2
-    _oe, ou, ov, _oc, _oh, _op, _ofg, _of1, _of2, _oft, _oac, om = _work_offsets(nl, n, nq)[:12]
+    n = 2 * nl if three_d else nl
+    nq = 2 + n
+    offs = _work_offsets(nl, n, nq)
+    ou, ov, om, osc = offs[1], offs[2], offs[11], offs[14]
     oa = _offsets(nl)[4]
     for r in range(n):
         jr = r % nl
-        vr = ov if r >= nl else ou
+        vr = ow + (ov if r >= nl else ou) + 3 * jr
         for col in range(r + 1):
             jc = col % nl
-            vc = ov if col >= nl else ou
-            dot = (
-                work[vr + 3 * jr] * work[vc + 3 * jc]
-                + work[vr + 3 * jr + 1] * work[vc + 3 * jc + 1]
-                + work[vr + 3 * jr + 2] * work[vc + 3 * jc + 2]
-            )
-            work[om + r * n + col] = cp[oa + jr * nl + jc] * dot
+            vc = ow + (ov if col >= nl else ou) + 3 * jc
+            mrc = (ow + om + r * n + col) * L
+            arc = (oc + oa + jr * nl + jc) * L
+            for i in range(L):
+                dot = (
+                    wa[vr * L + i] * wa[vc * L + i]
+                    + wa[(vr + 1) * L + i] * wa[(vc + 1) * L + i]
+                    + wa[(vr + 2) * L + i] * wa[(vc + 2) * L + i]
+                )
+                wa[mrc + i] = ca[arc + i] * dot
+    rinv = (ow + osc + _S_INV) * L
     for j in range(n):
-        s = work[om + j * n + j]
+        mjj = (ow + om + j * n + j) * L
         for k in range(j):
-            s -= work[om + j * n + k] * work[om + j * n + k]
-        ljj = math.sqrt(s)
-        work[om + j * n + j] = ljj
-        inv = 1.0 / ljj
-        for i in range(j + 1, n):
-            s = work[om + i * n + j]
+            mjk = (ow + om + j * n + k) * L
+            for i in range(L):
+                wa[mjj + i] -= wa[mjk + i] * wa[mjk + i]
+        for i in range(L):
+            ljj = math.sqrt(wa[mjj + i])
+            wa[mjj + i] = ljj
+            wa[rinv + i] = 1.0 / ljj
+        for r in range(j + 1, n):
+            mrj = (ow + om + r * n + j) * L
             for k in range(j):
-                s -= work[om + i * n + k] * work[om + j * n + k]
-            work[om + i * n + j] = s * inv
+                mrk = (ow + om + r * n + k) * L
+                mjk = (ow + om + j * n + k) * L
+                for i in range(L):
+                    wa[mrj + i] -= wa[mrk + i] * wa[mjk + i]
+            for i in range(L):
+                wa[mrj + i] = wa[mrj + i] * wa[rinv + i]
 
 
-@nb.njit(**_JIT)
-def _response(cp, three_d, work, of, velocity, ors):
-    """Solve the chain block for the forces at offset ``of`` (3(L+1) values), with the velocity terms if
-    ``velocity``: the solution (ddPsi_1..L, ddphi_1..L) at ``ors`` (n values).  Returns the forces' sum (x, y, z)."""
-    nl, _n1, nq = chain_sizes(cp, three_d)
-    n = nq - 2
-    _oe, ou, ov, _oc, oh, _op, _ofg, _of1, _of2, _oft, _oac, om = _work_offsets(nl, n, nq)[:12]
+@nb.njit(**_INLINE)
+def _response_l(ca, oc, wa, ow, L, nl, three_d, of, velocity):
+    """Solve the chain block for the forces at row ``of`` of the scratch (3(L+1) rows), with the velocity terms if
+    ``velocity``: the solution (ddPsi_1..L, ddphi_1..L) in the solution rows (ors), the forces' sum (x, y, z) in
+    the _S_SUM rows."""
+    n = 2 * nl if three_d else nl
+    nq = 2 + n
+    offs = _work_offsets(nl, n, nq)
+    ou, ov, oh, om, ors, osc = offs[1], offs[2], offs[4], offs[11], offs[12], offs[14]
     _om, od, ob, _og, _oa = _offsets(nl)
-    sx = 0.0
-    sy = 0.0
-    sz = 0.0
-    for i in range(nl + 1):
-        sx += work[of + 3 * i]
-        sy += work[of + 3 * i + 1]
-        sz += work[of + 3 * i + 2]
-    gx = 0.0
-    gy = 0.0
-    gz = 0.0
+    rsum, rg = (ow + osc + _S_SUM) * L, (ow + osc + _S_G) * L
+    for i in range(L):
+        wa[rsum + i], wa[rsum + L + i], wa[rsum + 2 * L + i] = 0.0, 0.0, 0.0
+        wa[rg + i], wa[rg + L + i], wa[rg + 2 * L + i] = 0.0, 0.0, 0.0
+    for m in range(nl + 1):
+        fm = (ow + of + 3 * m) * L
+        for i in range(L):
+            wa[rsum + i] += wa[fm + i]
+            wa[rsum + L + i] += wa[fm + L + i]
+            wa[rsum + 2 * L + i] += wa[fm + 2 * L + i]
     for j in range(nl - 1, -1, -1):  # link j + 1: the masses beyond it are j + 1 .. L
-        gx += work[of + 3 * j + 3]
-        gy += work[of + 3 * j + 4]
-        gz += work[of + 3 * j + 5]
-        b = cp[ob + j]
-        d = cp[od + j]
-        qx = gx - b * sx
-        qy = gy - b * sy
-        qz = gz - b * sz
-        ux, uy, uz = work[ou + 3 * j], work[ou + 3 * j + 1], work[ou + 3 * j + 2]
-        r = d * (ux * qx + uy * qy + uz * qz)
-        if velocity:
-            r -= ux * work[oh + 3 * j] + uy * work[oh + 3 * j + 1] + uz * work[oh + 3 * j + 2]
-        work[ors + j] = r
-        if three_d:
-            vx, vy, vz = work[ov + 3 * j], work[ov + 3 * j + 1], work[ov + 3 * j + 2]
-            r = d * (vx * qx + vy * qy + vz * qz)
+        fj = (ow + of + 3 * j + 3) * L
+        uj = (ow + ou + 3 * j) * L
+        vj = (ow + ov + 3 * j) * L
+        hj = (ow + oh + 3 * j) * L
+        for i in range(L):
+            gx = wa[rg + i] + wa[fj + i]
+            gy = wa[rg + L + i] + wa[fj + L + i]
+            gz = wa[rg + 2 * L + i] + wa[fj + 2 * L + i]
+            wa[rg + i], wa[rg + L + i], wa[rg + 2 * L + i] = gx, gy, gz
+            b = ca[(oc + ob + j) * L + i]
+            d = ca[(oc + od + j) * L + i]
+            qx = gx - b * wa[rsum + i]
+            qy = gy - b * wa[rsum + L + i]
+            qz = gz - b * wa[rsum + 2 * L + i]
+            ux, uy, uz = wa[uj + i], wa[uj + L + i], wa[uj + 2 * L + i]
+            r = d * (ux * qx + uy * qy + uz * qz)
             if velocity:
-                r -= vx * work[oh + 3 * j] + vy * work[oh + 3 * j + 1] + vz * work[oh + 3 * j + 2]
-            work[ors + nl + j] = r
+                r -= ux * wa[hj + i] + uy * wa[hj + L + i] + uz * wa[hj + 2 * L + i]
+            wa[(ow + ors + j) * L + i] = r
+            if three_d:
+                vx, vy, vz = wa[vj + i], wa[vj + L + i], wa[vj + 2 * L + i]
+                r = d * (vx * qx + vy * qy + vz * qz)
+                if velocity:
+                    r -= vx * wa[hj + i] + vy * wa[hj + L + i] + vz * wa[hj + 2 * L + i]
+                wa[(ow + ors + nl + j) * L + i] = r
     # Cholesky solve: L y = r, L^T s = y
-    for i in range(n):
-        s = work[ors + i]
-        for k in range(i):
-            s -= work[om + i * n + k] * work[ors + k]
-        work[ors + i] = s / work[om + i * n + i]
-    for i in range(n - 1, -1, -1):
-        s = work[ors + i]
-        for k in range(i + 1, n):
-            s -= work[om + k * n + i] * work[ors + k]
-        work[ors + i] = s / work[om + i * n + i]
-    return sx, sy, sz
+    for r in range(n):
+        sr = (ow + ors + r) * L
+        for k in range(r):
+            mrk = (ow + om + r * n + k) * L
+            sk = (ow + ors + k) * L
+            for i in range(L):
+                wa[sr + i] -= wa[mrk + i] * wa[sk + i]
+        mrr = (ow + om + r * n + r) * L
+        for i in range(L):
+            wa[sr + i] = wa[sr + i] / wa[mrr + i]
+    for r in range(n - 1, -1, -1):
+        sr = (ow + ors + r) * L
+        for k in range(r + 1, n):
+            mkr = (ow + om + k * n + r) * L
+            sk = (ow + ors + k) * L
+            for i in range(L):
+                wa[sr + i] -= wa[mkr + i] * wa[sk + i]
+        mrr = (ow + om + r * n + r) * L
+        for i in range(L):
+            wa[sr + i] = wa[sr + i] / wa[mrr + i]
 
 
-@nb.njit(**_JIT)
-def _frame(x, t, prm, cp, three_d, work):
-    """Geometry, forces and the factored mass matrix at state ``x``, time ``t`` (s), into ``work``."""
-    _geometry(x, prm, cp, three_d, work)
-    _forces(x, t, prm, cp, three_d, work)
-    _factor_mass(cp, three_d, work)
-
-
-@nb.njit(**_JIT)
-def _orbit_rows(x, cp, nq, orbit, sx, sy, velocity):
+@nb.njit(**_INLINE)
+def _orbit_accel(rc, drc, deta, inv_mt, orbit, sx, sy, velocity):
     """(ddRc (m/s^2), ddeta (rad/s^2)) of the centre of mass under the forces' sum (sx, sy) (N, local frame).
 
     ``orbit``: the full model; False: the orbit prescribed (ddRc = ddeta = 0, the circular reference model's
@@ -411,30 +484,152 @@ def _orbit_rows(x, cp, nq, orbit, sx, sy, velocity):
     """
     if not orbit:
         return 0.0, 0.0
-    inv_mt = cp[_CP_INV_MT]
-    rc = x[0]
     inv_rc = 1.0 / rc
     if velocity:
-        drc = x[nq]
-        deta = x[nq + 1]
         return rc * deta * deta + sx * inv_mt, rc * sy * inv_mt * (inv_rc * inv_rc) - 2.0 * drc * deta * inv_rc
     return sx * inv_mt, rc * sy * inv_mt * (inv_rc * inv_rc)
 
 
-@nb.njit(**_JIT)
-def _store(work, ors, nl, three_d, ddr, dde, out):
-    """out (nq,) = d^2 q/dt^2 from the chain block's solution (ddPsi, ddphi) at ``ors`` and the orbit rows:
-    ddpsi_1 = ddPsi_1 - ddeta, ddpsi_j = ddPsi_j - ddPsi_{j-1}."""
-    out[0] = ddr
-    out[1] = dde
-    prev = dde
+@nb.njit(**_INLINE)
+def _store_l(wa, ow, L, nl, three_d, aa, oa):
+    """d^2 q/dt^2 rows 2.. of region ``oa`` of ``aa`` from the solution rows (ddPsi, ddphi), the orbit rows
+    (ddRc, ddeta) already in its rows 0, 1: ddpsi_1 = ddPsi_1 - ddeta, ddpsi_j = ddPsi_j - ddPsi_{j-1}."""
+    n = 2 * nl if three_d else nl
+    ors = _work_offsets(nl, n, 2 + n)[12]
     for j in range(nl):
-        cur = work[ors + j]
-        out[2 + j] = cur - prev
-        prev = cur
+        sj = (ow + ors + j) * L
+        for i in range(L):
+            prev = aa[(oa + 1) * L + i] if j == 0 else wa[sj - L + i]
+            aa[(oa + 2 + j) * L + i] = wa[sj + i] - prev
     if three_d:
         for j in range(nl):
-            out[2 + nl + j] = work[ors + nl + j]
+            for i in range(L):
+                aa[(oa + 2 + nl + j) * L + i] = wa[(ow + ors + nl + j) * L + i]
+
+
+@nb.njit(**_INLINE)
+def _accel_l(xa, ox, ua, ou_, pa, opp, ca, oc, wa, ow, L, nl, n1, three_d, orbit, aa, oa):
+    """f + g u (nq rows) into region ``oa`` of ``aa`` with one solve, at the states of region ``ox`` of ``xa``, the
+    currents (2 rows at ``ou_`` of ``ua``, A) and the time in the scratch's _S_T row (s); the scratch keeps the
+    frame, the solution and (rows _S_SUM) the total force (N)."""
+    n = 2 * nl if three_d else nl
+    nq = 2 + n
+    offs = _work_offsets(nl, n, nq)
+    ofg, of1, of2, oft, osc = offs[6], offs[7], offs[8], offs[9], offs[14]
+    _geometry_l(xa, ox, ca, oc, wa, ow, L, nl, three_d, True)
+    _forces_l(xa, ox, pa, opp, ca, oc, wa, ow, L, nl, n1, three_d)
+    _factor_mass_l(ca, oc, wa, ow, L, nl, three_d)
+    for k in range(3 * (nl + 1)):
+        for i in range(L):
+            i1, i2 = ua[ou_ * L + i], ua[(ou_ + 1) * L + i]
+            wa[(ow + oft + k) * L + i] = wa[(ow + ofg + k) * L + i] + (
+                i1 * wa[(ow + of1 + k) * L + i] + i2 * wa[(ow + of2 + k) * L + i]
+            )
+    _response_l(ca, oc, wa, ow, L, nl, three_d, oft, True)
+    rsum = (ow + osc + _S_SUM) * L
+    for i in range(L):
+        ddr, dde = _orbit_accel(
+            xa[ox * L + i], xa[(ox + nq) * L + i], xa[(ox + nq + 1) * L + i], ca[(oc + _CP_INV_MT) * L + i], orbit,
+            wa[rsum + i], wa[rsum + L + i], True,
+        )  # fmt: skip
+        aa[oa * L + i] = ddr
+        aa[(oa + 1) * L + i] = dde
+    _store_l(wa, ow, L, nl, three_d, aa, oa)
+
+
+@nb.njit(**_INLINE)
+def _rk4_l(xa, ox, ua, ou_, ta, ot, pa, opp, ca, oc, wa, ow, L, nl, n1, three_d, h, nsub):
+    """``nsub`` classical RK4 steps of ``h`` s of the full chain model in every lane: the states (region ``ox`` of
+    ``xa``) advanced in place from the times in row ``ot`` of ``ta`` (s), the currents (2 rows at ``ou_`` of
+    ``ua``, A) held.  The substeps' running time is left in the scratch's _S_TRUN row."""
+    n = 2 * nl if three_d else nl
+    nq = 2 + n
+    m = 2 * nq
+    offs = _work_offsets(nl, n, nq)
+    ork, osc = offs[13], offs[14]
+    oy, okk, od_ = ow + ork, ow + ork + m, ow + ork + 2 * m
+    rt, rrun = (ow + osc + _S_T) * L, (ow + osc + _S_TRUN) * L
+    for i in range(L):
+        wa[rrun + i] = ta[ot * L + i]
+    for _ in range(nsub):
+        for r in range(m):
+            for i in range(L):
+                wa[(okk + r) * L + i] = 0.0
+                wa[(oy + r) * L + i] = xa[(ox + r) * L + i]
+        for s in range(4):
+            if s == 0:
+                c, fr, dt = 1.0, 0.5 * h, 0.0
+            elif s == 1:
+                c, fr, dt = 2.0, 0.5 * h, 0.5 * h
+            elif s == 2:
+                c, fr, dt = 2.0, h, 0.5 * h
+            else:
+                c, fr, dt = 0.0, 0.0, h
+            for i in range(L):
+                wa[rt + i] = wa[rrun + i] + dt
+            for r in range(nq):
+                for i in range(L):
+                    wa[(od_ + r) * L + i] = wa[(oy + nq + r) * L + i]
+            _accel_l(wa, oy, ua, ou_, pa, opp, ca, oc, wa, ow, L, nl, n1, three_d, True, wa, od_ + nq)
+            if s < 3:
+                for r in range(m):
+                    for i in range(L):
+                        dr = wa[(od_ + r) * L + i]
+                        wa[(okk + r) * L + i] += c * dr
+                        wa[(oy + r) * L + i] = xa[(ox + r) * L + i] + fr * dr
+            else:
+                h6 = h / 6.0
+                for r in range(m):
+                    for i in range(L):
+                        xa[(ox + r) * L + i] += h6 * (wa[(okk + r) * L + i] + wa[(od_ + r) * L + i])
+        for i in range(L):
+            wa[rrun + i] += h
+
+
+# ------------------------------------------------------------------ the one-row forms (L = 1)
+@nb.njit(**_JIT)
+def _geometry(x, prm, cp, three_d, work):
+    """:func:`_geometry_l` of one row (``work`` in the one-row layout of :func:`_work_offsets`)."""
+    _geometry_l(x, 0, cp, 0, work, 0, 1, int(cp[CP_L]), three_d, True)
+
+
+@nb.njit(**_JIT)
+def _links(x, cp, three_d, work):
+    """:func:`_geometry_l` of one row without the velocity terms: E, U, V and the masses' positions."""
+    _geometry_l(x, 0, cp, 0, work, 0, 1, int(cp[CP_L]), three_d, False)
+
+
+@nb.njit(**_JIT)
+def _forces(x, t, prm, cp, three_d, work):
+    """Gravity FG_i (N) and the Lorentz forces per ampere F1_i, F2_i (N/A) at every mass at time ``t`` (s)."""
+    nl, n1, nq = chain_sizes(cp, three_d)
+    work[_work_offsets(nl, nq - 2, nq)[14] + _S_T] = t
+    _forces_l(x, 0, prm, 0, cp, 0, work, 0, 1, nl, n1, three_d)
+
+
+@nb.njit(**_JIT)
+def _frame(x, t, prm, cp, three_d, work):
+    """Geometry, forces and the factored mass matrix at state ``x``, time ``t`` (s), into ``work``."""
+    _geometry(x, prm, cp, three_d, work)
+    _forces(x, t, prm, cp, three_d, work)
+    _factor_mass_l(cp, 0, work, 0, 1, int(cp[CP_L]), three_d)
+
+
+@nb.njit(**_JIT)
+def _response(cp, three_d, work, of, velocity):
+    """:func:`_response_l` of one row: the solution in ``work``'s solution rows; returns the forces' sum (N)."""
+    nl, _n1, nq = chain_sizes(cp, three_d)
+    _response_l(cp, 0, work, 0, 1, nl, three_d, of, velocity)
+    osc = _work_offsets(nl, nq - 2, nq)[14]
+    return work[osc + _S_SUM], work[osc + _S_SUM + 1], work[osc + _S_SUM + 2]
+
+
+@nb.njit(**_JIT)
+def _store(work, x, cp, three_d, orbit, sx, sy, velocity, out):
+    """out (nq,) = d^2 q/dt^2 from the solution in ``work`` and the orbit rows of the forces' sum (sx, sy)."""
+    nl, _n1, nq = chain_sizes(cp, three_d)
+    out[0], out[1] = _orbit_accel(x[0], x[nq], x[nq + 1], cp[_CP_INV_MT], orbit, sx, sy, velocity)
+    _store_l(work, 0, 1, nl, three_d, out, 0)
 
 
 @nb.njit(**_JIT)
@@ -447,36 +642,28 @@ def chain_affine(x, t, prm, cp, three_d, orbit, work, f, g):
     ``g`` (nq, 2) (per A; column k the current of tether k + 1).
     """
     nl, _n1, nq = chain_sizes(cp, three_d)
-    n = nq - 2
-    offs = _work_offsets(nl, n, nq)
-    ofg, of1, of2, ors = offs[6], offs[7], offs[8], offs[12]
+    offs = _work_offsets(nl, nq - 2, nq)
+    ofg, of1, of2 = offs[6], offs[7], offs[8]
     _frame(x, t, prm, cp, three_d, work)
-    sx, sy, _sz = _response(cp, three_d, work, ofg, True, ors)
-    ddr, dde = _orbit_rows(x, cp, nq, orbit, sx, sy, True)
-    _store(work, ors, nl, three_d, ddr, dde, f)
-    sx, sy, _sz = _response(cp, three_d, work, of1, False, ors)
-    ddr, dde = _orbit_rows(x, cp, nq, orbit, sx, sy, False)
-    _store(work, ors, nl, three_d, ddr, dde, g[:, 0])
-    sx, sy, _sz = _response(cp, three_d, work, of2, False, ors)
-    ddr, dde = _orbit_rows(x, cp, nq, orbit, sx, sy, False)
-    _store(work, ors, nl, three_d, ddr, dde, g[:, 1])
+    sx, sy, _sz = _response(cp, three_d, work, ofg, True)
+    _store(work, x, cp, three_d, orbit, sx, sy, True, f)
+    sx, sy, _sz = _response(cp, three_d, work, of1, False)
+    _store(work, x, cp, three_d, orbit, sx, sy, False, g[:, 0])
+    sx, sy, _sz = _response(cp, three_d, work, of2, False)
+    _store(work, x, cp, three_d, orbit, sx, sy, False, g[:, 1])
 
 
 @nb.njit(**_JIT)
 def _accel_frame(x, i1, i2, t, prm, cp, three_d, orbit, work, acc):
     """f + g u into ``acc`` (nq,) with one solve (the forces gravity + i1 F1 + i2 F2 summed at offset oft);
     ``work`` keeps the frame and the solution.  Returns the total force (x, y, z) (N)."""
-    nl, _n1, nq = chain_sizes(cp, three_d)
-    n = nq - 2
-    offs = _work_offsets(nl, n, nq)
-    ofg, of1, of2, oft, ors = offs[6], offs[7], offs[8], offs[9], offs[12]
-    _frame(x, t, prm, cp, three_d, work)
-    for k in range(3 * (nl + 1)):
-        work[oft + k] = work[ofg + k] + (i1 * work[of1 + k] + i2 * work[of2 + k])
-    sx, sy, sz = _response(cp, three_d, work, oft, True, ors)
-    ddr, dde = _orbit_rows(x, cp, nq, orbit, sx, sy, True)
-    _store(work, ors, nl, three_d, ddr, dde, acc)
-    return sx, sy, sz
+    nl, n1, nq = chain_sizes(cp, three_d)
+    osc = _work_offsets(nl, nq - 2, nq)[14]
+    work[osc + _S_T] = t
+    work[osc + _S_I] = i1
+    work[osc + _S_I + 1] = i2
+    _accel_l(x, 0, work, osc + _S_I, prm, 0, cp, 0, work, 0, 1, nl, n1, three_d, orbit, acc, 0)
+    return work[osc + _S_SUM], work[osc + _S_SUM + 1], work[osc + _S_SUM + 2]
 
 
 @nb.njit(**_JIT)
@@ -496,58 +683,16 @@ def chain_derivative(x, i1, i2, t, prm, cp, three_d, work, dx):
 
 
 @nb.njit(**_JIT)
-def chain_lane_derivative(w, lanes, i, row_x, row_u, row_t, dt, prm, cp, three_d, work, dx):
-    """:func:`chain_derivative` of lane ``i`` of a structure-of-arrays block ``w`` (row r, lane i at r lanes + i).
-
-    The state's 2 nq rows from ``row_x``, the currents' 2 rows from ``row_u``, the time row ``row_t`` (s) plus
-    ``dt``; ``work`` must hold :func:`work_size` values (its RK4 buffers are free: the state is copied into the
-    first of them).  The loops run over the chain's links at run time, so a loop over lanes around this does not
-    vectorize; it gives a block integrator one derivative per lane in the rigid plants' layout.
-    """
-    nl, _n1, nq = chain_sizes(cp, three_d)
-    ork = _work_offsets(nl, nq - 2, nq)[13]
-    xs = work[ork : ork + 2 * nq]
-    for r in range(2 * nq):
-        xs[r] = w[(row_x + r) * lanes + i]
-    chain_derivative(
-        xs, w[row_u * lanes + i], w[(row_u + 1) * lanes + i], w[row_t * lanes + i] + dt, prm, cp, three_d, work, dx
-    )
-
-
-@nb.njit(**_JIT)
 def chain_rk4(x, i1, i2, t, h, nsub, prm, cp, three_d, work):
     """Advance the chain state ``x`` (2 nq,) in place by ``nsub`` classical RK4 steps of ``h`` s from time ``t``
-    (s), currents i1, i2 (A) held.  Returns the final time."""
-    nl, _n1, nq = chain_sizes(cp, three_d)
-    m = 2 * nq
-    ork = _work_offsets(nl, nq - 2, nq)[13]
-    y = work[ork + 0 * m : ork + 1 * m]
-    k = work[ork + 1 * m : ork + 2 * m]
-    d = work[ork + 2 * m : ork + 3 * m]
-    for _ in range(nsub):
-        for r in range(m):
-            k[r] = 0.0
-            y[r] = x[r]
-        for s in range(4):
-            if s == 0:
-                c, fr, dt = 1.0, 0.5 * h, 0.0
-            elif s == 1:
-                c, fr, dt = 2.0, 0.5 * h, 0.5 * h
-            elif s == 2:
-                c, fr, dt = 2.0, h, 0.5 * h
-            else:
-                c, fr, dt = 0.0, 0.0, h
-            chain_derivative(y, i1, i2, t + dt, prm, cp, three_d, work, d)
-            if s < 3:
-                for r in range(m):
-                    k[r] += c * d[r]
-                    y[r] = x[r] + fr * d[r]
-            else:
-                h6 = h / 6.0
-                for r in range(m):
-                    x[r] += h6 * (k[r] + d[r])
-        t += h
-    return t
+    (s), currents i1, i2 (A) held (:func:`_rk4_l` for one row).  Returns the final time."""
+    nl, n1, nq = chain_sizes(cp, three_d)
+    osc = _work_offsets(nl, nq - 2, nq)[14]
+    work[osc + _S_I] = i1
+    work[osc + _S_I + 1] = i2
+    work[osc + _S_TRUN] = t
+    _rk4_l(x, 0, work, osc + _S_I, work, osc + _S_TRUN, prm, 0, cp, 0, work, 0, 1, nl, n1, three_d, h, nsub)
+    return work[osc + _S_TRUN]
 
 
 # ------------------------------------------------------------------ what the chain shows: motion, chords, sag
@@ -560,7 +705,7 @@ def chain_kinematics(x, prm, cp, three_d, work, pos, vel):
     offs = _work_offsets(nl, n, nq)
     ou, ov, op = offs[1], offs[2], offs[5]
     _om, od, ob, _og, _oa = _offsets(nl)
-    _geometry(x, prm, cp, three_d, work)
+    _links(x, cp, three_d, work)
     rc, drc, deta = x[0], x[nq], x[nq + 1]
     # dE_j/dt = U_j w_j + V_j dphi_j (w_j = deta + da_j); drho_0 = -sum_j B_j d_j dE_j
     sx = 0.0
@@ -610,42 +755,11 @@ def chain_invariants(x, prm, cp, three_d, work, pos, vel):
     return kin + pot, h
 
 
-@nb.njit(**_JIT)
-def _chord(x, cp, three_d, work, first, count, nq, nl):
-    """Chord of links first .. first + count - 1 (0-based) from :func:`_geometry`'s ``work``: (its in-plane angle
-    less link ``first``'s a (rad), its in-plane rate less da_first (rad/s), its elevation (rad), the elevation's
-    rate (rad/s)); one link: (0, 0, phi, dphi) exactly."""
-    if count == 1:
-        ph = x[2 + nl + first] if three_d else 0.0
-        dph = x[nq + 2 + nl + first] if three_d else 0.0
-        return 0.0, 0.0, ph, dph
-    ou, ov = 3 * nl, 6 * nl  # _work_offsets' U and V (E at 0)
-    od = _offsets(nl)[1]
-    cx = 0.0
-    cy = 0.0
-    cz = 0.0
-    dcx = 0.0
-    dcy = 0.0
-    dcz = 0.0
-    da = 0.0
-    da_first = 0.0
-    for j in range(first + count):
-        da += x[nq + 2 + j]
-        if j < first:
-            continue
-        if j == first:
-            da_first = da
-        d = cp[od + j]
-        cx += d * work[3 * j]
-        cy += d * work[3 * j + 1]
-        cz += d * work[3 * j + 2]
-        # the local-frame rate of e_j: de/da da_j + de/dphi dphi_j = U_j da_j + V_j dphi_j
-        dph = x[nq + 2 + nl + j] if three_d else 0.0
-        dcx += d * (work[ou + 3 * j] * da + work[ov + 3 * j] * dph)
-        dcy += d * (work[ou + 3 * j + 1] * da + work[ov + 3 * j + 1] * dph)
-        dcz += d * (work[ou + 3 * j + 2] * da + work[ov + 3 * j + 2] * dph)
+@nb.njit(**_INLINE)
+def _chord_finish(cx, cy, cz, dcx, dcy, dcz, ux, uy, da_first):
+    """(its in-plane angle less the first link's a (rad), its in-plane rate less da_first (rad/s), its elevation
+    (rad), the elevation's rate (rad/s)) of a chord c (m) with rate dc (m/s), the first link's U = (ux, uy)."""
     # the chord's azimuth relative to e_first's (U_first = cos(phi) (-sin a, cos a, 0))
-    ux, uy = work[ou + 3 * first], work[ou + 3 * first + 1]
     un = math.sqrt(ux * ux + uy * uy)
     ca, sa = uy / un, -ux / un
     off = math.atan2(ca * cy - sa * cx, ca * cx + sa * cy)
@@ -658,18 +772,74 @@ def _chord(x, cp, three_d, work, first, count, nq, nl):
     return off, rate, elev, delev
 
 
-@nb.njit(**_JIT)
-def chain_chords(x, prm, cp, three_d, work, out):
-    """Chord angles and rates into ``out``: planar (theta1, theta2, dtheta1, dtheta2), 3-D (theta1, theta2, phi1,
-    phi2, dtheta1, dtheta2, dphi1, dphi2) (rad, rad/s), measured as the rigid models' (docs/model.md E5).
+@nb.njit(**_INLINE)
+def chord_values(x, cp, three_d):
+    """The chords' angles and rates (theta1, theta2, phi1, phi2, dtheta1, dtheta2, dphi1, dphi2) (rad, rad/s; planar:
+    phi = dphi = 0) of the chain state ``x``, in one pass over the links with no scratch (docs/model.md E5).
 
-    theta1 continues link 1's angle (no wrap), theta2 is the chord of tether 2 relative to that of tether 1;
-    with N = (1, 1) the values are the state's own bits.
+    The chord of a tether is sum_j d_j e_j over its links, its rate sum_j d_j (U_j da_j + V_j dphi_j) (the link
+    vectors of :func:`_geometry_l`, same operations); theta1 continues link 1's angle (no wrap), theta2 is the
+    chord of tether 2 relative to that of tether 1; one link: the link's own angles exactly, so that with
+    N = (1, 1) the values are the state's own bits.
     """
     nl, n1, nq = chain_sizes(cp, three_d)
-    _geometry(x, prm, cp, three_d, work)
-    off1, rate1, el1, del1 = _chord(x, cp, three_d, work, 0, n1, nq, nl)
-    off2, rate2, el2, del2 = _chord(x, cp, three_d, work, n1, nl - n1, nq, nl)
+    od = _offsets(nl)[1]
+    c1x, c1y, c1z, d1x, d1y, d1z = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    c2x, c2y, c2z, d2x, d2y, d2z = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    u1x, u1y, u2x, u2y = 0.0, 0.0, 0.0, 0.0
+    da = 0.0
+    da1, da2 = 0.0, 0.0
+    s_prev, c_prev = 0.0, 1.0
+    for j in range(nl):
+        sps, cps = sincos(x[2 + j])
+        if j == 0:
+            s, c = sps, cps
+        else:  # as _geometry_l
+            s = s_prev * cps + c_prev * sps
+            c = c_prev * cps - s_prev * sps
+        s_prev, c_prev = s, c
+        da += x[nq + 2 + j]
+        if three_d:
+            sf, cf = sincos(x[2 + nl + j])
+            dph = x[nq + 2 + nl + j]
+        else:
+            sf, cf = 0.0, 1.0
+            dph = 0.0
+        ex, ey, ez = cf * c, cf * s, sf
+        ux, uy, uz = -cf * s, cf * c, 0.0
+        vx, vy, vz = -sf * c, -sf * s, cf
+        d = cp[od + j]
+        # the local-frame rate of e_j: de/da da_j + de/dphi dphi_j = U_j da_j + V_j dphi_j
+        if j < n1:
+            if j == 0:
+                da1, u1x, u1y = da, ux, uy
+            c1x += d * ex
+            c1y += d * ey
+            c1z += d * ez
+            d1x += d * (ux * da + vx * dph)
+            d1y += d * (uy * da + vy * dph)
+            d1z += d * (uz * da + vz * dph)
+        else:
+            if j == n1:
+                da2, u2x, u2y = da, ux, uy
+            c2x += d * ex
+            c2y += d * ey
+            c2z += d * ez
+            d2x += d * (ux * da + vx * dph)
+            d2y += d * (uy * da + vy * dph)
+            d2z += d * (uz * da + vz * dph)
+    if n1 == 1:
+        off1, rate1 = 0.0, 0.0
+        el1 = x[2 + nl] if three_d else 0.0
+        del1 = x[nq + 2 + nl] if three_d else 0.0
+    else:
+        off1, rate1, el1, del1 = _chord_finish(c1x, c1y, c1z, d1x, d1y, d1z, u1x, u1y, da1)
+    if nl - n1 == 1:
+        off2, rate2 = 0.0, 0.0
+        el2 = x[2 + nl + n1] if three_d else 0.0
+        del2 = x[nq + 2 + nl + n1] if three_d else 0.0
+    else:
+        off2, rate2, el2, del2 = _chord_finish(c2x, c2y, c2z, d2x, d2y, d2z, u2x, u2y, da2)
     sum_psi = 0.0  # a_{N1+1} - a_1 = psi_2 + ... + psi_{N1+1}
     sum_dpsi = 0.0
     for j in range(1, n1 + 1):
@@ -679,6 +849,15 @@ def chain_chords(x, prm, cp, three_d, work, out):
     th2 = sum_psi + (off2 - off1)
     dth1 = x[nq + 2] + rate1
     dth2 = sum_dpsi + (rate2 - rate1)
+    return th1, th2, el1, el2, dth1, dth2, del1, del2
+
+
+@nb.njit(**_JIT)
+def chain_chords(x, prm, cp, three_d, work, out):
+    """Chord angles and rates into ``out``: planar (theta1, theta2, dtheta1, dtheta2), 3-D (theta1, theta2, phi1,
+    phi2, dtheta1, dtheta2, dphi1, dphi2) (rad, rad/s), measured as the rigid models' (:func:`chord_values`;
+    ``prm`` and ``work`` are not used)."""
+    th1, th2, el1, el2, dth1, dth2, del1, del2 = chord_values(x, cp, three_d)
     if three_d:
         out[0], out[1], out[2], out[3] = th1, th2, el1, el2
         out[4], out[5], out[6], out[7] = dth1, dth2, del1, del2
@@ -690,7 +869,7 @@ def chain_chords(x, prm, cp, three_d, work, out):
 def chain_sag(x, prm, cp, three_d, work):
     """(sag1, sag2) (m): the largest distance of each tether's interior joints from its chord (0 for one link)."""
     nl, n1, nq = chain_sizes(cp, three_d)
-    _geometry(x, prm, cp, three_d, work)
+    _links(x, cp, three_d, work)
     op = _work_offsets(nl, nq - 2, nq)[5]
     out1 = 0.0
     out2 = 0.0
@@ -714,6 +893,80 @@ def chain_sag(x, prm, cp, three_d, work):
     return out1, out2
 
 
+@nb.njit(**_INLINE)
+def _tensions_l(xa, ox, ua, ou_, pa, opp, ca, oc, wa, ow, L, nl, n1, three_d, ta, ot_):
+    """Link tensions (L rows, N) into region ``ot_`` of ``ta`` and the size of the non-axial residual (L rows, N)
+    after them, at the states of region ``ox`` of ``xa``, the currents (2 rows at ``ou_`` of ``ua``, A) and the
+    time in the scratch's _S_T row (s) (:func:`chain_tensions`)."""
+    n = 2 * nl if three_d else nl
+    nq = 2 + n
+    offs = _work_offsets(nl, n, nq)
+    oe, ou, ov, occ, oft, oac, ors, ork, osc = (offs[0], offs[1], offs[2], offs[3], offs[9], offs[10], offs[12],
+                                                offs[13], offs[14])  # fmt: skip
+    om, od, ob, _og, _oa = _offsets(nl)
+    oacc = ow + ork  # the accelerations (nq rows), then each mass's inertial acceleration (3 (L+1) rows)
+    _accel_l(xa, ox, ua, ou_, pa, opp, ca, oc, wa, ow, L, nl, n1, three_d, True, wa, oacc)
+    # E_j'' = U_j ddPsi_j + V_j ddphi_j + C_j; rho_0'' = -sum B_j d_j E_j''; rho_i'' = rho_{i-1}'' + d_i E_i''
+    for j in range(nl):
+        for c in range(3):
+            for i in range(L):
+                dps = wa[(ow + ors + j) * L + i]
+                dph = wa[(ow + ors + nl + j) * L + i] if three_d else 0.0
+                wa[(ow + oac + 3 * j + c) * L + i] = (
+                    wa[(ow + ou + 3 * j + c) * L + i] * dps + wa[(ow + ov + 3 * j + c) * L + i] * dph
+                    + wa[(ow + occ + 3 * j + c) * L + i]
+                )  # fmt: skip
+    rg = (ow + osc + _S_G) * L  # rho_0'', then the running sums of F_i - m_i a_i
+    for i in range(L):
+        wa[rg + i], wa[rg + L + i], wa[rg + 2 * L + i] = 0.0, 0.0, 0.0
+    for j in range(nl):
+        for i in range(L):
+            bd = ca[(oc + ob + j) * L + i] * ca[(oc + od + j) * L + i]
+            wa[rg + i] -= bd * wa[(ow + oac + 3 * j) * L + i]
+            wa[rg + L + i] -= bd * wa[(ow + oac + 3 * j + 1) * L + i]
+            wa[rg + 2 * L + i] -= bd * wa[(ow + oac + 3 * j + 2) * L + i]
+    oa0 = oacc + nq
+    for i in range(L):
+        rc, drc, deta = xa[ox * L + i], xa[(ox + nq) * L + i], xa[(ox + nq + 1) * L + i]
+        ddr, dde = wa[oacc * L + i], wa[(oacc + 1) * L + i]
+        acx = ddr - rc * deta * deta
+        acy = rc * dde + 2.0 * drc * deta
+        wa[oa0 * L + i] = acx + wa[rg + i]
+        wa[(oa0 + 1) * L + i] = acy + wa[rg + L + i]
+        wa[(oa0 + 2) * L + i] = wa[rg + 2 * L + i]
+    for j in range(nl):
+        for c in range(3):
+            for i in range(L):
+                d = ca[(oc + od + j) * L + i]
+                wa[(oa0 + 3 * j + 3 + c) * L + i] = (
+                    wa[(oa0 + 3 * j + c) * L + i] + d * wa[(ow + oac + 3 * j + c) * L + i]
+                )
+    rsum = (ow + osc + _S_SUM) * L
+    for i in range(L):
+        wa[rg + i], wa[rg + L + i], wa[rg + 2 * L + i] = 0.0, 0.0, 0.0
+    for m in range(nl, 0, -1):
+        j = m - 1
+        for i in range(L):
+            mm = ca[(oc + om + m) * L + i]
+            inv_mt = ca[(oc + _CP_INV_MT) * L + i]
+            sz = wa[rsum + 2 * L + i]
+            gx = wa[rg + i] + (wa[(ow + oft + 3 * m) * L + i] - mm * wa[(oa0 + 3 * m) * L + i])
+            gy = wa[rg + L + i] + (wa[(ow + oft + 3 * m + 1) * L + i] - mm * wa[(oa0 + 3 * m + 1) * L + i])
+            gz = wa[rg + 2 * L + i] + (
+                wa[(ow + oft + 3 * m + 2) * L + i] - mm * sz * inv_mt - mm * wa[(oa0 + 3 * m + 2) * L + i]
+            )
+            wa[rg + i], wa[rg + L + i], wa[rg + 2 * L + i] = gx, gy, gz
+            ex, ey, ez = (
+                wa[(ow + oe + 3 * j) * L + i],
+                wa[(ow + oe + 3 * j + 1) * L + i],
+                wa[(ow + oe + 3 * j + 2) * L + i],
+            )
+            tj = ex * gx + ey * gy + ez * gz
+            ta[(ot_ + j) * L + i] = tj
+            qx, qy, qz = gx - tj * ex, gy - tj * ey, gz - tj * ez
+            ta[(ot_ + nl + j) * L + i] = math.sqrt(qx * qx + qy * qy + qz * qz)
+
+
 @nb.njit(**_JIT)
 def chain_tensions(x, i1, i2, t, prm, cp, three_d, work, tension, transverse):
     """Link tensions (L,) N into ``tension`` and the size of the non-axial residual (L,) N into ``transverse``.
@@ -723,59 +976,18 @@ def chain_tensions(x, i1, i2, t, prm, cp, three_d, work, tension, transverse):
     reaction -m_i F_z / M that keeps C in the orbit plane (F_z the normal component of the total force); a_i
     the inertial accelerations of the full model.  A rigid massless link carries only an axial force, so the
     residual's component across e_j (``transverse``) is zero to rounding: a check of the equations.  T_j < 0: the
-    link is in compression (slack), outside the model's validity.
+    link is in compression (slack), outside the model's validity.  (:func:`_tensions_l` for one row.)
     """
-    nl, _n1, nq = chain_sizes(cp, three_d)
-    n = nq - 2
-    offs = _work_offsets(nl, n, nq)
-    oe, ou, ov, oc = offs[0], offs[1], offs[2], offs[3]
-    oft, oac, ors, ork = offs[9], offs[10], offs[12], offs[13]
-    om, od, ob, _og, _oa = _offsets(nl)
-    acc = work[ork : ork + nq]
-    _sx, _sy, sz = _accel_frame(x, i1, i2, t, prm, cp, three_d, True, work, acc)
-    rc, drc, deta = x[0], x[nq], x[nq + 1]
-    ddr, dde = acc[0], acc[1]
-    acx = ddr - rc * deta * deta
-    acy = rc * dde + 2.0 * drc * deta
-    inv_mt = cp[_CP_INV_MT]
-    # E_j'' = U_j ddPsi_j + V_j ddphi_j + C_j; rho_0'' = -sum B_j d_j E_j''; rho_i'' = rho_{i-1}'' + d_i E_i''
+    nl, n1, nq = chain_sizes(cp, three_d)
+    osc = _work_offsets(nl, nq - 2, nq)[14]
+    work[osc + _S_T] = t
+    work[osc + _S_I] = i1
+    work[osc + _S_I + 1] = i2
+    out = np.empty(2 * nl)
+    _tensions_l(x, 0, work, osc + _S_I, prm, 0, cp, 0, work, 0, 1, nl, n1, three_d, out, 0)
     for j in range(nl):
-        dps = work[ors + j]
-        dph = work[ors + nl + j] if three_d else 0.0
-        for c in range(3):
-            work[oac + 3 * j + c] = work[ou + 3 * j + c] * dps + work[ov + 3 * j + c] * dph + work[oc + 3 * j + c]
-    r0x = 0.0
-    r0y = 0.0
-    r0z = 0.0
-    for j in range(nl):
-        bd = cp[ob + j] * cp[od + j]
-        r0x -= bd * work[oac + 3 * j]
-        r0y -= bd * work[oac + 3 * j + 1]
-        r0z -= bd * work[oac + 3 * j + 2]
-    # each mass's inertial acceleration (in the RK4 buffers after acc), then F_i - m_i a_i summed from the far end
-    ax, ay, az = acx + r0x, acy + r0y, r0z
-    accs = work[ork + nq : ork + nq + 3 * (nl + 1)]
-    accs[0], accs[1], accs[2] = ax, ay, az
-    for j in range(nl):
-        d = cp[od + j]
-        ax += d * work[oac + 3 * j]
-        ay += d * work[oac + 3 * j + 1]
-        az += d * work[oac + 3 * j + 2]
-        accs[3 * j + 3], accs[3 * j + 4], accs[3 * j + 5] = ax, ay, az
-    gx = 0.0
-    gy = 0.0
-    gz = 0.0
-    for i in range(nl, 0, -1):
-        m = cp[om + i]
-        gx += work[oft + 3 * i] - m * accs[3 * i]
-        gy += work[oft + 3 * i + 1] - m * accs[3 * i + 1]
-        gz += work[oft + 3 * i + 2] - m * sz * inv_mt - m * accs[3 * i + 2]
-        j = i - 1
-        ex, ey, ez = work[oe + 3 * j], work[oe + 3 * j + 1], work[oe + 3 * j + 2]
-        tj = ex * gx + ey * gy + ez * gz
-        tension[j] = tj
-        qx, qy, qz = gx - tj * ex, gy - tj * ey, gz - tj * ez
-        transverse[j] = math.sqrt(qx * qx + qy * qy + qz * qz)
+        tension[j] = out[j]
+        transverse[j] = out[nl + j]
 
 
 @nb.njit(**_JIT)
@@ -878,7 +1090,7 @@ def _work_len(nl, three_d):
     """:func:`work_size` compiled."""
     n = 2 * nl if three_d else nl
     nq = 2 + n
-    return 15 * nl + 18 * (nl + 1) + n * n + 4 * n + 6 * (2 * nq) + 16
+    return 15 * nl + 18 * (nl + 1) + n * n + 4 * n + 6 * (2 * nq) + _N_SCRATCH
 
 
 @nb.njit(**_JIT)

@@ -13,11 +13,13 @@ the paper's laws read chords.
 
 Pieces (the protocol of :mod:`edt_gym.plants`):
 
-- block: lane-major, each lane its own ``block_rows`` values: the state (2 nq), the held currents (2), the time
-  (1), the row's packed parameters (:func:`pack`: the rigid models' layout.N_PACKED entries, then
-  :func:`edt_gym.physics.chain.pack_chain`'s) and the chain's scratch (:func:`edt_gym.physics.chain.work_size`).
-  ``integrate`` loops over the lanes calling :func:`edt_gym.physics.chain.chain_rk4` per lane: the chain's loops
-  run over its links at run time, so the lane loop does not vectorize (a lane's bits do not depend on the width).
+- block: structure of arrays like the rigid plants' (row r, lane i at r * lanes + i), ``block_rows`` rows: the
+  state (2 nq), the held currents (2), the time (1), the row's packed parameters (:func:`pack`: the rigid models'
+  layout.N_PACKED entries, then :func:`edt_gym.physics.chain.pack_chain`'s) and the chain's scratch
+  (:func:`edt_gym.physics.chain.work_size` rows).  ``integrate`` is
+  :func:`edt_gym.physics.chain_block.chain_block_integrator` for the chain's size: RK4 whose derivative is the
+  chain's equations traced into straight-line code of one lane, one SIMD loop over the lanes per stage; a lane
+  gives :func:`edt_gym.physics.chain.chain_rk4`'s bits for its row, whatever the width.
 - cost: the task's terms on the chords plus the **shape term** added to the angle term,
 
       reward_angle <- ... + sum_j wrap(a_j - A_k(j))^2 / s^2  [3-D: + sum_j (phi_j - E_k(j))^2 / s^2],
@@ -57,17 +59,17 @@ import numpy as np
 from edt_gym import termination
 from edt_gym.observation import RATE_SCALE
 from edt_gym.physics import kernel, layout
+from edt_gym.physics.chain import _work_offsets as chain_work_offsets
 from edt_gym.physics.chain import (
-    chain_chords,
     chain_circuit,
     chain_kinematics,
-    chain_rk4,
     chain_sag,
-    chain_tensions,
+    chord_values,
     pack_chain,
     straight_chain_state,
     work_size,
 )
+from edt_gym.physics.chain_block import chain_block_integrator, tensions_function
 from edt_gym.physics.params import MAX_TETHER_LINKS, EDTParams
 from edt_gym.plants import PLANTS, Plant, register_plant
 from edt_gym.plants.out_of_plane import ROLL_OBS_SIZE, ROLL_RATE_BOUND, draw_rolls, state_3d
@@ -104,10 +106,12 @@ def parse_chain_plant_name(name: str) -> tuple[tuple[int, int], bool] | None:
 
 # ------------------------------------------------------------------ compiled helpers (any chain size)
 @nb.njit(**_JIT)
-def _chords(x, p, three_d, nw, ch):
-    """Chord angles and rates of state ``x`` with the row's parameters ``p`` into ``ch`` (8,) (chain_chords)."""
-    work = np.empty(nw)
-    chain_chords(x, p[:N_RIGID], p[N_RIGID:], three_d, work, ch)
+def _chords(x, p, three_d, ch):
+    """The chords' angles and rates of state ``x`` with the row's parameters ``p`` into ``ch`` (8,): theta1,
+    theta2, phi1, phi2, dtheta1, dtheta2, dphi1, dphi2 (:func:`edt_gym.physics.chain.chord_values`)."""
+    v = chord_values(x, p[N_RIGID:], three_d)
+    for r in range(8):
+        ch[r] = v[r]
 
 
 @nb.njit(**_JIT)
@@ -120,9 +124,9 @@ def _masses(x, p, three_d, nl, nw, pos):
 
 
 @nb.njit(**_JIT)
-def _status_row(x, p, i1, i2, t, three_d, nl, nw, slack):
-    """Termination code of a chain state (module docstring); ``slack``: also the links' tensions at currents i1,
-    i2 (A), time t (s)."""
+def _status_row(x, p, three_d, nl, nw):
+    """Termination code of a chain state (module docstring) but "slack" (the plant's ``status`` adds that, from
+    the links' tensions)."""
     prm, cp = p[:N_RIGID], p[N_RIGID:]
     work = np.empty(nw)
     pos = np.empty((nl + 1, 3))
@@ -135,10 +139,8 @@ def _status_row(x, p, i1, i2, t, three_d, nl, nw, slack):
         return termination.STATUS_CRASH
     if x[0] > termination.ESCAPE_RADIUS:
         return termination.STATUS_ESCAPE
-    ch = np.empty(8)
-    chain_chords(x, prm, cp, three_d, work, ch)
-    k = 4 if three_d else 2
-    th1, th2, dth1, dth2 = ch[0], ch[1], ch[k], ch[k + 1]
+    ch = chord_values(x, cp, three_d)
+    th1, th2, dth1, dth2 = ch[0], ch[1], ch[4], ch[5]
     if abs(_wrap(th1 - math.pi)) > TUMBLE_ANGLE or abs(_wrap(th1 + th2 - math.pi)) > TUMBLE_ANGLE:
         return termination.STATUS_TUMBLING
     if abs(dth1) > TUMBLE_RATE or abs(dth2) > TUMBLE_RATE:
@@ -148,13 +150,6 @@ def _status_row(x, p, i1, i2, t, three_d, nl, nw, slack):
             return termination.STATUS_TUMBLING
         if abs(ch[6]) > TUMBLE_RATE or abs(ch[7]) > TUMBLE_RATE:
             return termination.STATUS_TUMBLING
-    if slack:
-        tension = np.empty(nl)
-        transverse = np.empty(nl)
-        chain_tensions(x, i1, i2, t, prm, cp, three_d, work, tension, transverse)
-        for r in range(nl):
-            if not (tension[r] >= 0.0):
-                return termination.STATUS_SLACK
     return termination.STATUS_OK
 
 
@@ -167,11 +162,10 @@ def _deviation(x, ch, j, n1, nl, nq, three_d):
     for r in range(j + 1):
         a += x[2 + r]
         da += x[nq + 2 + r]
-    k = 4 if three_d else 2
     if j < n1:
-        ca, cr = ch[0], ch[k]
+        ca, cr = ch[0], ch[4]
     else:
-        ca, cr = ch[0] + ch[1], ch[k] + ch[k + 1]
+        ca, cr = ch[0] + ch[1], ch[4] + ch[5]
     de = 0.0
     dde = 0.0
     if three_d:
@@ -185,8 +179,7 @@ def _deviation(x, ch, j, n1, nl, nq, three_d):
 def _cost_row(ca, cr, x, p, weights, three_d, n1, nl, nq, nw):
     """The chain's terms added to the angle and rate terms (module docstring; weights: roll, roll rate (rad/s),
     shape (rad))."""
-    ch = np.empty(8)
-    _chords(x, p, three_d, nw, ch)
+    ch = chord_values(x, p[N_RIGID:], three_d)
     shape = 0.0
     for j in range(nl):
         dev, _rate, edev, _erate = _deviation(x, ch, j, n1, nl, nq, three_d)
@@ -202,8 +195,7 @@ def _cost_row(ca, cr, x, p, weights, three_d, n1, nl, nq, nw):
 @nb.njit(**_JIT)
 def _observe_row(obs, j, k, x, p, low, high, three_d, n1, nl, nq, nw):
     """The chain's own observation entries of row ``j`` from ``k`` (module docstring), clipped to the bounds."""
-    ch = np.empty(8)
-    _chords(x, p, three_d, nw, ch)
+    ch = chord_values(x, p[N_RIGID:], three_d)
     r = k
     if three_d:
         s, c = kernel.sincos(ch[2])
@@ -235,34 +227,14 @@ def _observe_row(obs, j, k, x, p, low, high, three_d, n1, nl, nq, nw):
 def _rigid_rows(xs, prms, three_d, nq, nw, rigid):
     """The chords' rigid state of each row into ``rigid`` (N, 8) planar, (N, 12) 3-D: Rc, eta, the chord angles
     (and elevations), dRc, deta, their rates (layout.STATE_NAMES / STATE3D_NAMES)."""
-    work = np.empty(nw)
-    ch = np.empty(8)
     nc = 4 if three_d else 2  # chord coordinates after Rc, eta
     for i in range(xs.shape[0]):
-        chain_chords(xs[i], prms[i, :N_RIGID], prms[i, N_RIGID:], three_d, work, ch)
+        ch = chord_values(xs[i], prms[i, N_RIGID:], three_d)
         rigid[i, 0], rigid[i, 1] = xs[i, 0], xs[i, 1]
         rigid[i, 2 + nc], rigid[i, 3 + nc] = xs[i, nq], xs[i, nq + 1]
         for r in range(nc):
             rigid[i, 2 + r] = ch[r]
-            rigid[i, 4 + nc + r] = ch[nc + r]
-
-
-@nb.njit(**_JIT)
-def _info_rows(xs, us, ts, prms, three_d, nl, nq, nw, min_tension, sag, rigid):
-    """Row by row: the smallest link tension (N) at the row's currents and time, the two sags (m) and the chords'
-    rigid state ``rigid`` (:func:`_rigid_rows`)."""
-    work = np.empty(nw)
-    tension = np.empty(nl)
-    transverse = np.empty(nl)
-    _rigid_rows(xs, prms, three_d, nq, nw, rigid)
-    for i in range(xs.shape[0]):
-        prm, cp = prms[i, :N_RIGID], prms[i, N_RIGID:]
-        chain_tensions(xs[i], us[i, 0], us[i, 1], ts[i], prm, cp, three_d, work, tension, transverse)
-        low = math.inf
-        for r in range(nl):
-            low = min(low, tension[r])
-        min_tension[i] = low
-        sag[i, 0], sag[i, 1] = chain_sag(xs[i], prm, cp, three_d, work)
+            rigid[i, 4 + nc + r] = ch[4 + r]
 
 
 # ------------------------------------------------------------------ one plant's pieces
@@ -303,58 +275,73 @@ def _build(links: tuple[int, int], three_d: bool) -> ChainPlant:
     n_chain = len(pack_chain(EDTParams(tether_links=links, tether_density=(1.0e-3, 1.0e-3))))
     n_packed = N_RIGID + n_chain
     nw = work_size(nl, three_d)
-    ou, ot, op = ns, ns + 2, ns + 3  # lane offsets of the currents, the time, the packed row; the scratch after
+    ou, ot, op = ns, ns + 2, ns + 3  # first rows of the currents, the time, the packed row; the scratch after
     ow = op + n_packed
     block_rows = ow + nw
     name = chain_plant_name(links, three_d)
     inline = {**_JIT, "inline": "always"}
 
+    # the block: structure of arrays (row r, lane i at r * lanes + i), its integrators compiled for the chain's size
+    ork = ow + chain_work_offsets(nl, nq - 2, nq)[13]  # the chain scratch's RK4 buffers: the stage point, the sums
+    integrate, rk4_one = chain_block_integrator(links, three_d, kernel.LANES, (0, ou, ot, op, ow), ork, ork + ns)
+
     @nb.njit(**inline)
     def load(w, lanes, i, xs, j, prms, i1, i2, t):
-        o = i * block_rows
         for r in range(ns):
-            w[o + r] = xs[j, r]
-        w[o + ou] = i1
-        w[o + ou + 1] = i2
-        w[o + ot] = t
+            w[r * lanes + i] = xs[j, r]
+        w[ou * lanes + i] = i1
+        w[(ou + 1) * lanes + i] = i2
+        w[ot * lanes + i] = t
         for r in range(n_packed):
-            w[o + op + r] = prms[j, r]
-
-    @nb.njit(**_JIT)
-    def integrate(w, lanes, h, nsub):
-        for i in range(lanes):
-            o = i * block_rows
-            chain_rk4(w[o : o + ns], w[o + ou], w[o + ou + 1], w[o + ot], h, nsub, w[o + op : o + op + N_RIGID],
-                      w[o + op + N_RIGID : o + ow], three_d, w[o + ow : o + block_rows])  # fmt: skip
+            w[(op + r) * lanes + i] = prms[j, r]
 
     @nb.njit(**_JIT)
     def integrate_one(w, h, nsub):
-        integrate(w, 1, h, nsub)
+        rk4_one(w, h, nsub)
 
     @nb.njit(**inline)
     def finite(w, lanes, i):
-        o = i * block_rows
         ok = True
         for r in range(ns):
-            ok = ok and math.isfinite(w[o + r])
+            ok = ok and math.isfinite(w[r * lanes + i])
         return ok
 
     @nb.njit(**inline)
     def store(w, lanes, i, xs, j):
-        o = i * block_rows
         for r in range(ns):
-            xs[j, r] = w[o + r]
+            xs[j, r] = w[r * lanes + i]
 
     @nb.njit(**inline)
     def planar(xs, j, prms):
-        ch = np.empty(8)
-        _chords(xs[j], prms[j], three_d, nw, ch)
-        k = 4 if three_d else 2
-        return xs[j, 0], xs[j, 1], ch[0], ch[1], xs[j, nq], xs[j, nq + 1], ch[k], ch[k + 1]
+        ch = chord_values(xs[j], prms[j, N_RIGID:], three_d)
+        return xs[j, 0], xs[j, 1], ch[0], ch[1], xs[j, nq], xs[j, nq + 1], ch[4], ch[5]
+
+    tensions = tensions_function(links, three_d)  # tensions(x, p, i1, i2, t): the L link tensions (N), a tuple
 
     @nb.njit(**inline)
     def status(xs, j, prms, i1, i2, t):
-        return _status_row(xs[j], prms[j], i1, i2, t, three_d, nl, nw, True)
+        code = _status_row(xs[j], prms[j], three_d, nl, nw)
+        if code != termination.STATUS_OK:
+            return code
+        tension = tensions(xs[j], prms[j], i1, i2, t)  # at the step's currents, at its end
+        for r in range(nl):
+            if not (tension[r] >= 0.0):
+                return termination.STATUS_SLACK
+        return code
+
+    @nb.njit(**_JIT)
+    def info_rows(xs, us, ts, prms, min_tension, sag, rigid):
+        """Row by row: the smallest link tension (N) at the row's currents and time, the two sags (m) and the
+        chords' rigid state ``rigid`` (:func:`_rigid_rows`)."""
+        work = np.empty(nw)
+        _rigid_rows(xs, prms, three_d, nq, nw, rigid)
+        for i in range(xs.shape[0]):
+            tension = tensions(xs[i], prms[i], us[i, 0], us[i, 1], ts[i])
+            low = math.inf
+            for r in range(nl):
+                low = min(low, tension[r])
+            min_tension[i] = low
+            sag[i, 0], sag[i, 1] = chain_sag(xs[i], prms[i, :N_RIGID], prms[i, N_RIGID:], three_d, work)
 
     @nb.njit(**inline)
     def cost(ca, cr, xs, j, prms, weights):
@@ -395,7 +382,7 @@ def _build(links: tuple[int, int], three_d: bool) -> ChainPlant:
 
     def check_state(x: np.ndarray, prm: np.ndarray) -> list[str]:
         x = np.ascontiguousarray(x, dtype=np.float64)
-        code = _status_row(x, np.ascontiguousarray(prm, dtype=np.float64), 0.0, 0.0, 0.0, three_d, nl, nw, False)
+        code = _status_row(x, np.ascontiguousarray(prm, dtype=np.float64), three_d, nl, nw)
         if code == termination.STATUS_CRASH:
             return ["a lumped mass of the chain is below the Earth's radius"]
         if code == termination.STATUS_TUMBLING:
@@ -451,10 +438,8 @@ def _build(links: tuple[int, int], three_d: bool) -> ChainPlant:
     def planar_state(x: np.ndarray, prm: np.ndarray) -> np.ndarray:
         """The chords' planar view (8,): Rc, eta, the chord angles, dRc, deta, the chord rates."""
         ch = np.empty(8)
-        _chords(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(prm, dtype=np.float64), three_d,
-                nw, ch)  # fmt: skip
-        rates = ch[4:6] if three_d else ch[2:4]
-        return np.array([x[0], x[1], ch[0], ch[1], x[nq], x[nq + 1], rates[0], rates[1]])
+        _chords(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(prm, dtype=np.float64), three_d, ch)
+        return np.array([x[0], x[1], ch[0], ch[1], x[nq], x[nq + 1], ch[4], ch[5]])
 
     def shape(x: np.ndarray, prm: np.ndarray) -> np.ndarray:
         """The lumped masses' positions (L + 1, 3) m, mother satellite first (what the renderer draws)."""
@@ -477,7 +462,7 @@ def _build(links: tuple[int, int], three_d: bool) -> ChainPlant:
     def info(xs: np.ndarray, currents: np.ndarray, ts: np.ndarray, prms: np.ndarray) -> dict[str, np.ndarray]:
         n = xs.shape[0]
         min_tension, sag, rigid = np.empty(n), np.empty((n, 2)), np.empty((n, 12 if three_d else 8))
-        _info_rows(xs, currents, ts, prms, three_d, nl, nq, nw, min_tension, sag, rigid)
+        info_rows(xs, currents, ts, prms, min_tension, sag, rigid)
         return {"min_tension": min_tension, "sag": sag, "chords": rigid}
 
     planar_index = np.array([0, 1, 2, 2 + n1, nq, nq + 1, nq + 2, nq + 2 + n1])  # the first links: a straight chain

@@ -218,18 +218,6 @@ def test_accel_rk4_lane_derivative_and_tensions_are_consistent():
             t += h
         y[i] = x
     _assert_rows_close(model.step(xs, us, ts, h, nsub), y, 1e-13)
-    # one lane of a structure-of-arrays block gives chain_derivative's derivative
-    lanes, nx = 4, model.state_size
-    w = np.zeros((nx + 3) * lanes)
-    for i in range(lanes):
-        w[np.arange(nx) * lanes + i] = xs[i]
-        w[nx * lanes + i], w[(nx + 1) * lanes + i], w[(nx + 2) * lanes + i] = us[i, 0], us[i, 1], ts[i]
-    work = np.empty(chain.work_size(model.links, True))
-    for i in range(lanes):
-        dx = np.empty(nx)
-        chain.chain_lane_derivative(w, lanes, i, 0, nx, nx + 2, 0.0, model.packed_params, model.packed_chain, True,
-                                    work, dx)  # fmt: skip
-        np.testing.assert_array_equal(dx, model.rhs(xs[i], us[i], ts[i]))
     # Newton on the masses beyond each link leaves an axial force only: the equations' own check
     tension = model.tensions(xs, us, ts)
     transverse = model.transverse_link_forces(xs, us, ts)
