@@ -1,8 +1,8 @@
 """A frame strip of the chain: the environment's own rendering of one held-out episode, policy by policy.
 
 For each ``--policy`` (a law of the registry or a model ``.zip``) the scenario's episode of ``--seed`` is flown
-and the environment's ``rgb_array`` frame (the pitch view of the tethers through the chain's lumped masses,
-drawn to scale across the tethers, and the currents) is taken at ``--frames`` evenly spaced times from the start
+and the environment's ``rgb_array`` frame is taken (its pitch view: the tethers through the chain's lumped masses,
+each tether's bow to scale with its drawn length) at ``--frames`` evenly spaced times from the start
 to the end of the episode; the frames are laid out one row per policy, one column per time.  Writes the PNG and,
 beside it, a JSON of what was drawn (command, machine, date, per frame the time, the sags and the smallest
 tension).
@@ -25,9 +25,9 @@ except ImportError:  # python benchmarks/chain_frames.py
 
 from baselines.registry import POLICIES, make_policy
 from edt_gym import scenarios
+from edt_gym.rendering import view_rects
 from edt_lab.agents.agent import load_agent
-
-ORBIT = 2.0 * np.pi / 1.1e-3  # s, about one orbit (for the labels only: the frames' own times are printed)
+from edt_lab.seeds import HELD_OUT_SEED
 
 
 def _policy(name: str, env):
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = _cli.Parser(prog="chain_frames.py", description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="flexible", choices=("massive", "flexible", "flexible-3d",
                                                                     "realistic-flexible-3d"))  # fmt: skip
-    parser.add_argument("--seed", type=_cli.nonnegative_int, default=90000, help="the episode's seed")
+    parser.add_argument("--seed", type=_cli.nonnegative_int, default=HELD_OUT_SEED, help="the episode's seed")
     parser.add_argument("--policy", action="append", required=True, help="a law's name or a model .zip (repeat)")
     parser.add_argument("--frames", type=_cli.positive_int, default=5, help="frames per policy (at least 2)")
     parser.add_argument("--out", type=Path, required=True, help="the PNG (a JSON of the frames beside it)")
@@ -98,8 +98,9 @@ def main(argv: list[str] | None = None) -> int:
             if c >= len(shots):
                 continue
             shot = shots[c]
-            ax.imshow(shot["frame"][:390, :400])  # the pitch view (the roll view and the key are the same per row)
-            ax.set_title(f"{shot['t'] / ORBIT:.2f} orbits, sag {max(shot['sag']) / 1e3:.1f} km, "
+            left, top, width, height = view_rects(args.scenario.endswith("3d"))["pitch"]
+            ax.imshow(shot["frame"][top : top + height, left : left + width])  # the pitch view
+            ax.set_title(f"t = {shot['t'] / 3600:.1f} h, sag {max(shot['sag']) / 1e3:.1f} km, "
                          f"T_min {shot['min_tension']:.2f} N", fontsize=7)  # fmt: skip
         axes[r, 0].text(-0.04, 0.5, Path(name).stem, transform=axes[r, 0].transAxes, rotation=90, ha="right",
                         va="center", fontsize=8)  # fmt: skip
