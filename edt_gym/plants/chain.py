@@ -176,7 +176,7 @@ def _deviation(x, ch, j, n1, nl, nq, three_d):
 
 
 @nb.njit(**_JIT)
-def _cost_row(ca, cr, x, p, weights, three_d, n1, nl, nq, nw):
+def _cost_row(ca, cr, x, p, weights, three_d, n1, nl, nq):
     """The chain's terms added to the angle and rate terms (module docstring; weights: roll, roll rate (rad/s),
     shape (rad))."""
     ch = chord_values(x, p[N_RIGID:], three_d)
@@ -193,7 +193,7 @@ def _cost_row(ca, cr, x, p, weights, three_d, n1, nl, nq, nw):
 
 
 @nb.njit(**_JIT)
-def _observe_row(obs, j, k, x, p, low, high, three_d, n1, nl, nq, nw):
+def _observe_row(obs, j, k, x, p, low, high, three_d, n1, nl, nq):
     """The chain's own observation entries of row ``j`` from ``k`` (module docstring), clipped to the bounds."""
     ch = chord_values(x, p[N_RIGID:], three_d)
     r = k
@@ -224,7 +224,7 @@ def _observe_row(obs, j, k, x, p, low, high, three_d, n1, nl, nq, nw):
 
 
 @nb.njit(**_JIT)
-def _rigid_rows(xs, prms, three_d, nq, nw, rigid):
+def _rigid_rows(xs, prms, three_d, nq, rigid):
     """The chords' rigid state of each row into ``rigid`` (N, 8) planar, (N, 12) 3-D: Rc, eta, the chord angles
     (and elevations), dRc, deta, their rates (layout.STATE_NAMES / STATE3D_NAMES)."""
     nc = 4 if three_d else 2  # chord coordinates after Rc, eta
@@ -334,7 +334,7 @@ def _build(links: tuple[int, int], three_d: bool) -> ChainPlant:
         """Row by row: the smallest link tension (N) at the row's currents and time, the two sags (m) and the
         chords' rigid state ``rigid`` (:func:`_rigid_rows`)."""
         work = np.empty(nw)
-        _rigid_rows(xs, prms, three_d, nq, nw, rigid)
+        _rigid_rows(xs, prms, three_d, nq, rigid)
         for i in range(xs.shape[0]):
             tension = tensions(xs[i], prms[i], us[i, 0], us[i, 1], ts[i])
             low = math.inf
@@ -345,7 +345,7 @@ def _build(links: tuple[int, int], three_d: bool) -> ChainPlant:
 
     @nb.njit(**inline)
     def cost(ca, cr, xs, j, prms, weights):
-        return _cost_row(ca, cr, xs[j], prms[j], weights, three_d, n1, nl, nq, nw)
+        return _cost_row(ca, cr, xs[j], prms[j], weights, three_d, n1, nl, nq)
 
     @nb.njit(**inline)
     def circuit_row(xs, j, t, prms, circ, alt, log_ne, imax):
@@ -357,7 +357,7 @@ def _build(links: tuple[int, int], three_d: bool) -> ChainPlant:
 
     @nb.njit(**inline)
     def observe(obs, j, k, xs, prms, low, high):
-        _observe_row(obs, j, k, xs[j], prms[j], low, high, three_d, n1, nl, nq, nw)
+        _observe_row(obs, j, k, xs[j], prms[j], low, high, three_d, n1, nl, nq)
 
     # ------------------------------------------------------------ Python side
     per_link = 4 if three_d else 2
@@ -402,7 +402,7 @@ def _build(links: tuple[int, int], three_d: bool) -> ChainPlant:
         xs = np.ascontiguousarray(np.atleast_2d(xs), dtype=np.float64)
         prms = np.ascontiguousarray(np.broadcast_to(prms, (xs.shape[0], n_packed)), dtype=np.float64)
         rigid = np.empty((xs.shape[0], 12 if three_d else 8))
-        _rigid_rows(xs, prms, three_d, nq, nw, rigid)
+        _rigid_rows(xs, prms, three_d, nq, rigid)
         return rigid
 
     def decode_full(rigid: np.ndarray, entries: np.ndarray) -> np.ndarray:
