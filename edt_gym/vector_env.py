@@ -60,6 +60,8 @@ Threads (numba, torch):
 
 from __future__ import annotations
 
+import copy
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -79,7 +81,25 @@ from edt_gym.physics.model import EDTModel
 from edt_gym.physics.validation import action_array, seed_value
 from edt_gym.threads import PARALLEL_LOCK, ThreadPolicy, prefer_sleeping_threads, set_thread_count
 
-__all__ = ["EDTDoublePendulumVectorEnv", "ThreadPolicy", "prefer_sleeping_threads"]
+__all__ = ["EDTDoublePendulumVectorEnv", "RowSnapshot", "ThreadPolicy", "prefer_sleeping_threads"]
+
+
+@dataclass(frozen=True)
+class RowSnapshot:
+    """One environment's whole state, taken by :meth:`EDTDoublePendulumVectorEnv.snapshot` (data, read-only).
+
+    ``rows``: that row of every array of the compiled transition's state (:class:`edt_gym.transition.TransitionState`,
+    plant state, reference, time, step count, packed parameters, last outputs; None for an empty array), ``done``:
+    whether its episode has ended, ``params`` / ``field``: the episode's plant and field, ``rng``: a copy of its
+    generator (the observation noise of later steps); ``config``: the environment's config (restore checks it).
+    """
+
+    config: EnvConfig
+    rows: tuple[np.ndarray | None, ...]
+    done: bool
+    params: Any
+    field: Any
+    rng: np.random.Generator
 
 
 class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
@@ -316,6 +336,44 @@ class EDTDoublePendulumVectorEnv(gym.vector.VectorEnv):
             infos["_final_obs"] = ended.copy()
         self._done = ended if mode != AutoresetMode.DISABLED else (self._done | ended)
         return self._obs.copy(), rewards, terminated, truncated, infos
+
+    def snapshot(self, index: int) -> RowSnapshot:
+        """Environment ``index``'s whole state (a copy): :meth:`restore` puts it into any rows of an env of this config.
+
+        An environment restored from a snapshot steps on bit for bit as the one it was taken from (same actions:
+        same observations, rewards, terminations; the trajectory reference shares episode prefixes with it).
+        """
+        self._check_open()
+        if not self._was_reset:
+            raise ResetNeeded("EDTDoublePendulumVectorEnv: call reset() before snapshot()")
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < self.num_envs:
+            raise ValueError(f"index must be an integer in [0, {self.num_envs}), got {index!r}")
+        i = int(index)
+        rows = tuple(a[i].copy() if len(a) == self.num_envs else None for a in self._state)
+        return RowSnapshot(
+            self.config, rows, bool(self._done[i]), self._params[i], self._fields[i], copy.deepcopy(self._rngs[i])
+        )
+
+    def restore(self, snapshot: RowSnapshot, mask: np.ndarray | None = None) -> None:
+        """Put ``snapshot`` into every environment (or those of the boolean ``mask`` (N,)); ``ValueError`` for a
+        snapshot of another config.  Each restored environment gets its own copy of the snapshot's generator."""
+        self._check_open()
+        if not isinstance(snapshot, RowSnapshot):
+            raise TypeError(f"snapshot must be a RowSnapshot, got {type(snapshot).__name__}")
+        if snapshot.config != self.config:
+            raise ValueError("snapshot was taken from an environment of another config")
+        if mask is None:
+            mask = self._all
+        elif not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (self.num_envs,)):
+            raise ValueError(f"mask must be a boolean numpy array of shape ({self.num_envs},)")
+        for a, row in zip(self._state, snapshot.rows, strict=True):
+            if row is not None:
+                a[mask] = row
+        self._done[mask] = snapshot.done
+        for i in np.nonzero(mask)[0]:
+            self._params[i], self._fields[i] = snapshot.params, snapshot.field
+            self._rngs[i] = copy.deepcopy(snapshot.rng)
+        self._was_reset = True
 
     def render(self):
         if self.render_mode is None:

@@ -6,9 +6,11 @@ a (T, 2) in [-1, 1] that maximises the episode's return.  The return is the envi
 candidate is stepped through the native vector environment (:class:`edt_gym.vector_env.EDTDoublePendulumVectorEnv`,
 autoreset disabled, every row reset with the episode's seed), so there is no second copy of the physics, the
 reward or the termination.  The search is bounded L-BFGS-B (``scipy.optimize.minimize``) on -return with
-gradients by forward finite differences, all 2 T perturbed sequences stepped in one batch of rows (backward
-differences at the upper bound).  It starts from a given sequence (e.g. MPPI's closed-loop actions on the
-same episode), and keeps the best sequence it has stepped, so its return is never below the start's.
+gradients by forward finite differences (backward at the upper bound), the 2 T perturbed sequences stepped in
+batches of rows, each from the step it changes on (:meth:`EpisodeReturns.perturbed`: the unchanged prefix is
+restored from a snapshot, which halves the cost and changes no bit).  It starts from a given sequence (e.g.
+MPPI's closed-loop actions on the same episode), and keeps the best sequence it has stepped, so its return is
+never below the start's.
 
 The result is the best *known* return of the episode, a lower bound of the optimum: the return landscape of a
 chaotic libration with a termination is not convex, and L-BFGS finds a local optimum near its start.
@@ -95,6 +97,55 @@ class EpisodeReturns:
             out[lo : lo + n] = ret
         return out
 
+    def perturbed(self, actions: np.ndarray, h: np.ndarray, group: int = 256) -> np.ndarray:
+        """Returns (1 + 2 T,) of ``actions`` (T, 2) and of each sequence with one entry j of its flat form moved by
+        ``h[j]``: equal bit for bit to ``self`` of those 1 + 2 T sequences, at about half the cost.
+
+        A sequence changed at step k follows the unchanged one up to k, so it is stepped from there: the
+        unchanged episode is stepped once on one row, with a snapshot
+        (:meth:`~edt_gym.vector_env.EDTDoublePendulumVectorEnv.snapshot`) and the return so far (summed in the
+        same order) at the first step of every ``group`` of perturbed entries; each group is restored from its
+        snapshot and stepped to the end.
+        """
+        x = np.asarray(actions, dtype=np.float64)
+        if x.shape != (self.steps, 2):
+            raise ValueError(f"actions must have shape ({self.steps}, 2), got {x.shape}")
+        dim = x.size
+        h = np.asarray(h, dtype=np.float64)
+        if h.shape != (dim,):
+            raise ValueError(f"h must have shape ({dim},), got {h.shape}")
+        if isinstance(group, bool) or not isinstance(group, int) or group < 2 or group % 2:
+            raise ValueError(f"group must be an even integer >= 2, got {group!r}")
+        starts = list(range(0, dim, group))  # each group's first flat entry; its first step is lo // 2
+        one = self._venv(1)
+        one.reset(seed=[self.seed])
+        snapshots, prefix = {}, {}
+        ret = np.zeros(1)
+        for k in range(self.steps):
+            if 2 * k in starts:
+                snapshots[k], prefix[k] = one.snapshot(0), ret.copy()
+            _, r, _, _, _ = one.step(x[k][None])
+            ret += r
+        out = np.empty(dim + 1)
+        out[0] = ret[0]
+        self.env_steps += self.steps
+        flat = x.ravel()
+        for lo in starts:
+            hi = min(lo + group, dim)
+            n, k0 = hi - lo, lo // 2
+            batch = np.repeat(flat[None], n, axis=0)
+            batch[np.arange(n), np.arange(lo, hi)] += h[lo:hi]
+            batch = batch.reshape(n, self.steps, 2)
+            venv = self._venv(n)
+            venv.restore(snapshots[k0])
+            total = np.repeat(prefix[k0], n)
+            for k in range(k0, self.steps):
+                _, r, _, _, _ = venv.step(batch[:, k])
+                total += r
+            self.env_steps += n * (self.steps - k0)
+            out[1 + lo : 1 + hi] = total
+        return out
+
     def close(self) -> None:
         for venv in self._venvs.values():
             venv.close()
@@ -145,12 +196,13 @@ def optimise_episode(
     def fun_and_grad(flat: np.ndarray) -> tuple[float, np.ndarray]:
         flat = np.clip(flat, -1.0, 1.0)
         h = np.where(flat + step <= 1.0, step, -step)  # forward, or backward at the upper bound
-        batch = np.repeat(flat[None], dim + 1, axis=0)
-        batch[np.arange(1, dim + 1), np.arange(dim)] += h
-        rets = objective(batch.reshape(dim + 1, objective.steps, 2))
+        rets = objective.perturbed(flat.reshape(objective.steps, 2), h)
         k = int(np.argmax(rets))
         if rets[k] > best["ret"]:
-            best["ret"], best["x"] = float(rets[k]), batch[k].copy()
+            x = flat.copy()
+            if k > 0:
+                x[k - 1] += h[k - 1]
+            best["ret"], best["x"] = float(rets[k]), x
         history.append(best["ret"])
         grad = (rets[1:] - rets[0]) / h
         return -float(rets[0]), -grad

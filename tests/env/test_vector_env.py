@@ -272,3 +272,50 @@ def test_non_numeric_actions_are_a_type_error_naming_them(bad):
     with pytest.raises(TypeError, match="actions"):
         v.step(bad)
     np.testing.assert_array_equal(v.state, before)
+
+
+@pytest.mark.parametrize("name", ["noisy", "realistic"])
+def test_a_restored_row_steps_on_bit_for_bit_as_the_one_it_was_taken_from(name):
+    """snapshot/restore: plant, time, circuit outputs and the noise generator all carried over."""
+    config = scenarios.get(name).config
+    a = EDTDoublePendulumVectorEnv(2, config=config)
+    a.reset(seed=[7, 8])
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        a.step(rng.uniform(-0.1, 0.1, (2, 2)))
+    snap = a.snapshot(1)
+    b = EDTDoublePendulumVectorEnv(3, config=config)
+    b.reset(seed=[1, 2, 3])
+    b.restore(snap, mask=np.array([True, False, True]))
+    moved = 0
+    for _ in range(4):
+        act = rng.uniform(-0.1, 0.1, 2)
+        oa, ra, ta, ua, ia = a.step(np.stack([act, act]))
+        ob, rb, tb, ub, ib = b.step(np.stack([act, act, act]))
+        for row in (0, 2):
+            assert np.array_equal(ob[row], oa[1]) and rb[row] == ra[1] and tb[row] == ta[1] and ub[row] == ua[1]
+            assert np.array_equal(ib["state"][row], ia["state"][1])
+        moved += not np.array_equal(ob[1], oa[1])
+    assert moved == 4  # the row left out kept its own episode
+    assert b.params[0] is a.params[1]
+
+
+def test_snapshot_and_restore_refuse_bad_input():
+    env = EDTDoublePendulumVectorEnv(2)
+    with pytest.raises(gym.error.ResetNeeded):
+        env.snapshot(0)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="index"):
+        env.snapshot(2)
+    with pytest.raises(TypeError, match="snapshot"):
+        env.restore("row")
+    with pytest.raises(ValueError, match="another config"):
+        env.restore(_snap(scenarios.get("saturated").config))
+    with pytest.raises(ValueError, match="mask"):
+        env.restore(env.snapshot(0), mask=np.ones(3, dtype=bool))
+
+
+def _snap(config):
+    env = EDTDoublePendulumVectorEnv(1, config=config)
+    env.reset(seed=0)
+    return env.snapshot(0)

@@ -34,6 +34,27 @@ def test_batched_returns_equal_the_single_env_stepped_one_by_one():
         assert rets[k] == _env_return(SHORT, 90000, batch[k])
 
 
+@pytest.mark.parametrize("name", ["saturated", "realistic", "inclined-3d"])
+def test_perturbed_returns_from_shared_prefixes_equal_whole_rollouts_bit_for_bit(name):
+    """The gradient's 1 + 2 T returns stepped from snapshots == every sequence stepped from the start."""
+    config = scenarios.get(name).env_config(episode_orbits=0.06)
+    steps = config.max_episode_steps
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-0.05, 0.05, (steps, 2))  # inside the realistic circuit's bounds
+    h = np.where(x.ravel() + 1e-4 <= 1.0, 1e-4, -1e-4)
+    objective = EpisodeReturns(config, 90002, rows=7, oracle=True)
+    batch = np.repeat(x.ravel()[None], x.size + 1, axis=0)
+    batch[np.arange(1, x.size + 1), np.arange(x.size)] += h
+    whole = objective(batch.reshape(-1, steps, 2))
+    for group in (2, 6, 64):  # one step per group, groups across steps, one group
+        assert np.array_equal(objective.perturbed(x, h, group=group), whole)
+    assert len(set(whole.tolist())) > 5  # the perturbations change the returns (the circuit bounds clip many)
+    with pytest.raises(ValueError, match="group"):
+        objective.perturbed(x, h, group=3)
+    with pytest.raises(ValueError, match="h must have shape"):
+        objective.perturbed(x, h[:-1])
+
+
 def test_optimisation_improves_a_poor_start_and_never_returns_less_than_it():
     steps = SHORT.max_episode_steps
     start = np.zeros((steps, 2))
