@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from edt_lab.agents.shipped import MODELS
 from edt_lab.seeds import DATASET_SEED, DISTILL_SEED, HELD_OUT_SEED, VALIDATION_SEED
 from edt_lab.suite import SuiteScenario
 from edt_lab.suite.reference import ScenarioReference
@@ -93,7 +94,8 @@ AUTHOR = "edt-gym developers"
 BUILD_RECORD = "edt-gym-build.json"
 #: Minari's storage format of the datasets (pyarrow; Minari's default, HDF5, needs h5py).
 DATA_FORMAT = "arrow"
-#: The shipped agent of each scenario (``models/``), the ``medium`` policy: the residual agent the docs name.
+#: The shipped agent of each scenario (in :data:`edt_lab.agents.shipped.MODELS`), the ``medium`` policy: the
+#: residual agent the docs name.
 MEDIUM_AGENTS = {
     "saturated": "residual-decoupling-saturated.zip",
     "mismatch": "residual-decoupling-mismatch.zip",
@@ -127,7 +129,7 @@ def dataset_seeds(episodes: int) -> range:
     return range(DATASET_SEED, DATASET_SEED + _check_episodes(episodes))
 
 
-def medium_agent(scenario: str, models: str | Path = "models") -> Path:
+def medium_agent(scenario: str, models: str | Path = MODELS) -> Path:
     """The shipped agent bundle of ``scenario`` in the folder ``models`` (``ValueError`` if the scenario has none,
     the file is missing, or its config names another scenario)."""
     from edt_lab.agents.schema import config_path, read_config
@@ -273,7 +275,7 @@ def score_key(
     scenario: SuiteScenario,
     reference: ScenarioReference | None,
     mppi_episodes: int | None = None,
-    models: str | Path = "models",
+    models: str | Path = MODELS,
 ) -> str:
     """Digest of everything :func:`ref_scores` depends on (no episode is run)."""
     n = None if reference is not None else _check_mppi_episodes(mppi_episodes, scenario)
@@ -306,7 +308,7 @@ def ref_scores(
     reference: ScenarioReference | None,
     *,
     mppi_episodes: int | None = None,
-    models: str | Path = "models",
+    models: str | Path = MODELS,
     progress: Callable[[str], None] | None = None,
 ) -> RefScores:
     """The reference scores of ``scenario`` (:class:`RefScores`): the baseline law on its held-out episodes and
@@ -349,7 +351,7 @@ def cached_ref_scores(
     reference: ScenarioReference | None,
     *,
     mppi_episodes: int | None = None,
-    models: str | Path = "models",
+    models: str | Path = MODELS,
     progress: Callable[[str], None] | None = None,
 ) -> RefScores:
     """:func:`ref_scores`, kept in ``root/.edt-gym-ref-scores/<scenario>-<score_key>.json`` (data) so that the
@@ -541,7 +543,7 @@ def build_dataset(
     *,
     reference: ScenarioReference | None = None,
     mppi_episodes: int | None = None,
-    models: str | Path = "models",
+    models: str | Path = MODELS,
     overwrite: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> str:

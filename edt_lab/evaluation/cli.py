@@ -459,12 +459,27 @@ def _check_config_json(model: str) -> None:
 def _model_files(name: str, agent: Any) -> list[tuple[str, Path]]:
     """The files a loaded model was read from: its zip, its config and its normalisation statistics."""
     from edt_lab.agents.schema import config_path
+    from edt_lab.agents.shipped import resolve_agent
 
-    files = [("model", Path(name)), ("config", config_path(name))]
+    path = Path(resolve_agent(name))
+    files = [("model", path), ("config", config_path(path))]
     stats = agent.config.get("vecnormalize")
     if isinstance(stats, str) and stats:
-        files.append(("normalisation file", Path(name).parent / stats))
+        files.append(("normalisation file", path.parent / stats))
     return files
+
+
+def _policy_path(name: str) -> str:
+    """The model file a --policy that is no law names: a ``.zip`` path, or a shipped agent's bundle."""
+    from edt_lab.agents.shipped import resolve_agent
+
+    path = resolve_agent(name)
+    if not path.endswith(".zip"):
+        raise CLIError(
+            f"unknown policy {name!r}; choose from {', '.join(POLICIES)}, a shipped agent (edt-eval agents) "
+            "or a model .zip"
+        )
+    return path
 
 
 def _load_models(names: Sequence[str]) -> dict[str, Any]:
@@ -474,13 +489,12 @@ def _load_models(names: Sequence[str]) -> dict[str, Any]:
     for name in names:
         if name in POLICIES:
             continue
-        if not name.endswith(".zip"):
-            raise CLIError(f"unknown policy {name!r}; choose from {', '.join(POLICIES)} or a model .zip")
-        if not Path(name).is_file():
+        path = _policy_path(name)
+        if not Path(path).is_file():
             raise CLIError(f"no model file {name!r}")
-        _check_config_json(name)
+        _check_config_json(path)
         try:
-            agent = load_agent(name)
+            agent = load_agent(path)
         except (ValueError, KeyError, TypeError, OSError, OverflowError) as e:
             raise CLIError(f"cannot load model {name!r}: {type(e).__name__}: {e}") from None
         if not isinstance(getattr(agent, "config", None), dict):
@@ -497,8 +511,8 @@ def command_env(args, console) -> dict[str, Any]:
     from edt_lab.evaluation.figures import episode_figure
 
     for name in args.policy:
-        if name not in POLICIES and not name.endswith(".zip"):
-            raise CLIError(f"unknown policy {name!r}; choose from {', '.join(POLICIES)} or a model .zip")
+        if name not in POLICIES:
+            _policy_path(name)
     if len(set(args.policy)) != len(args.policy):
         raise CLIError("a --policy is given twice")
     options = parse_policy_options(args.policy_option, args.policy)
@@ -676,6 +690,23 @@ def _policy_epilog() -> str:
     )
 
 
+def command_agents(console) -> None:
+    """``edt-eval agents``: the shipped agents' table (read from their configs as data)."""
+    from rich.table import Table
+
+    from edt_lab.agents.schema import config_path, read_config
+    from edt_lab.agents.shipped import MODELS, shipped_agents
+
+    table = Table("name", "scenario", "algorithm", "base law", "timesteps", title=f"shipped agents ({MODELS})")
+    for name in shipped_agents():
+        cfg = read_config(config_path(MODELS / f"{name}.zip"))
+        table.add_row(
+            name, str(cfg.get("scenario")), str(cfg.get("algo")), str(cfg.get("residual") or "-"),
+            f"{cfg.get('timesteps_done') or cfg.get('timesteps') or 0:,}",
+        )  # fmt: skip
+    console.print(table)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(
         prog="edt-eval",
@@ -730,6 +761,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="episodes one by one through gymnasium.make (default: batched rollouts of the native vector env)",
     )
     e.add_argument("--debug", **debug)
+    a = sub.add_parser(
+        "agents",
+        help="list the shipped agents (a --policy takes their names)",
+        description="The agents shipped with the package: name, scenario, algorithm, base law, training steps.",
+        formatter_class=_Formatter,
+    )
+    a.add_argument("--debug", **debug)
     from edt_lab.suite.cli import add_benchmark_parser
 
     add_benchmark_parser(sub, _Formatter, debug)
@@ -750,6 +788,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         prefer_sleeping_threads()  # trained agents run torch in this process
         if args.command == "paper":
             command_paper(args.out, args.orbits, console, overwrite=args.overwrite)
+        elif args.command == "agents":
+            command_agents(console)
         elif args.command == "benchmark":
             from edt_lab.suite.cli import command_benchmark
 

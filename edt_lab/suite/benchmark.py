@@ -10,9 +10,10 @@ over the baseline law) of the scenarios every policy covers, and its plots.  A p
   own baseline law (its normalised score is 0 by construction, a check of the reference file);
 - ``mppi``: MPPI planned around the paper's law, on the first ``mppi_episodes`` episodes (recorded);
 - ``reference``: the reference's own actions replayed open loop (score 1 by construction);
-- agent bundles (``train.py``'s ``NAME.zip`` + ``NAME.json``): ``LABEL=A.zip,B.zip`` for several training seeds
-  of one method, a ``{scenario}`` in a path for one bundle per scenario (``models/residual-decoupling-{scenario}.zip``);
-  each bundle flies the scenario its config names.
+- agent bundles (``train.py``'s ``NAME.zip`` + ``NAME.json``) or shipped agents by name
+  (:mod:`edt_lab.agents.shipped`): ``LABEL=A.zip,B.zip`` for several training seeds of one method, a ``{scenario}``
+  in a path or a name for one bundle per scenario (``models/residual-decoupling-{scenario}.zip``,
+  ``residual-decoupling-{scenario}``); each bundle flies the scenario its config names.
 
 Everything is deterministic: the same policies give the same JSON (no dates or timings in it; those go to the
 Markdown report).
@@ -83,11 +84,11 @@ def parse_methods(items: Sequence[str]) -> list[Method]:
         if item in POLICIES:
             out.append(Method(item, "law", law=item))
             continue
-        paths = tuple(p for p in spec.split(",") if p)
+        paths = tuple(_bundle_path(p) for p in spec.split(",") if p)
         if not paths or not all(p.endswith(".zip") for p in paths):
             raise ValueError(
                 f"--policy {item[:80]!r}: not a law ({', '.join(POLICIES)}), baseline, mppi, reference, "
-                "nor agent bundles (NAME.zip, LABEL=A.zip,B.zip)"
+                "a shipped agent (edt-eval agents) nor agent bundles (NAME.zip, LABEL=A.zip,B.zip)"
             )
         label = label or Path(paths[0]).stem.replace("{scenario}", "").strip("-_") or "agent"
         if not _LABEL.match(label):
@@ -100,6 +101,15 @@ def parse_methods(items: Sequence[str]) -> list[Method]:
     if len(set(labels)) != len(labels):
         raise ValueError(f"--policy: two policies share the label {next(x for x in labels if labels.count(x) > 1)!r}")
     return out
+
+
+def _bundle_path(spec: str) -> str:
+    """A bundle's path: ``spec`` itself, the shipped agent it names, or a shipped name with ``{scenario}``."""
+    from edt_lab.agents.shipped import MODELS, resolve_agent
+
+    if "{scenario}" in spec and not spec.endswith(".zip") and "/" not in spec:
+        return str(MODELS / f"{spec}.zip")
+    return resolve_agent(spec)
 
 
 def _bundles_for(method: Method, scenario: SuiteScenario) -> list[Path]:
