@@ -108,3 +108,10 @@ def test_no_file_cites_the_external_spec_by_name():
             if EXTERNAL_SPEC.search(line):
                 offenders.append(f"{path.relative_to(ROOT).as_posix()}:{number}: {line.strip()}")
     assert not offenders, "cite docs/model.md (the repository's spec) instead:\n" + "\n".join(offenders)
+
+
+def test_the_package_version_is_the_projects(pyproject):
+    """docs/release.md: the version is bumped in pyproject.toml and edt_gym/__init__.py together."""
+    import edt_gym
+
+    assert edt_gym.__version__ == pyproject["project"]["version"]
