@@ -2,19 +2,26 @@
 
 For every episode of every scenario of the suite (``edt_lab/suite/v<N>.json``): the warm starts are the
 scenario's baseline law's closed-loop actions and MPPI's (planned around the paper's law; ``--no-mppi`` skips
-it), the better of them is refined by bounded L-BFGS-B through the environment
+both MPPI runs), the better of them is refined by bounded L-BFGS-B through the environment
 (:func:`edt_lab.evaluation.trajopt.optimise_episode`, ``--iterations``), and the best sequence's actions are
-rounded to float32 (what a policy hands the environment) and replayed for the return that is kept.  Each
-episode's result is a file ``WORK/SCENARIO/SEED.npz`` (data) with the key of every setting that changes it; a
-rerun skips the episodes done with the same key, so the job resumes where it stopped.  When every episode of a
+rounded to float32 (what a policy hands the environment) and replayed for the return that is kept.  Then MPPI
+planned around the scenario's baseline law runs too (the same run where the baseline is the paper's law); where
+it beats that reference, the search runs again from it and the better of the two is kept, so the reference is
+at least the law and both planners on every episode.  Each episode's result is a file ``WORK/SCENARIO/SEED.npz``
+(data) with the key of every setting that changes it; a rerun skips the episodes done with the same key, and
+an episode done before the second planner was added gets only that second step, so the job resumes where it
+stopped.  When every episode of a
 scenario is done, the scenarios complete so far are written to ``--out`` (the package's reference file,
 ``edt_lab/suite/v<N>-references.npz``).
 
     python benchmarks/suite_references.py --work RUNS/suite-references --out edt_lab/suite/v1-references.npz \
-        [--scenarios NAME ...] [--iterations 60] [--episodes 20]
+        [--scenarios NAME ...] [--iterations N] [--episodes 20]
 
-About 2-5 minutes per episode on the 2-core machine at 60 iterations (3-D scenarios the longest): a whole suite
-of 10 x 20 episodes is a job of several hours, run in pieces.
+``--iterations`` defaults to each scenario's ``reference_iterations`` of the suite (60; 30 on the 3-D realistic
+scenarios, whose steps cost the most).  About 1-3 minutes per episode on the 2-core machine (3-D scenarios the
+longest; the gradient steps each perturbed sequence from the step it changes, :meth:`EpisodeReturns.perturbed`):
+a whole suite of 10 x 20 episodes is a job of several hours, run in pieces (several processes on distinct
+scenarios, each with its own ``--out``, and a last run over all of them to write the package's file).
 """
 
 from __future__ import annotations
@@ -43,11 +50,16 @@ from edt_lab.suite.reference import (
     save_references,
 )
 
-_FIELDS = ("actions", "ret", "law_ret", "start_ret", "mppi_ret", "iterations", "wall_time", "key")
+_FIELDS = ("actions", "ret", "law_ret", "start_ret", "mppi_ret", "mppi_base_ret", "iterations", "wall_time", "key")
+# an episode file of the first step only (before MPPI around the baseline law was added): it gets the second step
+_FIRST_STEP_FIELDS = tuple(f for f in _FIELDS if f != "mppi_base_ret")
 
 
-def episode_key(scenario: SuiteScenario, iterations: int, mppi: bool) -> str:
-    """Digest of everything that changes an episode's reference (the config, the law, the search, MPPI's seed)."""
+def episode_key(scenario: SuiteScenario, iterations: int, mppi: bool, *, first_step: bool = False) -> str:
+    """Digest of everything that changes an episode's reference (the config, the law, the search, the planners).
+
+    ``first_step``: the key of the first step alone (the law and MPPI around the paper's law), as files written
+    before the second planner carry it."""
     settings = {
         "suite": SUITE_VERSION,
         "scenario": scenario.name,
@@ -57,22 +69,64 @@ def episode_key(scenario: SuiteScenario, iterations: int, mppi: bool) -> str:
         "mppi": {"seed": 0, "base": "auto"} if mppi else None,
         "step": 1e-4,
     }
+    if not first_step:
+        settings["mppi_around_baseline"] = {"seed": 0} if mppi else None
     return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _read_episode(path: Path, key: str) -> dict | None:
-    """An episode file of this key, or None (missing, another key, or unreadable: then it is recomputed)."""
+def _read_episode(path: Path, key: str, first_key: str) -> tuple[dict | None, bool]:
+    """(an episode file's fields, whether it is complete): complete with this ``key``, a first step with
+    ``first_key``, else (None, False) (missing, another key, or unreadable: then it is recomputed)."""
     try:
         with np.load(path, allow_pickle=False) as data:
-            if set(data.files) != set(_FIELDS) or str(data["key"]) != key:
-                return None
-            return {k: data[k] for k in data.files}
+            row = {k: data[k] for k in data.files}
     except (OSError, ValueError, EOFError):
-        return None
+        return None, False
+    if set(row) == set(_FIELDS) and str(row["key"]) == key:
+        return row, True
+    if set(row) == set(_FIRST_STEP_FIELDS) and str(row["key"]) == first_key:
+        return row, False
+    return None, False
 
 
-def reference_episode(scenario: SuiteScenario, seed: int, iterations: int, mppi: bool, key: str) -> dict:
-    """One episode's reference (module docstring)."""
+def _search(config, seed: int, start: np.ndarray, start_ret: float, iterations: int) -> tuple[np.ndarray, float, int]:
+    """L-BFGS-B from ``start``; the best sequence rounded to float32 and replayed (the start if rounding lost)."""
+    seeds = np.array([seed], dtype=np.int64)
+    result = optimise_episode(config, seed, start, iterations=iterations, oracle=True)
+    actions = result.actions.astype(np.float32).astype(np.float64)
+    ret = float(replay_returns(config, seeds, actions[None])[0])
+    if ret < start_ret:  # rounding to float32 lost the gain: keep the start, which a policy reaches exactly
+        actions, ret = start, start_ret
+    return actions, ret, result.iterations
+
+
+def second_step(scenario: SuiteScenario, seed: int, row: dict, iterations: int, mppi: bool, key: str) -> dict:
+    """MPPI around the baseline law, and a second search from it where it beats the first reference."""
+    t0 = time.perf_counter()
+    config = scenario.config
+    row = dict(row)
+    paper_law = "model-following" if config.tracking else "decoupling"  # MPPI's "auto" base
+    if not mppi:
+        base_ret = float("nan")
+    elif scenario.baseline == paper_law:  # the same planner as the first step's: its run
+        base_ret = float(row["mppi_ret"])
+    else:
+        planned = policy_actions(config, seed, make_policy("mppi", config, seed=0, base=scenario.baseline))
+        base_ret = float(replay_returns(config, np.array([seed], dtype=np.int64), planned[None])[0])
+        if base_ret > float(row["ret"]):
+            actions, ret, its = _search(config, seed, planned, base_ret, iterations)
+            row["iterations"] = np.int64(int(row["iterations"]) + its)
+            if ret > float(row["ret"]):
+                row["actions"], row["ret"] = actions, np.float64(ret)
+    row["mppi_base_ret"] = np.float64(base_ret)
+    row["wall_time"] = np.float64(float(row["wall_time"]) + time.perf_counter() - t0)
+    row["key"] = np.str_(key)
+    return row
+
+
+def first_step(scenario: SuiteScenario, seed: int, iterations: int, mppi: bool, key: str) -> dict:
+    """An episode's first step (module docstring): the search from the better of the law and MPPI around the
+    paper's law (``key``: the first step's)."""
     t0 = time.perf_counter()
     config = scenario.config
     seeds = np.array([seed], dtype=np.int64)
@@ -84,29 +138,41 @@ def reference_episode(scenario: SuiteScenario, seed: int, iterations: int, mppi:
         mppi_ret = float(replay_returns(config, seeds, planned[None])[0])
         if mppi_ret > start_ret:
             start, start_ret = planned, mppi_ret
-    result = optimise_episode(config, seed, start, iterations=iterations, oracle=True)
-    actions = result.actions.astype(np.float32).astype(np.float64)
-    ret = float(replay_returns(config, seeds, actions[None])[0])
-    if ret < start_ret:  # rounding to float32 lost the gain: keep the start, which a policy reaches exactly
-        actions, ret = start, start_ret
+    actions, ret, its = _search(config, seed, start, start_ret, iterations)
     return {
         "actions": actions,
         "ret": np.float64(ret),
         "law_ret": np.float64(law_ret),
         "start_ret": np.float64(start_ret),
         "mppi_ret": np.float64(mppi_ret),
-        "iterations": np.int64(result.iterations),
+        "iterations": np.int64(its),
         "wall_time": np.float64(time.perf_counter() - t0),
         "key": np.str_(key),
     }
+
+
+def _write(path: Path, row: dict) -> None:
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **row)
+    tmp.replace(path)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = _cli.Parser(prog="suite_references.py", description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", nargs="+", default=None, help="a subset of the suite's scenarios")
     parser.add_argument("--episodes", type=_cli.positive_int, default=None, help="the first N of each scenario's")
-    parser.add_argument("--iterations", type=_cli.positive_int, default=60, help="L-BFGS-B iterations per episode")
+    parser.add_argument(
+        "--iterations",
+        type=_cli.positive_int,
+        default=None,
+        help="L-BFGS-B iterations per episode (default: each scenario's reference_iterations in the suite, 60 or 30)",
+    )
     parser.add_argument("--no-mppi", action="store_true", help="warm-start from the baseline law only")
+    parser.add_argument(
+        "--reverse",
+        action="store_true",
+        help="the episodes last to first (a second process on the same scenario meets the first in the middle)",
+    )
     parser.add_argument("--work", type=Path, required=True, help="folder of the per-episode results (resumable)")
     parser.add_argument("--out", type=Path, required=True, help="the reference file (.npz) of the complete scenarios")
     args = parser.parse_args(argv)
@@ -125,24 +191,30 @@ def main(argv: list[str] | None = None) -> int:
     for scenario in suite.scenarios:
         folder = work / scenario.name
         folder.mkdir(parents=True, exist_ok=True)
-        key = episode_key(scenario, args.iterations, not args.no_mppi)
+        mppi = not args.no_mppi
+        iterations = args.iterations or scenario.reference_iterations
+        key = episode_key(scenario, iterations, mppi)
+        first_key = episode_key(scenario, iterations, mppi, first_step=True)
         seeds = list(scenario.seeds)[: args.episodes]
-        rows = []
-        for seed in seeds:
+        rows = {}
+        for seed in reversed(seeds) if args.reverse else seeds:
             path = folder / f"{seed}.npz"
-            row = _read_episode(path, key)
-            if row is None:
-                row = reference_episode(scenario, seed, args.iterations, not args.no_mppi, key)
-                tmp = path.with_suffix(".tmp.npz")
-                np.savez(tmp, **row)
-                tmp.replace(path)
-            rows.append(row)
+            row, complete = _read_episode(path, key, first_key)
+            if not complete:
+                if row is None:
+                    row = first_step(scenario, seed, iterations, mppi, first_key)
+                    _write(path, row)  # the first step is kept if the job stops before the second
+                row = second_step(scenario, seed, row, iterations, mppi, key)
+                _write(path, row)
+            rows[seed] = row
             print(
                 f"{scenario.name} {seed}: law {float(row['law_ret']):.1f}, mppi {float(row['mppi_ret']):.1f}, "
+                f"mppi around {scenario.baseline} {float(row['mppi_base_ret']):.1f}, "
                 f"reference {float(row['ret']):.1f} ({float(row['wall_time']):.0f} s)",
                 file=sys.stderr,
                 flush=True,
             )
+        rows = [rows[seed] for seed in seeds]  # the suite's order
         done[scenario.name] = ScenarioReference(
             scenario.name,
             np.array(seeds, dtype=np.int64),
@@ -150,6 +222,7 @@ def main(argv: list[str] | None = None) -> int:
             np.array([float(r["ret"]) for r in rows]),
             np.array([float(r["law_ret"]) for r in rows]),
             np.array([float(r["mppi_ret"]) for r in rows]),
+            np.array([float(r["mppi_base_ret"]) for r in rows]),
         )
         save_references(out, suite.version, done)
         print(f"wrote {out} ({', '.join(done)})", file=sys.stderr, flush=True)

@@ -7,7 +7,9 @@ A suite is data (``edt_lab/suite/v<N>.json``, shipped with the package), read by
 ``scenarios``      per scenario: ``name`` (:mod:`edt_gym.scenarios`), its Gymnasium ``env_id``, its ``tier``,
                    its held-out episodes (seeds ``first_seed`` .. ``first_seed + episodes - 1``, inside
                    :mod:`edt_lab.seeds`' held-out range) and its ``baseline``: the best law of the tier, chosen
-                   on the validation episodes (``benchmarks/suite_baselines.py``), never on the held-out ones
+                   on the validation episodes (``benchmarks/suite_baselines.py``), never on the held-out ones;
+                   optionally ``reference_iterations`` (default 60), the L-BFGS-B iterations of its reference
+                   search per episode (``benchmarks/suite_references.py``; 30 on the slowest, 3-D realistic ones)
 =================  ============================================================================================
 
 The normalised score of a policy's episode (:mod:`edt_lab.suite.score`) is ``(R - R_law) / (R_ref - R_law)``
@@ -40,6 +42,7 @@ __all__ = [
 #: The current suite's version.
 SUITE_VERSION = 1
 _KEYS = {"name", "env_id", "tier", "baseline", "first_seed", "episodes"}
+_OPTIONAL_KEYS = {"reference_iterations"}
 
 
 def candidate_laws(config: EnvConfig) -> tuple[str, ...]:
@@ -62,6 +65,8 @@ class SuiteScenario:
     baseline: str
     first_seed: int
     episodes: int
+    #: L-BFGS-B iterations of the scenario's reference search per episode (benchmarks/suite_references.py).
+    reference_iterations: int = 60
 
     @cached_property
     def config(self) -> EnvConfig:
@@ -128,8 +133,11 @@ def parse_suite(data: Any, where: str) -> Suite:
     out: list[SuiteScenario] = []
     for k, row in enumerate(rows):
         at = f"{where}: scenarios[{k}]"
-        if not isinstance(row, dict) or set(row) != _KEYS:
-            raise ValueError(f"{at} must have exactly the keys {', '.join(sorted(_KEYS))}")
+        if not isinstance(row, dict) or not _KEYS <= set(row) <= _KEYS | _OPTIONAL_KEYS:
+            raise ValueError(
+                f"{at} must have exactly the keys {', '.join(sorted(_KEYS))} (and optionally "
+                f"{', '.join(sorted(_OPTIONAL_KEYS))})"
+            )
         name = row["name"]
         if name not in _scenarios.SCENARIOS:
             raise ValueError(f"{at}: unknown scenario {name!r}")
@@ -140,7 +148,8 @@ def parse_suite(data: Any, where: str) -> Suite:
         first, episodes = _whole(row["first_seed"], "first_seed", at, 0), _whole(row["episodes"], "episodes", at, 1)
         if not is_held_out(first, episodes):
             raise ValueError(f"{at}: seeds {first}..{first + episodes - 1} are not all held-out seeds")
-        scenario = SuiteScenario(name, row["env_id"], row["tier"], row["baseline"], first, episodes)
+        iterations = _whole(row.get("reference_iterations", 60), "reference_iterations", at, 1)
+        scenario = SuiteScenario(name, row["env_id"], row["tier"], row["baseline"], first, episodes, iterations)
         if row["baseline"] not in candidate_laws(scenario.config):
             raise ValueError(f"{at}: baseline {row['baseline']!r} is not a law of this scenario")
         out.append(scenario)

@@ -4,11 +4,14 @@ Per scenario of the suite (:mod:`edt_lab.suite`) and per policy: the return, fin
 held-out episode, their IQM and mean with 95 % stratified-bootstrap CIs, and the normalised score
 ``(R - R_law) / (R_ref - R_law)`` of each episode (:mod:`edt_lab.suite.score`) where the suite's reference file
 covers the scenario; over the suite, rliable's aggregates (IQM, mean, optimality gap, probability of improvement
-over the baseline law) of the scenarios every policy covers, and its plots.  A policy is
+over the baseline law) of the policies that fly every scored scenario, and its plots; a policy that flies only
+some of them (an agent per scenario, not every scenario having one) gets the same aggregates over its own
+scenarios, listed with them (``aggregate["partial"]``).  A policy is
 
 - a law of :mod:`baselines.registry` (``decoupling``, ``allocation-3d``, ...), or ``baseline``: each scenario's
   own baseline law (its normalised score is 0 by construction, a check of the reference file);
 - ``mppi``: MPPI planned around the paper's law, on the first ``mppi_episodes`` episodes (recorded);
+- ``mppi-baseline``: MPPI planned around each scenario's baseline law, on as many episodes;
 - ``reference``: the reference's own actions replayed open loop (score 1 by construction);
 - agent bundles (``train.py``'s ``NAME.zip`` + ``NAME.json``) or shipped agents by name
   (:mod:`edt_lab.agents.shipped`): ``LABEL=A.zip,B.zip`` for several training seeds of one method, a ``{scenario}``
@@ -78,7 +81,7 @@ def parse_methods(items: Sequence[str]) -> list[Method]:
         if not isinstance(item, str) or not item.strip():
             raise ValueError(f"--policy: an empty value {item!r}")
         label, _, spec = item.partition("=") if "=" in item else ("", "", item)
-        if item in ("baseline", "reference", "mppi"):
+        if item in ("baseline", "reference", "mppi", "mppi-baseline"):
             out.append(Method(item, item))
             continue
         if item in POLICIES:
@@ -87,7 +90,7 @@ def parse_methods(items: Sequence[str]) -> list[Method]:
         paths = tuple(_bundle_path(p) for p in spec.split(",") if p)
         if not paths or not all(p.endswith(".zip") for p in paths):
             raise ValueError(
-                f"--policy {item[:80]!r}: not a law ({', '.join(POLICIES)}), baseline, mppi, reference, "
+                f"--policy {item[:80]!r}: not a law ({', '.join(POLICIES)}), baseline, mppi, mppi-baseline, reference, "
                 "a shipped agent (edt-eval agents) nor agent bundles (NAME.zip, LABEL=A.zip,B.zip)"
             )
         label = label or Path(paths[0]).stem.replace("{scenario}", "").strip("-_") or "agent"
@@ -220,10 +223,11 @@ def run_benchmark(
                 if runs is None:
                     say(f"{scenario.name}: {method.label}")
                     runs = [_episodes(scenario, make_policy(name, scenario.config, seed=0), episodes)]
-            elif method.kind == "mppi":
+            elif method.kind in ("mppi", "mppi-baseline"):
                 episodes = min(mppi_episodes, scenario.episodes)
-                say(f"{scenario.name}: mppi ({episodes} episodes)")
-                runs = [_episodes(scenario, make_policy("mppi", scenario.config, seed=0), episodes)]
+                base = scenario.baseline if method.kind == "mppi-baseline" else "auto"
+                say(f"{scenario.name}: {method.label} ({episodes} episodes)")
+                runs = [_episodes(scenario, make_policy("mppi", scenario.config, seed=0, base=base), episodes)]
             elif method.kind == "reference":
                 if ref is None:
                     continue
@@ -244,6 +248,8 @@ def run_benchmark(
             row = _row(runs, scores)
             if method.kind == "mppi":
                 row["note"] = f"MPPI on the first {episodes} episodes, planned around the paper's law"
+            elif method.kind == "mppi-baseline":
+                row["note"] = f"MPPI on the first {episodes} episodes, planned around {scenario.baseline}"
             block["policies"][method.label] = row
         out["scenarios"][scenario.name] = block
     out["aggregate"] = _aggregate(out["scenarios"])
@@ -251,30 +257,39 @@ def run_benchmark(
 
 
 def _aggregate(blocks: dict[str, Any]) -> dict[str, Any]:
-    """rliable's aggregates per method over the scenarios with a reference that it covers on all episodes."""
+    """rliable's aggregates per method over the scenarios with a reference: in ``methods`` those that fly every
+    one of them on the same number of runs x episodes (MPPI on its first ``mppi_episodes``, the others on all),
+    in ``partial`` the others over the scenarios they fly; ``episodes`` is each method's runs x episodes per
+    scenario (the rows of its score matrix)."""
     scored = [name for name, b in blocks.items() if b["reference"]]
     if not scored:
         return {"scenarios": [], "methods": {}, "note": "no reference covers these scenarios: no normalised scores"}
     labels: list[str] = []
     for b in (blocks[n] for n in scored):
         labels += [m for m in b["policies"] if m not in labels]
-    matrices = {}
+    matrices, partial_matrices, flown = {}, {}, {}
     for m in labels:
-        cols = []
+        names, cols = [], []
         for name in scored:
             row = blocks[name]["policies"].get(m)
-            if (
-                row is None
-                or "scores" not in row
-                or row["episodes"] != blocks[name]["seeds"][1] - blocks[name]["seeds"][0] + 1
-            ):
-                break
-            cols.append(np.array(row["scores"]).reshape(-1))
+            if row is not None and "scores" in row:
+                names.append(name)
+                cols.append(np.array(row["scores"]).reshape(-1))
+        if not cols or len({len(c) for c in cols}) != 1:
+            continue  # another run count somewhere: no one matrix
+        if names == scored:
+            matrices[m] = np.stack(cols, axis=1)
         else:
-            if len({len(c) for c in cols}) == 1:
-                matrices[m] = np.stack(cols, axis=1)
-    result = {"scenarios": scored, "methods": aggregate(matrices) if matrices else {}}
+            partial_matrices[m], flown[m] = np.stack(cols, axis=1), names
+    result: dict[str, Any] = {"scenarios": scored, "methods": {}}
+    if matrices:
+        result["methods"] = {m: {"episodes": len(matrices[m]), **v} for m, v in aggregate(matrices).items()}
     left = [m for m in labels if m not in matrices]
     if left:
-        result["not_aggregated"] = {m: "not on every scored scenario's episodes (or another run count)" for m in left}
+        result["not_aggregated"] = {m: "not on every scored scenario (or another run count)" for m in left}
+    if partial_matrices:  # the same aggregates over the scenarios the method does fly (an agent per scenario)
+        result["partial"] = {
+            m: {"scenarios": flown[m], "episodes": len(partial_matrices[m]), **aggregate({m: partial_matrices[m]})[m]}
+            for m in partial_matrices
+        }
     return result

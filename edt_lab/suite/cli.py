@@ -50,13 +50,16 @@ def add_benchmark_parser(sub: Any, formatter: type, debug: dict[str, Any]) -> ar
         "--policy",
         action="append",
         required=True,
-        help="a law name, 'baseline' (each scenario's), 'mppi', 'reference', or agent bundles: NAME.zip, "
-        "LABEL=A.zip,B.zip (training seeds), a path with {scenario}; repeatable",
+        help="a law name, 'baseline' (each scenario's), 'mppi' (around the paper's law), 'mppi-baseline' (around "
+        "each scenario's baseline), 'reference', a shipped agent's name (edt-eval agents), or agent bundles: "
+        "NAME.zip, LABEL=A.zip,B.zip (training seeds), a path or name with {scenario}; repeatable",
     )
     b.add_argument("--scenarios", nargs="+", default=None, help="a subset of the suite's scenarios")
     b.add_argument("--suite", type=int, default=SUITE_VERSION, help="the suite's version")
     b.add_argument("--references", default=None, help="the reference file (default: the package's for the suite)")
-    b.add_argument("--mppi-episodes", type=int, default=5, help="episodes MPPI flies per scenario (it is slow)")
+    b.add_argument(
+        "--mppi-episodes", type=int, default=5, help="episodes MPPI (either base) flies per scenario (it is slow)"
+    )
     b.add_argument("--out", required=True, help="the report folder (created)")
     b.add_argument("--overwrite", action="store_true", help="replace an earlier report in --out")
     b.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -91,7 +94,10 @@ def markdown_report(result: dict[str, Any], meta: dict[str, Any]) -> str:
             "| policy | IQM | mean | optimality gap | P(improvement) |",
             "|---|---:|---:|---:|---:|",
         ]
-        for name, m in agg["methods"].items():
+        n = len(agg["scenarios"])
+        rows = [(name, m) for name, m in agg["methods"].items()]
+        rows += [(f"{name} ({len(m['scenarios'])} of {n} scenarios)", m) for name, m in agg.get("partial", {}).items()]
+        for name, m in rows:
             lines.append(
                 f"| {name} | {_fmt(m['iqm'], 3)}{_ci(m['iqm_ci'], 3)} | {_fmt(m['mean'], 3)}{_ci(m['mean_ci'], 3)} "
                 f"| {_fmt(m['optimality_gap'], 3)}{_ci(m['optimality_gap_ci'], 3)} "

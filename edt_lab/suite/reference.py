@@ -3,17 +3,20 @@
 A reference knows its episode (the seed fixes the start and every per-episode draw of the plant) and the
 deterministic plant, and searches the open-loop sequence of normalised currents that maximises the
 environment's own return (:func:`edt_lab.evaluation.trajopt.optimise_episode`), warm-started from the better
-of the scenario's baseline law and MPPI planned around it.  It is an oracle, a headroom bound no policy is
+of the scenario's baseline law and MPPI planned around the paper's law, and searched again from MPPI planned
+around the baseline law where that planner beats the first search (``benchmarks/suite_references.py``).  It is
+an oracle, a headroom bound no policy is
 expected to reach; on the noisy scenarios the noise enters the observations only, so it does not change an
 open-loop sequence's return.
 
 A reference file is data (``numpy.load(..., allow_pickle=False)``, never code): for each scenario ``NAME``
 of its ``scenarios`` array, ``NAME.seeds`` (E,) int64, ``NAME.actions`` (E, T, 2) float64 (the normalised
 currents of each of the episode's T steps), ``NAME.returns`` (E,) the reference's returns and
-``NAME.law_returns`` (E,) the baseline law's and ``NAME.mppi_returns`` (E,) MPPI's (planned around the paper's
-law; nan where it was not run), all float64; ``suite`` the suite version.  :func:`load_references`
+``NAME.law_returns`` (E,) the baseline law's, ``NAME.mppi_returns`` (E,) MPPI's planned around the paper's law
+and ``NAME.mppi_base_returns`` (E,) MPPI's planned around the baseline law (the same run where the baseline is
+the paper's law; nan where MPPI was not run), all float64; ``suite`` the suite version.  :func:`load_references`
 checks every array (names, shapes, dtypes, finite values, actions in [-1, 1], the reference above the law on
-every episode) and :func:`replay_returns` steps the actions through the environment again.
+every episode, and at least both MPPI's) and :func:`replay_returns` steps the actions through the environment again.
 """
 
 from __future__ import annotations
@@ -29,12 +32,13 @@ __all__ = ["ScenarioReference", "load_references", "policy_actions", "replay_ret
 
 #: The largest reference file read (bytes): a suite of 20 scenarios x 100 episodes x 1000 steps is ~32 MB.
 MAX_REFERENCE_BYTES = 64 * 2**20
-_ARRAYS = ("seeds", "actions", "returns", "law_returns", "mppi_returns")  # per scenario, ScenarioReference's order
+# per scenario, in ScenarioReference's order
+_ARRAYS = ("seeds", "actions", "returns", "law_returns", "mppi_returns", "mppi_base_returns")
 
 
 @dataclass(frozen=True)
 class ScenarioReference:
-    """The reference of one scenario: its episodes' seeds, actions (E, T, 2), returns and the law's returns."""
+    """The reference of one scenario: its episodes' seeds, actions (E, T, 2), returns, the law's and MPPI's."""
 
     name: str
     seeds: np.ndarray
@@ -42,6 +46,7 @@ class ScenarioReference:
     returns: np.ndarray
     law_returns: np.ndarray
     mppi_returns: np.ndarray
+    mppi_base_returns: np.ndarray
 
     def __post_init__(self) -> None:
         where = f"reference of {self.name!r}"
@@ -56,11 +61,12 @@ class ScenarioReference:
             a = getattr(self, key)
             if a.dtype != np.float64 or a.shape != (e,) or not np.all(np.isfinite(a)):
                 raise ValueError(f"{where}: {key} must be (E,) finite float64")
-        m = self.mppi_returns
-        if m.dtype != np.float64 or m.shape != (e,) or np.any(np.isinf(m)):
-            raise ValueError(f"{where}: mppi_returns must be (E,) float64, finite or nan (not run)")
-        if np.any(self.returns < np.where(np.isnan(m), -np.inf, m)):
-            raise ValueError(f"{where}: the reference must be at least MPPI's return on every episode")
+        for key in ("mppi_returns", "mppi_base_returns"):
+            m = getattr(self, key)
+            if m.dtype != np.float64 or m.shape != (e,) or np.any(np.isinf(m)):
+                raise ValueError(f"{where}: {key} must be (E,) float64, finite or nan (not run)")
+            if np.any(self.returns < np.where(np.isnan(m), -np.inf, m)):
+                raise ValueError(f"{where}: the reference must be at least MPPI's return on every episode ({key})")
         if not np.all(self.returns > self.law_returns):
             k = int(np.argmin(self.returns - self.law_returns))
             raise ValueError(

@@ -44,11 +44,8 @@ def _fake_reference(scenario: SuiteScenario, gain: float = 1.0) -> ScenarioRefer
 
 def _reference(name, seeds, actions, returns, law_returns) -> ScenarioReference:
     """A ScenarioReference by keyword (with MPPI's returns not run, nan, where the class records them)."""
-    extra = (
-        {"mppi_returns": np.full(len(seeds), np.nan)}
-        if "mppi_returns" in ScenarioReference.__dataclass_fields__
-        else {}
-    )
+    fields = ScenarioReference.__dataclass_fields__
+    extra = {k: np.full(len(seeds), np.nan) for k in ("mppi_returns", "mppi_base_returns") if k in fields}
     return ScenarioReference(name=name, seeds=seeds, actions=actions, returns=returns, law_returns=law_returns, **extra)
 
 

@@ -70,11 +70,46 @@ def _row(**changes):
         (_row(baseline="model-following"), "baseline"),
         ({k: v for k, v in _row().items() if k != "tier"}, "exactly the keys"),
         (_row(extra=1), "exactly the keys"),
+        (_row(reference_iterations=0), "reference_iterations"),
+        (_row(reference_iterations=2.5), "reference_iterations"),
     ],
 )
 def test_a_suite_file_with_a_bad_field_is_refused_naming_it(row, needle):
     with pytest.raises(ValueError, match=needle):
         parse_suite({"version": 1, "description": "x", "scenarios": [row]}, "suite test.json")
+
+
+def test_a_scenarios_reference_iterations_are_optional_data():
+    assert (
+        parse_suite({"version": 1, "description": "x", "scenarios": [_row()]}, "t").scenarios[0].reference_iterations
+        == 60
+    )
+    row = _row(reference_iterations=30)
+    assert (
+        parse_suite({"version": 1, "description": "x", "scenarios": [row]}, "t").scenarios[0].reference_iterations == 30
+    )
+    shipped = {s.name: s.reference_iterations for s in load_suite().scenarios}
+    assert shipped["saturated"] == 60 and shipped["realistic-3d"] == 30
+
+
+def test_mppi_baseline_plans_around_each_scenarios_baseline_law(monkeypatch):
+    """The benchmark's two planners: "mppi" around the paper's law, "mppi-baseline" around the scenario's law."""
+    import baselines.registry as registry
+    import edt_lab.suite.benchmark as bench
+
+    bases = []
+    real = registry.make_policy
+    monkeypatch.setattr(
+        registry, "make_policy", lambda name, config, **kw: bases.append(kw.get("base")) or real("zero", config)
+    )
+    fake = {"returns": np.zeros(2), "final_errors": np.zeros(2), "successes": np.zeros(2)}
+    monkeypatch.setattr(bench, "_episodes", lambda scenario, policy, n: {k: v[:n] for k, v in fake.items()})
+    suite = load_suite().subset(["coarse"])
+    out = run_benchmark(suite, parse_methods(["mppi", "mppi-baseline"]), None, mppi_episodes=2)
+    assert bases == [None, "auto", "constrained-decoupling"]  # the baseline law itself, then the two planners
+    rows = out["scenarios"]["coarse"]["policies"]
+    assert "paper's law" in rows["mppi"]["note"] and "constrained-decoupling" in rows["mppi-baseline"]["note"]
+    assert rows["mppi-baseline"]["episodes"] == 2
 
 
 def test_unknown_versions_and_subsets_are_refused():
@@ -96,7 +131,8 @@ def _toy_reference(scenario: SuiteScenario) -> ScenarioReference:
     )
     actions = best.astype(np.float32).astype(np.float64)  # what the environment receives from a policy
     returns = replay_returns(scenario.config, seeds, actions)
-    return ScenarioReference(scenario.name, seeds, actions, returns, law_returns, np.full(len(seeds), np.nan))
+    nan = np.full(len(seeds), np.nan)
+    return ScenarioReference(scenario.name, seeds, actions, returns, law_returns, nan, nan)
 
 
 @pytest.fixture(scope="module")
@@ -140,6 +176,9 @@ def test_a_tampered_reference_file_is_refused(toy, tmp_path):
     np.savez(tmp_path / "mppi.npz", **dict(arrays, **{"coarse.mppi_returns": arrays["coarse.returns"] + 1.0}))
     with pytest.raises(ValueError, match="at least MPPI"):
         load_references(tmp_path / "mppi.npz", 1)
+    np.savez(tmp_path / "base.npz", **dict(arrays, **{"coarse.mppi_base_returns": arrays["coarse.returns"] + 1.0}))
+    with pytest.raises(ValueError, match=r"at least MPPI.*mppi_base_returns"):
+        load_references(tmp_path / "base.npz", 1)
     np.savez(tmp_path / "obj.npz", **dict(arrays, **{"coarse.seeds": np.array([object()], dtype=object)}))
     with pytest.raises(ValueError, match="not a readable reference file"):
         load_references(tmp_path / "obj.npz", 1)  # an object array would need pickle: refused, nothing runs
@@ -183,6 +222,7 @@ def test_a_stale_reference_file_is_refused(toy):
         refs["coarse"].returns,
         refs["coarse"].law_returns - 1.0,
         refs["coarse"].mppi_returns,
+        refs["coarse"].mppi_base_returns,
     )
     with pytest.raises(ValueError, match="stale reference file"):
         run_benchmark(other, parse_methods(["baseline"]), refs)
@@ -213,26 +253,33 @@ def test_the_docs_table_of_baselines_is_generated_from_the_record():
     assert block == baselines_table(load_suite(), record)
 
 
-@pytest.mark.slow  # the baseline law on every covered scenario's 20 episodes, two replays each: ~1 min
-def test_the_shipped_reference_file_holds_for_every_scenario_it_covers():
-    """Its episodes are the suite's; the reference beats the baseline law and MPPI on each (checked on load); its
-    law returns are the law's own on those episodes; its actions replayed give its returns exactly."""
+@pytest.mark.slow  # every law of each scenario's tier on its 20 episodes, two replays each: ~3 min
+def test_the_shipped_reference_file_covers_the_suite_and_beats_every_law_and_both_planners():
+    """It covers every scenario of the suite on its 20+ held-out episodes; on each episode the reference's return
+    is at least every law of the tier (run here), MPPI around the paper's law and MPPI around the baseline law;
+    its baseline returns are the law's own on those episodes; its actions replayed give its returns exactly."""
     from edt_lab.evaluation.rollout import evaluate_batched
+    from edt_lab.suite import candidate_laws
     from edt_lab.suite.cli import default_references
 
     suite = load_suite()
     path = default_references(suite.version)
     assert path is not None, "edt_lab/suite/v1-references.npz is not shipped"
     refs = load_references(path, suite.version)
-    assert refs and set(refs) <= set(suite.names)
+    assert set(refs) == set(suite.names)
     for name, ref in refs.items():
         scenario = suite.get(name)
-        assert list(ref.seeds) == list(scenario.seeds), name
-        assert np.all(np.isfinite(ref.mppi_returns)) and np.all(ref.returns >= ref.mppi_returns), name
-        _, results = evaluate_batched(
-            {"config": scenario.config}, make_policy(scenario.baseline, scenario.config), 20, scenario.first_seed
-        )
-        np.testing.assert_allclose([r.ret for r in results], ref.law_returns, rtol=1e-9)
+        assert list(ref.seeds) == list(scenario.seeds) and len(ref.seeds) >= 20, name
+        for planner in (ref.mppi_returns, ref.mppi_base_returns):
+            assert np.all(np.isfinite(planner)) and np.all(ref.returns >= planner), name
+        for law in candidate_laws(scenario.config):
+            _, results = evaluate_batched(
+                {"config": scenario.config}, make_policy(law, scenario.config), len(ref.seeds), scenario.first_seed
+            )
+            returns = np.array([r.ret for r in results])
+            assert np.all(ref.returns >= returns), (name, law, float(np.min(ref.returns - returns)))
+            if law == scenario.baseline:
+                np.testing.assert_allclose(returns, ref.law_returns, rtol=1e-9)
         np.testing.assert_array_equal(replay_returns(scenario.config, ref.seeds[:2], ref.actions[:2]), ref.returns[:2])
 
 
@@ -246,3 +293,26 @@ def test_the_plots_draw_the_aggregates_they_are_given(tmp_path):
     assert [p.name for p in paths] == ["b.png", "b-intervals.png"] and all(p.stat().st_size > 1000 for p in paths)
     with pytest.raises(KeyError):
         plot_aggregates(scores, {"a": aggregate(scores, reps=200)["a"]}, tmp_path / "c.png", reps=200)
+
+
+def test_the_aggregates_take_mppis_fewer_episodes_and_an_agent_per_scenario_over_its_own():
+    from edt_lab.suite.benchmark import _aggregate
+
+    rng = np.random.default_rng(0)
+
+    def row(n):
+        return {"episodes": n, "scores": [list(rng.uniform(-1, 1, n))]}
+
+    blocks = {
+        name: {"reference": True, "seeds": [90000, 90019],
+               "policies": {"law": row(20), "mppi": row(5), "odd": row(20 if name == "a" else 5),
+                            **({"agent": row(20)} if name != "c" else {})}}
+        for name in ("a", "b", "c")
+    }  # fmt: skip
+    blocks["d"] = {"reference": False, "seeds": [90000, 90019], "policies": {"law": {"episodes": 20}}}
+    agg = _aggregate(blocks)
+    assert agg["scenarios"] == ["a", "b", "c"]
+    assert set(agg["methods"]) == {"law", "mppi"}
+    assert agg["methods"]["law"]["episodes"] == 20 and agg["methods"]["mppi"]["episodes"] == 5
+    assert agg["partial"]["agent"]["scenarios"] == ["a", "b"] and agg["partial"]["agent"]["episodes"] == 20
+    assert "odd" not in agg["methods"] and "odd" not in agg["partial"] and "odd" in agg["not_aggregated"]

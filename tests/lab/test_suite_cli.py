@@ -38,7 +38,13 @@ def test_bad_arguments_are_one_line_before_any_episode(capsys, tmp_path, args, n
 def test_a_reference_file_of_another_suite_version_is_refused(capsys, tmp_path):
     seeds = np.arange(90000, 90002, dtype=np.int64)
     ref = ScenarioReference(
-        "coarse", seeds, np.zeros((2, 3, 2)), np.array([1.0, 1.0]), np.array([0.0, 0.0]), np.array([0.5, np.nan])
+        "coarse",
+        seeds,
+        np.zeros((2, 3, 2)),
+        np.array([1.0, 1.0]),
+        np.array([0.0, 0.0]),
+        np.array([0.5, np.nan]),
+        np.array([0.5, np.nan]),
     )
     save_references(tmp_path / "v2.npz", 2, {"coarse": ref})
     code, _, err = _run(capsys, "--policy", "zero", "--references", str(tmp_path / "v2.npz"), "--out", str(tmp_path))
@@ -58,6 +64,7 @@ def test_the_reports_are_written_and_a_rerun_gives_the_same_json(capsys, tmp_pat
                 np.zeros((1, 3, 2)),
                 np.array([1.0]),
                 np.array([0.0]),
+                np.array([np.nan]),
                 np.array([np.nan]),
             )
         },

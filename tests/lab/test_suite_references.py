@@ -1,0 +1,64 @@
+"""benchmarks/suite_references.py: the suite's reference job (both planners, resumable, first-step files upgraded)."""
+
+import numpy as np
+import pytest
+
+from edt_lab.suite import Suite, SuiteScenario, load_suite
+from edt_lab.suite.reference import load_references
+
+pytestmark = pytest.mark.slow  # L-BFGS-B and MPPI (small) on two coarse episodes, three runs: ~1 min
+
+
+@pytest.fixture
+def script(monkeypatch):
+    import benchmarks.suite_references as script
+
+    coarse = load_suite().get("coarse")
+    toy = Suite(1, "toy", (SuiteScenario(coarse.name, coarse.env_id, coarse.tier, coarse.baseline, 90000, 2),))
+    monkeypatch.setattr(script, "load_suite", lambda: toy)
+    real = script.make_policy
+
+    def small(name, config, **kw):  # a quick MPPI: the job's logic, not the planner's quality, is tested
+        return real(name, config, **({"samples": 16, "horizon": 5} if name == "mppi" else {}), **kw)
+
+    monkeypatch.setattr(script, "make_policy", small)
+    return script
+
+
+def _arrays(path):
+    with np.load(path, allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}
+
+
+def test_the_job_runs_both_planners_resumes_and_upgrades_a_first_step_file(script, tmp_path, monkeypatch):
+    work, out = tmp_path / "work", tmp_path / "refs.npz"
+    argv = ["--work", str(work), "--out", str(out), "--iterations", "1"]
+    assert script.main(argv) == 0
+    ref = load_references(out, 1)["coarse"]
+    assert list(ref.seeds) == [90000, 90001]
+    assert np.all(np.isfinite(ref.mppi_base_returns)) and np.all(ref.returns >= ref.mppi_base_returns)
+    assert not np.array_equal(ref.mppi_returns, ref.mppi_base_returns)  # coarse's baseline is not the paper law
+    first = _arrays(out)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("an episode was computed again")
+
+    with monkeypatch.context() as m:
+        m.setattr(script, "first_step", refuse)
+        m.setattr(script, "second_step", refuse)
+        assert script.main(argv) == 0  # everything done: nothing runs
+    assert all(np.array_equal(first[k], v) for k, v in _arrays(out).items())
+
+    # an episode file of the first step only (as the job wrote before the second planner): only that step runs
+    path = work / "coarse" / "90001.npz"
+    row = {k: v for k, v in _arrays(path).items() if k != "mppi_base_ret"}
+    row["key"] = np.str_(script.episode_key(script.load_suite().get("coarse"), 1, True, first_step=True))
+    np.savez(path, **row)
+    upgraded = []
+    second = script.second_step
+    with monkeypatch.context() as m:
+        m.setattr(script, "first_step", refuse)
+        m.setattr(script, "second_step", lambda sc, seed, *a, **k: upgraded.append(seed) or second(sc, seed, *a, **k))
+        assert script.main(argv) == 0
+    assert upgraded == [90001]
+    assert all(np.array_equal(first[k], v) for k, v in _arrays(out).items())  # the same as computed in one go
