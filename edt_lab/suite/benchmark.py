@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -180,12 +180,17 @@ def run_benchmark(
     *,
     mppi_episodes: int = 5,
     progress: Any = None,
+    jobs: int = 1,
 ) -> dict[str, Any]:
-    """The benchmark's results (module docstring) as a JSON-ready dict; ``progress(text)`` is told each step."""
-    from baselines.registry import make_policy
-    from edt_lab.agents.agent import load_agent
-    from edt_lab.suite import candidate_laws
+    """The benchmark's results (module docstring) as a JSON-ready dict; ``progress(text)`` is told each step.
 
+    ``jobs``: scenarios run in this many worker processes at once (each scenario's results do not depend on where
+    it ran: the same dict for any ``jobs``); their progress goes to stderr when ``progress`` is given.
+    """
+    from edt_lab.agents.agent import load_agent
+
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
     say = progress or (lambda text: None)
     references = references or {}
     loaded: dict[str, dict[str, list[tuple[Path, Any]]]] = {}  # every bundle loaded (checked) before any episode
@@ -199,61 +204,124 @@ def run_benchmark(
             if not loaded[method.label]:
                 raise ValueError(f"--policy {method.label!r}: no bundle flies a scenario of this suite run")
     out: dict[str, Any] = {"suite": suite.version, "scenarios": {}, "aggregate": {}}
-    for scenario in suite.scenarios:
-        say(f"{scenario.name}: {scenario.baseline} (baseline)")
-        law = _episodes(scenario, make_policy(scenario.baseline, scenario.config), scenario.episodes)
-        ref = references.get(scenario.name)
-        ref_returns = None
-        if ref is not None:
-            ref_returns = ref.check_law_returns(scenario.seeds, law["returns"], scenario.baseline)
-        block: dict[str, Any] = {
-            "env_id": scenario.env_id,
-            "baseline": scenario.baseline,
-            "seeds": [scenario.first_seed, scenario.first_seed + scenario.episodes - 1],
-            "reference": ref is not None,
-            "policies": {},
-        }
-        for method in methods:
-            episodes = scenario.episodes
-            if method.kind in ("law", "baseline"):
-                name = scenario.baseline if method.kind == "baseline" else method.law
-                if name not in (*candidate_laws(scenario.config), "zero", "random"):
-                    continue  # a law of another plant or task
-                runs = [law] if name == scenario.baseline else None
-                if runs is None:
-                    say(f"{scenario.name}: {method.label}")
-                    runs = [_episodes(scenario, make_policy(name, scenario.config, seed=0), episodes)]
-            elif method.kind in ("mppi", "mppi-baseline"):
-                episodes = min(mppi_episodes, scenario.episodes)
-                base = scenario.baseline if method.kind == "mppi-baseline" else "auto"
-                say(f"{scenario.name}: {method.label} ({episodes} episodes)")
-                runs = [_episodes(scenario, make_policy("mppi", scenario.config, seed=0, base=base), episodes)]
-            elif method.kind == "reference":
-                if ref is None:
-                    continue
-                say(f"{scenario.name}: reference (replayed)")
-                runs = [_episodes(scenario, ReplayPolicy(ref.actions[ref.index(scenario.seeds)]), episodes)]
-            else:
-                agents = loaded[method.label].get(scenario.name, [])
-                if not agents:
-                    continue
-                runs = []
-                for path, agent in agents:
-                    say(f"{scenario.name}: {method.label} ({path.name})")
-                    runs.append(_episodes(scenario, agent, episodes))
-            scores = None
-            if ref_returns is not None:
-                n = len(runs[0]["returns"])
-                scores = [normalised_scores(r["returns"], law["returns"][:n], ref_returns[:n]) for r in runs]
-            row = _row(runs, scores)
-            if method.kind == "mppi":
-                row["note"] = f"MPPI on the first {episodes} episodes, planned around the paper's law"
-            elif method.kind == "mppi-baseline":
-                row["note"] = f"MPPI on the first {episodes} episodes, planned around {scenario.baseline}"
-            block["policies"][method.label] = row
-        out["scenarios"][scenario.name] = block
+    if jobs == 1 or len(suite.scenarios) == 1:
+        for scenario in suite.scenarios:
+            agents = {label: by.get(scenario.name, []) for label, by in loaded.items()}
+            ref = references.get(scenario.name)
+            out["scenarios"][scenario.name] = _scenario_block(scenario, methods, ref, mppi_episodes, agents, say)
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        context = multiprocessing.get_context("spawn")  # not fork: numba's and torch's threads are running
+        with ProcessPoolExecutor(min(jobs, len(suite.scenarios)), mp_context=context) as pool:
+            futures = [
+                pool.submit(
+                    _scenario_job,
+                    replace(scenario),  # without its cached config: the worker builds it
+                    list(methods),
+                    references.get(scenario.name),
+                    mppi_episodes,
+                    {label: [p for p, _ in by.get(scenario.name, [])] for label, by in loaded.items()},
+                    progress is not None,
+                )
+                for scenario in suite.scenarios
+            ]
+            for scenario, future in zip(suite.scenarios, futures, strict=True):
+                out["scenarios"][scenario.name] = future.result()
     out["aggregate"] = _aggregate(out["scenarios"])
     return out
+
+
+def _scenario_job(
+    scenario: SuiteScenario,
+    methods: list[Method],
+    ref: ScenarioReference | None,
+    mppi_episodes: int,
+    bundles: dict[str, list[Path]],
+    verbose: bool,
+) -> dict[str, Any]:
+    """One scenario's block in a worker process (:func:`run_benchmark` with ``jobs`` > 1)."""
+    import sys
+
+    import torch
+
+    from edt_lab.agents.agent import load_agent
+
+    torch.set_num_threads(1)  # the agents' forward passes are small; the cores are the kernel's
+
+    def say(text: str) -> None:
+        if verbose:
+            print(f"edt-eval benchmark: {text}", file=sys.stderr, flush=True)
+
+    agents = {label: [(p, load_agent(p)) for p in paths] for label, paths in bundles.items()}
+    return _scenario_block(scenario, methods, ref, mppi_episodes, agents, say)
+
+
+def _scenario_block(
+    scenario: SuiteScenario,
+    methods: Sequence[Method],
+    ref: ScenarioReference | None,
+    mppi_episodes: int,
+    agents_of: dict[str, list[tuple[Path, Any]]],
+    say: Any,
+) -> dict[str, Any]:
+    """Every method on one scenario: the block of the results' ``scenarios`` (``agents_of``: label -> its bundles
+    that fly the scenario, loaded)."""
+    from baselines.registry import make_policy
+    from edt_lab.suite import candidate_laws
+
+    say(f"{scenario.name}: {scenario.baseline} (baseline)")
+    law = _episodes(scenario, make_policy(scenario.baseline, scenario.config), scenario.episodes)
+    ref_returns = None
+    if ref is not None:
+        ref_returns = ref.check_law_returns(scenario.seeds, law["returns"], scenario.baseline)
+    block: dict[str, Any] = {
+        "env_id": scenario.env_id,
+        "baseline": scenario.baseline,
+        "seeds": [scenario.first_seed, scenario.first_seed + scenario.episodes - 1],
+        "reference": ref is not None,
+        "policies": {},
+    }
+    for method in methods:
+        episodes = scenario.episodes
+        if method.kind in ("law", "baseline"):
+            name = scenario.baseline if method.kind == "baseline" else method.law
+            if name not in (*candidate_laws(scenario.config), "zero", "random"):
+                continue  # a law of another plant or task
+            runs = [law] if name == scenario.baseline else None
+            if runs is None:
+                say(f"{scenario.name}: {method.label}")
+                runs = [_episodes(scenario, make_policy(name, scenario.config, seed=0), episodes)]
+        elif method.kind in ("mppi", "mppi-baseline"):
+            episodes = min(mppi_episodes, scenario.episodes)
+            base = scenario.baseline if method.kind == "mppi-baseline" else "auto"
+            say(f"{scenario.name}: {method.label} ({episodes} episodes)")
+            runs = [_episodes(scenario, make_policy("mppi", scenario.config, seed=0, base=base), episodes)]
+        elif method.kind == "reference":
+            if ref is None:
+                continue
+            say(f"{scenario.name}: reference (replayed)")
+            runs = [_episodes(scenario, ReplayPolicy(ref.actions[ref.index(scenario.seeds)]), episodes)]
+        else:
+            agents = agents_of.get(method.label, [])
+            if not agents:
+                continue
+            runs = []
+            for path, agent in agents:
+                say(f"{scenario.name}: {method.label} ({path.name})")
+                runs.append(_episodes(scenario, agent, episodes))
+        scores = None
+        if ref_returns is not None:
+            n = len(runs[0]["returns"])
+            scores = [normalised_scores(r["returns"], law["returns"][:n], ref_returns[:n]) for r in runs]
+        row = _row(runs, scores)
+        if method.kind == "mppi":
+            row["note"] = f"MPPI on the first {episodes} episodes, planned around the paper's law"
+        elif method.kind == "mppi-baseline":
+            row["note"] = f"MPPI on the first {episodes} episodes, planned around {scenario.baseline}"
+        block["policies"][method.label] = row
+    return block
 
 
 def _aggregate(blocks: dict[str, Any]) -> dict[str, Any]:

@@ -1,7 +1,7 @@
 """``edt-eval benchmark``: the command line of :mod:`edt_lab.suite.benchmark` (JSON + Markdown + PNG reports).
 
     edt-eval benchmark --policy decoupling --policy mppi --policy models/residual-decoupling-saturated.zip \
-        [--scenarios saturated coarse] [--suite 1] [--references FILE] [--mppi-episodes 5] --out DIR
+        [--scenarios saturated coarse] [--suite 1] [--references FILE] [--mppi-episodes 5] [--jobs 2] --out DIR
 
 writes ``DIR/benchmark.json`` (deterministic: the same policies give the same file), ``DIR/benchmark.md`` (the
 tables, with the command, machine, date and wall time) and, where the reference covers the scenarios,
@@ -59,6 +59,9 @@ def add_benchmark_parser(sub: Any, formatter: type, debug: dict[str, Any]) -> ar
     b.add_argument("--references", default=None, help="the reference file (default: the package's for the suite)")
     b.add_argument(
         "--mppi-episodes", type=int, default=5, help="episodes MPPI (either base) flies per scenario (it is slow)"
+    )
+    b.add_argument(
+        "--jobs", type=int, default=1, help="scenarios run at once in worker processes (the same report for any N)"
     )
     b.add_argument("--out", required=True, help="the report folder (created)")
     b.add_argument("--overwrite", action="store_true", help="replace an earlier report in --out")
@@ -140,6 +143,8 @@ def command_benchmark(args: argparse.Namespace, argv: list[str]) -> dict[str, An
 
     if not 1 <= args.mppi_episodes <= 100:
         raise CLIError(f"--mppi-episodes must be in [1, 100], got {args.mppi_episodes}")
+    if not 1 <= args.jobs <= (os.cpu_count() or 1):
+        raise CLIError(f"--jobs must be in [1, {os.cpu_count() or 1}] (this machine's cores), got {args.jobs}")
     try:  # every input checked before the first episode; a bad one is one line
         suite = load_suite(args.suite)
         if args.scenarios:
@@ -167,7 +172,14 @@ def command_benchmark(args: argparse.Namespace, argv: list[str]) -> dict[str, An
 
     start = time.perf_counter()
     try:
-        result = run_benchmark(suite, methods, references, mppi_episodes=args.mppi_episodes, progress=say)
+        result = run_benchmark(
+            suite,
+            methods,
+            references,
+            mppi_episodes=args.mppi_episodes,
+            progress=None if args.quiet else say,
+            jobs=args.jobs,
+        )
     except ValueError as e:  # a model that does not fit its scenario, a stale reference file
         raise CLIError(str(e)) from None
     result["settings"] = {  # what decides the figures (the JSON holds no date, time or path: reruns give it again)

@@ -208,6 +208,18 @@ def test_the_normalised_score_is_0_for_the_baseline_and_1_for_the_reference_and_
     assert json.dumps(again, sort_keys=True) == json.dumps(first, sort_keys=True)
 
 
+@pytest.mark.slow  # the toy suite's reference and two benchmark runs, one in two spawned workers: ~1-2 min
+def test_scenarios_in_worker_processes_give_the_same_results(toy):
+    suite, path = toy
+    refs = load_references(path, 1)
+    methods = parse_methods(["baseline", "reference", "zero", "models/residual-decoupling-saturated.zip"])
+    one = run_benchmark(suite, methods, refs)
+    two = run_benchmark(suite, methods, refs, jobs=2)
+    assert json.dumps(two, sort_keys=True) == json.dumps(one, sort_keys=True)
+    with pytest.raises(ValueError, match="jobs"):
+        run_benchmark(suite, methods, refs, jobs=0)
+
+
 @pytest.mark.slow  # the toy suite's reference (L-BFGS-B) and two benchmark runs: ~1-3 min
 def test_a_stale_reference_file_is_refused(toy):
     suite, path = toy
