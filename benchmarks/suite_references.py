@@ -10,7 +10,9 @@ it beats that reference, the search runs again from it and the better of the two
 at least the law and both planners on every episode.  Each episode's result is a file ``WORK/SCENARIO/SEED.npz``
 (data) with the key of every setting that changes it; a rerun skips the episodes done with the same key, and
 an episode done before the second planner was added gets only that second step, so the job resumes where it
-stopped.  When every episode of a
+stopped.  Several processes may work on the same scenarios: each claims an episode before computing it
+(``SEED.claim``, the process id; a claim of a process that is gone is taken over), skips those claimed by
+others, and writes a scenario to its ``--out`` once every episode of it is done.  When every episode of a
 scenario is done, the scenarios complete so far are written to ``--out`` (the package's reference file,
 ``edt_lab/suite/v<N>-references.npz``).
 
@@ -26,8 +28,10 @@ scenarios, each with its own ``--out``, and a last run over all of them to write
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -151,6 +155,44 @@ def first_step(scenario: SuiteScenario, seed: int, iterations: int, mppi: bool, 
     }
 
 
+@contextlib.contextmanager
+def _claim(path: Path):
+    """Whether this process may compute the episode ``path`` (yields True or False): a claim file ``SEED.claim``
+    made exclusively, holding the process id, removed afterwards; a claim of a process that is gone is taken."""
+    claim = path.with_suffix(".claim")
+    for _ in range(2):
+        try:
+            fd = os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                pid = int(claim.read_text() or "0")
+            except (OSError, ValueError):
+                pid = 0
+            if pid > 0 and _alive(pid):
+                yield False
+                return
+            claim.unlink(missing_ok=True)  # a claim left by a process that stopped: taken over
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(str(os.getpid()))
+        try:
+            yield True
+        finally:
+            claim.unlink(missing_ok=True)
+        return
+    yield False
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def _write(path: Path, row: dict) -> None:
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, **row)
@@ -201,11 +243,16 @@ def main(argv: list[str] | None = None) -> int:
             path = folder / f"{seed}.npz"
             row, complete = _read_episode(path, key, first_key)
             if not complete:
-                if row is None:
-                    row = first_step(scenario, seed, iterations, mppi, first_key)
-                    _write(path, row)  # the first step is kept if the job stops before the second
-                row = second_step(scenario, seed, row, iterations, mppi, key)
-                _write(path, row)
+                with _claim(path) as mine:
+                    if not mine:
+                        continue  # another process of the job works on it
+                    row, complete = _read_episode(path, key, first_key)  # it may have finished meanwhile
+                    if not complete:
+                        if row is None:
+                            row = first_step(scenario, seed, iterations, mppi, first_key)
+                            _write(path, row)  # the first step is kept if the job stops before the second
+                        row = second_step(scenario, seed, row, iterations, mppi, key)
+                        _write(path, row)
             rows[seed] = row
             print(
                 f"{scenario.name} {seed}: law {float(row['law_ret']):.1f}, mppi {float(row['mppi_ret']):.1f}, "
@@ -214,6 +261,16 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
                 flush=True,
             )
+        left = [seed for seed in seeds if seed not in rows]
+        if left:  # claimed by other processes: the last of them (or a rerun) writes the scenario
+            for seed in left:
+                row, complete = _read_episode(folder / f"{seed}.npz", key, first_key)
+                if complete:
+                    rows[seed] = row
+            left = [seed for seed in seeds if seed not in rows]
+            if left:
+                print(f"{scenario.name}: {len(left)} episodes in other processes' hands", file=sys.stderr, flush=True)
+                continue
         rows = [rows[seed] for seed in seeds]  # the suite's order
         done[scenario.name] = ScenarioReference(
             scenario.name,

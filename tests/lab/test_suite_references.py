@@ -62,3 +62,23 @@ def test_the_job_runs_both_planners_resumes_and_upgrades_a_first_step_file(scrip
         assert script.main(argv) == 0
     assert upgraded == [90001]
     assert all(np.array_equal(first[k], v) for k, v in _arrays(out).items())  # the same as computed in one go
+
+
+def test_an_episode_claimed_by_a_live_process_is_left_to_it_and_a_dead_claim_is_taken(script, tmp_path, capsys):
+    """Several processes of the job on one scenario: each computes only what no living other has claimed."""
+    import os
+
+    work, out = tmp_path / "work", tmp_path / "refs.npz"
+    folder = work / "coarse"
+    folder.mkdir(parents=True)
+    (folder / "90001.claim").write_text(str(os.getppid()))  # a living process (pytest's parent) holds 90001
+    argv = ["--work", str(work), "--out", str(out), "--iterations", "1"]
+    assert script.main(argv) == 0
+    assert (folder / "90000.npz").is_file() and not (folder / "90001.npz").exists()
+    assert not out.exists()  # the scenario is not complete: not written
+    assert "1 episodes in other processes' hands" in capsys.readouterr().err
+    assert not (folder / "90000.claim").exists()  # its own claim removed
+    (folder / "90001.claim").write_text("999999999")  # a process that is gone
+    assert script.main(argv) == 0
+    assert list(load_references(out, 1)["coarse"].seeds) == [90000, 90001]
+    assert not (folder / "90001.claim").exists()
