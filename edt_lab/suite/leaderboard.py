@@ -235,7 +235,7 @@ def replace_block(text: str, marker: str, block: str) -> str:
 REPORTS = Path("docs") / "results" / "leaderboard"
 #: The README's columns: {policy label in the reports: heading}.
 README_COLUMNS = {
-    "decoupling": "paper law",
+    "decoupling": "decoupling (paper)",
     "mppi": "MPPI",
     "mppi-baseline": "MPPI around the law",
     "residual-ppo": "shipped residual agent",
