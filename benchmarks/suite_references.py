@@ -6,15 +6,17 @@ both MPPI runs), the better of them is refined by bounded L-BFGS-B through the e
 (:func:`edt_lab.evaluation.trajopt.optimise_episode`, ``--iterations``), and the best sequence's actions are
 rounded to float32 (what a policy hands the environment) and replayed for the return that is kept.  Then MPPI
 planned around the scenario's baseline law runs too (the same run where the baseline is the paper's law); where
-it beats that reference, the search runs again from it and the better of the two is kept, so the reference is
-at least the law and both planners on every episode.  Each episode's result is a file ``WORK/SCENARIO/SEED.npz``
-(data) with the key of every setting that changes it; a rerun skips the episodes done with the same key, and
-an episode done before the second planner was added gets only that second step, so the job resumes where it
-stopped.  Several processes may work on the same scenarios: each claims an episode before computing it
-(``SEED.claim``, the process id; a claim of a process that is gone is taken over), skips those claimed by
-others, and writes a scenario to its ``--out`` once every episode of it is done.  When every episode of a
-scenario is done, the scenarios complete so far are written to ``--out`` (the package's reference file,
-``edt_lab/suite/v<N>-references.npz``).
+it beats that reference, the search runs again from it and the better of the two is kept; last, every other law
+of the tier flies the episode, and where the best of them beats the reference, the search runs from it too.
+So the reference is at least every law of the tier and both planners on every episode.
+
+Each episode's result is a file ``WORK/SCENARIO/SEED.npz`` (data) with the key of every setting that changes
+it; a rerun skips the episodes done with the same key, and an episode done by an earlier version of the job
+(before the second planner, or the other laws, were added) gets only the steps it misses, so the job resumes
+where it stopped.  Several processes may work on the same scenarios: each claims an episode before computing it
+(``SEED.claim``, the process id; a claim of a process that is gone is taken over) and skips those claimed by
+others.  When every episode of a scenario is done, the scenarios complete so far are written to ``--out`` (the
+package's reference file, ``edt_lab/suite/v<N>-references.npz``).
 
     python benchmarks/suite_references.py --work RUNS/suite-references --out edt_lab/suite/v1-references.npz \
         [--scenarios NAME ...] [--iterations N] [--episodes 20]
@@ -22,8 +24,9 @@ scenario is done, the scenarios complete so far are written to ``--out`` (the pa
 ``--iterations`` defaults to each scenario's ``reference_iterations`` of the suite (60; 30 on the 3-D realistic
 scenarios, whose steps cost the most).  About 1-3 minutes per episode on the 2-core machine (3-D scenarios the
 longest; the gradient steps each perturbed sequence from the step it changes, :meth:`EpisodeReturns.perturbed`):
-a whole suite of 10 x 20 episodes is a job of several hours, run in pieces (several processes on distinct
-scenarios, each with its own ``--out``, and a last run over all of them to write the package's file).
+a whole suite of 10 x 20 episodes is a job of several hours, run in pieces (several processes, each with its own
+``--out``, ``--reverse`` for one that starts from the last episodes, and a last run over all of them to write the
+package's file).
 """
 
 from __future__ import annotations
@@ -45,7 +48,7 @@ except ImportError:  # python benchmarks/suite_references.py
 
 from baselines.registry import make_policy
 from edt_lab.evaluation.trajopt import optimise_episode
-from edt_lab.suite import SUITE_VERSION, SuiteScenario, load_suite
+from edt_lab.suite import SUITE_VERSION, SuiteScenario, candidate_laws, load_suite
 from edt_lab.suite.reference import (
     ScenarioReference,
     load_references,
@@ -54,16 +57,16 @@ from edt_lab.suite.reference import (
     save_references,
 )
 
-_FIELDS = ("actions", "ret", "law_ret", "start_ret", "mppi_ret", "mppi_base_ret", "iterations", "wall_time", "key")
-# an episode file of the first step only (before MPPI around the baseline law was added): it gets the second step
-_FIRST_STEP_FIELDS = tuple(f for f in _FIELDS if f != "mppi_base_ret")
+_FIRST_STEP_FIELDS = ("actions", "ret", "law_ret", "start_ret", "mppi_ret", "iterations", "wall_time", "key")
+_SECOND_STEP_FIELDS = (*_FIRST_STEP_FIELDS, "mppi_base_ret")
+_FIELDS = (*_SECOND_STEP_FIELDS, "laws_ret")  # a complete episode (all three steps)
+_STEP_FIELDS = {1: _FIRST_STEP_FIELDS, 2: _SECOND_STEP_FIELDS, 3: _FIELDS}
 
 
-def episode_key(scenario: SuiteScenario, iterations: int, mppi: bool, *, first_step: bool = False) -> str:
-    """Digest of everything that changes an episode's reference (the config, the law, the search, the planners).
-
-    ``first_step``: the key of the first step alone (the law and MPPI around the paper's law), as files written
-    before the second planner carry it."""
+def episode_key(scenario: SuiteScenario, iterations: int, mppi: bool, *, step: int = 3) -> str:
+    """Digest of everything that changes an episode's reference after ``step`` (1-3) of its steps: the config,
+    the law, the search, the planners, the other laws; the keys of files written by earlier versions of the job
+    (step 1, step 2) are kept, so those files get only the steps they miss."""
     settings = {
         "suite": SUITE_VERSION,
         "scenario": scenario.name,
@@ -73,24 +76,25 @@ def episode_key(scenario: SuiteScenario, iterations: int, mppi: bool, *, first_s
         "mppi": {"seed": 0, "base": "auto"} if mppi else None,
         "step": 1e-4,
     }
-    if not first_step:
+    if step >= 2:
         settings["mppi_around_baseline"] = {"seed": 0} if mppi else None
+    if step >= 3:
+        settings["other_laws"] = [law for law in candidate_laws(scenario.config) if law != scenario.baseline]
     return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _read_episode(path: Path, key: str, first_key: str) -> tuple[dict | None, bool]:
-    """(an episode file's fields, whether it is complete): complete with this ``key``, a first step with
-    ``first_key``, else (None, False) (missing, another key, or unreadable: then it is recomputed)."""
+def _read_episode(path: Path, keys: dict[int, str]) -> tuple[dict | None, int]:
+    """(an episode file's fields, how many of the three steps it holds), or (None, 0): missing, of other settings
+    or unreadable (then it is computed again)."""
     try:
         with np.load(path, allow_pickle=False) as data:
             row = {k: data[k] for k in data.files}
     except (OSError, ValueError, EOFError):
-        return None, False
-    if set(row) == set(_FIELDS) and str(row["key"]) == key:
-        return row, True
-    if set(row) == set(_FIRST_STEP_FIELDS) and str(row["key"]) == first_key:
-        return row, False
-    return None, False
+        return None, 0
+    for step in (3, 2, 1):
+        if set(row) == set(_STEP_FIELDS[step]) and str(row["key"]) == keys[step]:
+            return row, step
+    return None, 0
 
 
 def _search(config, seed: int, start: np.ndarray, start_ret: float, iterations: int) -> tuple[np.ndarray, float, int]:
@@ -123,6 +127,32 @@ def second_step(scenario: SuiteScenario, seed: int, row: dict, iterations: int, 
             if ret > float(row["ret"]):
                 row["actions"], row["ret"] = actions, np.float64(ret)
     row["mppi_base_ret"] = np.float64(base_ret)
+    row["wall_time"] = np.float64(float(row["wall_time"]) + time.perf_counter() - t0)
+    row["key"] = np.str_(key)
+    return row
+
+
+def third_step(scenario: SuiteScenario, seed: int, row: dict, iterations: int, key: str) -> dict:
+    """Every other law of the tier (:func:`edt_lab.suite.candidate_laws`), and a search from the best of them
+    where it beats the reference so far: the reference is at least each law on its episode."""
+    t0 = time.perf_counter()
+    config = scenario.config
+    row = dict(row)
+    seeds = np.array([seed], dtype=np.int64)
+    best, best_ret = None, -np.inf
+    for law in candidate_laws(config):
+        if law == scenario.baseline:
+            continue
+        actions = policy_actions(config, seed, make_policy(law, config))
+        ret = float(replay_returns(config, seeds, actions[None])[0])
+        if ret > best_ret:
+            best, best_ret = actions, ret
+    if best is not None and best_ret > float(row["ret"]):
+        actions, ret, its = _search(config, seed, best, best_ret, iterations)
+        row["iterations"] = np.int64(int(row["iterations"]) + its)
+        if ret > float(row["ret"]):
+            row["actions"], row["ret"] = actions, np.float64(ret)
+    row["laws_ret"] = np.float64(best_ret if best is not None else np.nan)
     row["wall_time"] = np.float64(float(row["wall_time"]) + time.perf_counter() - t0)
     row["key"] = np.str_(key)
     return row
@@ -235,28 +265,31 @@ def main(argv: list[str] | None = None) -> int:
         folder.mkdir(parents=True, exist_ok=True)
         mppi = not args.no_mppi
         iterations = args.iterations or scenario.reference_iterations
-        key = episode_key(scenario, iterations, mppi)
-        first_key = episode_key(scenario, iterations, mppi, first_step=True)
+        keys = {step: episode_key(scenario, iterations, mppi, step=step) for step in (1, 2, 3)}
         seeds = list(scenario.seeds)[: args.episodes]
         rows = {}
         for seed in reversed(seeds) if args.reverse else seeds:
             path = folder / f"{seed}.npz"
-            row, complete = _read_episode(path, key, first_key)
-            if not complete:
+            row, done_steps = _read_episode(path, keys)
+            if done_steps < 3:
                 with _claim(path) as mine:
                     if not mine:
                         continue  # another process of the job works on it
-                    row, complete = _read_episode(path, key, first_key)  # it may have finished meanwhile
-                    if not complete:
-                        if row is None:
-                            row = first_step(scenario, seed, iterations, mppi, first_key)
-                            _write(path, row)  # the first step is kept if the job stops before the second
-                        row = second_step(scenario, seed, row, iterations, mppi, key)
+                    row, done_steps = _read_episode(path, keys)  # it may have finished meanwhile
+                    if done_steps < 1:
+                        row = first_step(scenario, seed, iterations, mppi, keys[1])
+                        _write(path, row)  # each step is kept if the job stops before the next
+                    if done_steps < 2:
+                        row = second_step(scenario, seed, row, iterations, mppi, keys[2])
+                        _write(path, row)
+                    if done_steps < 3:
+                        row = third_step(scenario, seed, row, iterations, keys[3])
                         _write(path, row)
             rows[seed] = row
             print(
                 f"{scenario.name} {seed}: law {float(row['law_ret']):.1f}, mppi {float(row['mppi_ret']):.1f}, "
                 f"mppi around {scenario.baseline} {float(row['mppi_base_ret']):.1f}, "
+                f"the other laws' best {float(row['laws_ret']):.1f}, "
                 f"reference {float(row['ret']):.1f} ({float(row['wall_time']):.0f} s)",
                 file=sys.stderr,
                 flush=True,
@@ -264,8 +297,8 @@ def main(argv: list[str] | None = None) -> int:
         left = [seed for seed in seeds if seed not in rows]
         if left:  # claimed by other processes: the last of them (or a rerun) writes the scenario
             for seed in left:
-                row, complete = _read_episode(folder / f"{seed}.npz", key, first_key)
-                if complete:
+                row, done_steps = _read_episode(folder / f"{seed}.npz", keys)
+                if done_steps == 3:
                     rows[seed] = row
             left = [seed for seed in seeds if seed not in rows]
             if left:

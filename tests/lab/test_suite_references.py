@@ -1,4 +1,5 @@
-"""benchmarks/suite_references.py: the suite's reference job (both planners, resumable, first-step files upgraded)."""
+"""benchmarks/suite_references.py: the suite's reference job (both planners and every law, resumable, files of an
+earlier version's steps completed, processes sharing the work)."""
 
 import numpy as np
 import pytest
@@ -36,6 +37,8 @@ def test_the_job_runs_both_planners_resumes_and_upgrades_a_first_step_file(scrip
     assert script.main(argv) == 0
     ref = load_references(out, 1)["coarse"]
     assert list(ref.seeds) == [90000, 90001]
+    with np.load(work / "coarse" / "90000.npz") as f:  # the third step flew every other law of the tier
+        assert np.isfinite(float(f["laws_ret"])) and float(f["ret"]) >= float(f["laws_ret"])
     assert np.all(np.isfinite(ref.mppi_base_returns)) and np.all(ref.returns >= ref.mppi_base_returns)
     assert not np.array_equal(ref.mppi_returns, ref.mppi_base_returns)  # coarse's baseline is not the paper law
     first = _arrays(out)
@@ -46,21 +49,23 @@ def test_the_job_runs_both_planners_resumes_and_upgrades_a_first_step_file(scrip
     with monkeypatch.context() as m:
         m.setattr(script, "first_step", refuse)
         m.setattr(script, "second_step", refuse)
+        m.setattr(script, "third_step", refuse)
         assert script.main(argv) == 0  # everything done: nothing runs
     assert all(np.array_equal(first[k], v) for k, v in _arrays(out).items())
 
-    # an episode file of the first step only (as the job wrote before the second planner): only that step runs
+    # an episode file of the first step only (as the job wrote before the later steps): only those run
     path = work / "coarse" / "90001.npz"
-    row = {k: v for k, v in _arrays(path).items() if k != "mppi_base_ret"}
-    row["key"] = np.str_(script.episode_key(script.load_suite().get("coarse"), 1, True, first_step=True))
+    row = {k: v for k, v in _arrays(path).items() if k not in ("mppi_base_ret", "laws_ret")}
+    row["key"] = np.str_(script.episode_key(script.load_suite().get("coarse"), 1, True, step=1))
     np.savez(path, **row)
     upgraded = []
-    second = script.second_step
+    second, third = script.second_step, script.third_step
     with monkeypatch.context() as m:
         m.setattr(script, "first_step", refuse)
-        m.setattr(script, "second_step", lambda sc, seed, *a, **k: upgraded.append(seed) or second(sc, seed, *a, **k))
+        m.setattr(script, "second_step", lambda sc, seed, *a, **k: upgraded.append(2) or second(sc, seed, *a, **k))
+        m.setattr(script, "third_step", lambda sc, seed, *a, **k: upgraded.append(3) or third(sc, seed, *a, **k))
         assert script.main(argv) == 0
-    assert upgraded == [90001]
+    assert upgraded == [2, 3]
     assert all(np.array_equal(first[k], v) for k, v in _arrays(out).items())  # the same as computed in one go
 
 
