@@ -95,6 +95,7 @@ def test_a_scenarios_reference_iterations_are_optional_data():
 def test_mppi_baseline_plans_around_each_scenarios_baseline_law(monkeypatch):
     """The benchmark's two planners: "mppi" around the paper's law, "mppi-baseline" around the scenario's law."""
     import baselines.registry as registry
+    import edt_lab.agents.agent  # noqa: F401  (imported first: it binds make_policy at import, the real one)
     import edt_lab.suite.benchmark as bench
 
     bases = []
@@ -215,6 +216,11 @@ def test_scenarios_in_worker_processes_give_the_same_results(toy):
     methods = parse_methods(["baseline", "reference", "zero", "models/residual-decoupling-saturated.zip"])
     one = run_benchmark(suite, methods, refs)
     two = run_benchmark(suite, methods, refs, jobs=2)
+    for name in one["scenarios"]:  # the first difference named, then the whole report
+        for label, row in one["scenarios"][name]["policies"].items():
+            assert two["scenarios"][name]["policies"][label] == row, (name, label)
+    for key, value in one["aggregate"].items():
+        assert two["aggregate"][key] == value, key
     assert json.dumps(two, sort_keys=True) == json.dumps(one, sort_keys=True)
     with pytest.raises(ValueError, match="jobs"):
         run_benchmark(suite, methods, refs, jobs=0)
