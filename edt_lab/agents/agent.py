@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from baselines import registry
 from baselines.policy import check_observation_width
-from baselines.registry import make_policy
 from edt_gym.config import EnvConfig
 from edt_gym.wrappers import combine_actions
 from edt_lab._io import write_json_atomic
@@ -56,7 +56,7 @@ def make_base_policy(name: str, config: EnvConfig):
     """
     if name not in RESIDUAL_BASES[1:]:
         raise ValueError(f"unknown residual base {name!r}; choose from {', '.join(RESIDUAL_BASES[1:])}")
-    return make_policy(name, config)
+    return registry.make_policy(name, config)  # looked up per call (a patched registry is seen)
 
 
 class TrainedAgent:
