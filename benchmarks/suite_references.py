@@ -46,7 +46,8 @@ try:  # python -m benchmarks.suite_references
 except ImportError:  # python benchmarks/suite_references.py
     import _cli
 
-from baselines.registry import make_policy
+from baselines.registry import make_policy, paper_law_name
+from edt_lab._io import pid_alive
 from edt_lab.evaluation.trajopt import optimise_episode
 from edt_lab.suite import SUITE_VERSION, SuiteScenario, candidate_laws, load_suite
 from edt_lab.suite.reference import (
@@ -108,24 +109,33 @@ def _search(config, seed: int, start: np.ndarray, start_ret: float, iterations: 
     return actions, ret, result.iterations
 
 
+def _flown(config, seed: int, policy) -> tuple[np.ndarray, float]:
+    """``policy``'s closed-loop actions (T, 2) on episode ``seed`` and their open-loop return when replayed."""
+    actions = policy_actions(config, seed, policy)
+    return actions, float(replay_returns(config, np.array([seed], dtype=np.int64), actions[None])[0])
+
+
+def _improve(row: dict, config, seed: int, start: np.ndarray, start_ret: float, iterations: int) -> None:
+    """Where ``start`` beats the reference so far, search from it and keep the better (``row`` updated)."""
+    if start_ret > float(row["ret"]):
+        actions, ret, its = _search(config, seed, start, start_ret, iterations)
+        row["iterations"] = np.int64(int(row["iterations"]) + its)
+        if ret > float(row["ret"]):
+            row["actions"], row["ret"] = actions, np.float64(ret)
+
+
 def second_step(scenario: SuiteScenario, seed: int, row: dict, iterations: int, mppi: bool, key: str) -> dict:
     """MPPI around the baseline law, and a second search from it where it beats the first reference."""
     t0 = time.perf_counter()
     config = scenario.config
     row = dict(row)
-    paper_law = "model-following" if config.tracking else "decoupling"  # MPPI's "auto" base
     if not mppi:
         base_ret = float("nan")
-    elif scenario.baseline == paper_law:  # the same planner as the first step's: its run
+    elif scenario.baseline == paper_law_name(config.task):  # MPPI's "auto" base: the first step's run
         base_ret = float(row["mppi_ret"])
     else:
-        planned = policy_actions(config, seed, make_policy("mppi", config, seed=0, base=scenario.baseline))
-        base_ret = float(replay_returns(config, np.array([seed], dtype=np.int64), planned[None])[0])
-        if base_ret > float(row["ret"]):
-            actions, ret, its = _search(config, seed, planned, base_ret, iterations)
-            row["iterations"] = np.int64(int(row["iterations"]) + its)
-            if ret > float(row["ret"]):
-                row["actions"], row["ret"] = actions, np.float64(ret)
+        planned, base_ret = _flown(config, seed, make_policy("mppi", config, seed=0, base=scenario.baseline))
+        _improve(row, config, seed, planned, base_ret, iterations)
     row["mppi_base_ret"] = np.float64(base_ret)
     row["wall_time"] = np.float64(float(row["wall_time"]) + time.perf_counter() - t0)
     row["key"] = np.str_(key)
@@ -138,20 +148,15 @@ def third_step(scenario: SuiteScenario, seed: int, row: dict, iterations: int, k
     t0 = time.perf_counter()
     config = scenario.config
     row = dict(row)
-    seeds = np.array([seed], dtype=np.int64)
     best, best_ret = None, -np.inf
     for law in candidate_laws(config):
         if law == scenario.baseline:
             continue
-        actions = policy_actions(config, seed, make_policy(law, config))
-        ret = float(replay_returns(config, seeds, actions[None])[0])
+        actions, ret = _flown(config, seed, make_policy(law, config))
         if ret > best_ret:
             best, best_ret = actions, ret
-    if best is not None and best_ret > float(row["ret"]):
-        actions, ret, its = _search(config, seed, best, best_ret, iterations)
-        row["iterations"] = np.int64(int(row["iterations"]) + its)
-        if ret > float(row["ret"]):
-            row["actions"], row["ret"] = actions, np.float64(ret)
+    if best is not None:
+        _improve(row, config, seed, best, best_ret, iterations)
     row["laws_ret"] = np.float64(best_ret if best is not None else np.nan)
     row["wall_time"] = np.float64(float(row["wall_time"]) + time.perf_counter() - t0)
     row["key"] = np.str_(key)
@@ -163,13 +168,10 @@ def first_step(scenario: SuiteScenario, seed: int, iterations: int, mppi: bool, 
     paper's law (``key``: the first step's)."""
     t0 = time.perf_counter()
     config = scenario.config
-    seeds = np.array([seed], dtype=np.int64)
-    law = policy_actions(config, seed, make_policy(scenario.baseline, config))
-    law_ret = float(replay_returns(config, seeds, law[None])[0])
+    law, law_ret = _flown(config, seed, make_policy(scenario.baseline, config))
     start, start_ret, mppi_ret = law, law_ret, float("nan")
     if mppi:
-        planned = policy_actions(config, seed, make_policy("mppi", config, seed=0))
-        mppi_ret = float(replay_returns(config, seeds, planned[None])[0])
+        planned, mppi_ret = _flown(config, seed, make_policy("mppi", config, seed=0))
         if mppi_ret > start_ret:
             start, start_ret = planned, mppi_ret
     actions, ret, its = _search(config, seed, start, start_ret, iterations)
@@ -198,7 +200,7 @@ def _claim(path: Path):
                 pid = int(claim.read_text() or "0")
             except (OSError, ValueError):
                 pid = 0
-            if pid > 0 and _alive(pid):
+            if pid > 0 and pid_alive(pid):
                 yield False
                 return
             claim.unlink(missing_ok=True)  # a claim left by a process that stopped: taken over
@@ -211,16 +213,6 @@ def _claim(path: Path):
             claim.unlink(missing_ok=True)
         return
     yield False
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _write(path: Path, row: dict) -> None:

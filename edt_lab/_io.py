@@ -30,6 +30,7 @@ __all__ = [
     "check_output_folder",
     "holds_files",
     "lock_folder",
+    "pid_alive",
     "read_json_file",
     "write_bytes_atomic",
     "write_json_atomic",
@@ -41,6 +42,17 @@ LOCK_NAME = ".lock"
 SYSTEM_DIRS = (Path("/dev"), Path("/proc"), Path("/sys"))
 #: The largest JSON file :func:`read_json_file` reads (bytes): settings and records, never bulk data.
 MAX_JSON_BYTES = 2 * 1024 * 1024
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether the process ``pid`` exists (another user's process counts as alive)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's process
+        return True
+    return True
 
 
 _HELD: dict[tuple[int, int], list[Any]] = {}  # the folders this process locked: (st_dev, st_ino) -> [fd, holders]

@@ -37,7 +37,7 @@ from typing import Any
 import yaml
 
 from edt_lab._cli import UserError
-from edt_lab._io import holds_files
+from edt_lab._io import holds_files, pid_alive
 
 __all__ = [
     "ADDRESS_TIMEOUT_S",
@@ -561,23 +561,13 @@ def _stopper(watch: TrialWatch):
     return Watchdog()
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:  # another user's process
-        return True
-    return True
-
-
 def remove_stale_temp_dirs(root: Path = Path("/tmp")) -> list[Path]:
     """Remove the temporary Ray folders (``ray-sweep-PID-*``) of sweeps whose process is gone (killed);
     returns them."""
     removed = []
     for folder in root.glob(f"{TEMP_PREFIX}*"):
         pid_text = folder.name[len(TEMP_PREFIX) :].split("-", 1)[0]
-        if not pid_text.isdigit() or _pid_alive(int(pid_text)) or not folder.is_dir() or folder.is_symlink():
+        if not pid_text.isdigit() or pid_alive(int(pid_text)) or not folder.is_dir() or folder.is_symlink():
             continue
         try:
             if folder.stat().st_uid != os.getuid():
