@@ -35,7 +35,10 @@ def shipped_agent(name: str) -> Path:
 
 
 def resolve_agent(spec: str) -> str:
-    """``spec`` itself, or the path of the shipped agent it names (a name without ``.zip`` and ``/``)."""
-    if isinstance(spec, str) and spec in shipped_agents():
+    """``spec`` itself, or the path of the shipped agent it names (a name without ``.zip`` and ``/``; a name with
+    ``{scenario}``, ``residual-decoupling-{scenario}``, gives the template of the shipped bundles' paths)."""
+    if not isinstance(spec, str) or spec.endswith(".zip") or "/" in spec:
+        return spec
+    if "{scenario}" in spec or spec in shipped_agents():
         return str(MODELS / f"{spec}.zip")
     return spec

@@ -75,6 +75,7 @@ class Method:
 def parse_methods(items: Sequence[str]) -> list[Method]:
     """``--policy`` values -> methods (``ValueError`` naming the value: unknown law, bad label, missing file)."""
     from baselines.registry import POLICIES
+    from edt_lab.agents.shipped import resolve_agent
 
     out: list[Method] = []
     for item in items:
@@ -87,7 +88,7 @@ def parse_methods(items: Sequence[str]) -> list[Method]:
         if item in POLICIES:
             out.append(Method(item, "law", law=item))
             continue
-        paths = tuple(_bundle_path(p) for p in spec.split(",") if p)
+        paths = tuple(resolve_agent(p) for p in spec.split(",") if p)
         if not paths or not all(p.endswith(".zip") for p in paths):
             raise ValueError(
                 f"--policy {item[:80]!r}: not a law ({', '.join(POLICIES)}), baseline, mppi, mppi-baseline, reference, "
@@ -104,15 +105,6 @@ def parse_methods(items: Sequence[str]) -> list[Method]:
     if len(set(labels)) != len(labels):
         raise ValueError(f"--policy: two policies share the label {next(x for x in labels if labels.count(x) > 1)!r}")
     return out
-
-
-def _bundle_path(spec: str) -> str:
-    """A bundle's path: ``spec`` itself, the shipped agent it names, or a shipped name with ``{scenario}``."""
-    from edt_lab.agents.shipped import MODELS, resolve_agent
-
-    if "{scenario}" in spec and not spec.endswith(".zip") and "/" not in spec:
-        return str(MODELS / f"{spec}.zip")
-    return resolve_agent(spec)
 
 
 def _bundles_for(method: Method, scenario: SuiteScenario) -> list[Path]:
